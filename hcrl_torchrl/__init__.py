@@ -1,0 +1,14 @@
+"""hcrl_torchrl: Harmonic Constrained RL (HCRL) for TorchRL."""
+
+from .harmonic import HarmonicStats, adaptive_rho, harmonic_gradient, harmonic_weights
+from .optim import HarmonicGradientOptimizerWrapper
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "HarmonicGradientOptimizerWrapper",
+    "HarmonicStats",
+    "adaptive_rho",
+    "harmonic_gradient",
+    "harmonic_weights",
+]

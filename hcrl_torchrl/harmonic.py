@@ -1,0 +1,279 @@
+"""The harmonic gradient of HCRL (paper Sec. 4, Eq. 1), solved exactly in closed form.
+
+Losses are minimised and the step is ``theta <- theta - beta * h``. With the reward-loss gradient ``g_r``,
+the cost-loss gradient ``g_c``, a multiplier ``lambda >= 0`` and the nominal (Lagrangian) direction
+``g_hat = g_r + lambda * g_c``, the harmonic gradient solves
+
+    max_h  min(<g_r, h>, <g_c, h>)   s.t.   ||h - g_hat|| <= rho * ||g_hat||,   rho in [0, 1).
+
+Its dual is one-dimensional: with ``d(a) = a g_r + (1 - a) g_c`` and ``R = rho ||g_hat||``,
+
+    a* = argmin_{a in [0, 1]}  <d(a), g_hat> + R ||d(a)||,        h = g_hat + R d(a*) / ||d(a*)||.
+
+(The paper's Eq. 3/13 writes argmax, a sign slip; docs/harmonic_gradient.md has the derivation.) The
+minimiser has a closed form in the three Gram scalars ``<g_r, g_r>``, ``<g_r, g_c>``, ``<g_c, g_c>``, so
+the whole solve is three dot products (accumulated in float64) and scalar tensor arithmetic on the
+gradients' device: no iterations and no host synchronisation, so it runs on CUDA and under torch.compile.
+
+Degenerate cases (all documented in docs/harmonic_gradient.md and tested):
+
+* ``rho = 0``, ``g_hat = 0``: ``h = g_hat``.
+* ``||d(a*)|| <= DEGENERATE_TOL * (||g_r|| + ||g_c||)``: no first-order direction improves both
+  objectives beyond what ``g_hat`` already does (``g_r = 0``, ``g_c = 0``, or anti-parallel gradients
+  that cancel); then ``h = g_hat``, the Lagrangian step.
+* ``g_r = g_c`` (``A = 0``): every ``a`` gives the same ``d``; ``a* = 1/2``.
+* Non-finite input (any NaN/inf in the gradients, the multiplier or rho): ``h`` is NaN everywhere and
+  ``stats.finite`` is False, never a partially wrong step. The optimizer wrapper turns this into an error
+  or a skipped step (its ``nonfinite`` option).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+__all__ = [
+    "DEGENERATE_TOL",
+    "HarmonicStats",
+    "adaptive_rho",
+    "gram",
+    "harmonic_gradient",
+    "harmonic_weights",
+    "rho_from_cos",
+]
+
+#: Relative size of ``||d(a*)||`` (against ``||g_r|| + ||g_c||``) below which the harmonic correction has no
+#: direction and ``h = g_hat`` is returned. Gram scalars in float64 resolve ``||d||`` to about 1e-8 relative.
+DEGENERATE_TOL = 1e-6
+
+# Relative threshold on A = ||g_r - g_c||^2 against ||g_r||^2 + ||g_c||^2 below which g_r = g_c.
+_EQUAL_TOL = 1e-12
+
+
+class HarmonicStats(NamedTuple):
+    """Diagnostics of one harmonic solve, all 0-d float64 tensors on the gradients' device.
+
+    ``w_r``, ``w_c`` are the weights with ``h = w_r g_r + w_c g_c``; ``alpha`` is a*; ``cos`` is cos(g_r, g_c)
+    (0 when either gradient is zero); ``rho`` the trust-region radius factor used; ``norm_ratio`` is
+    ``||h|| / ||g_hat||`` (1 when ``g_hat = 0``); ``dot_r``, ``dot_c`` are ``<g_r, h>``, ``<g_c, h>``, the
+    first-order decreases of the two losses; ``finite`` is False when any input was non-finite.
+    """
+
+    w_r: Tensor
+    w_c: Tensor
+    alpha: Tensor
+    cos: Tensor
+    rho: Tensor
+    norm_ratio: Tensor
+    dot_r: Tensor
+    dot_c: Tensor
+    finite: Tensor
+
+
+def _is_concrete_cpu(x) -> bool:
+    """Whether a tensor can be checked without a device sync (and outside a compiled graph)."""
+    return isinstance(x, Tensor) and x.device.type == "cpu" and not torch.compiler.is_compiling()
+
+
+def _check_rho(rho, name: str = "rho") -> None:
+    if isinstance(rho, bool):
+        raise TypeError(f"{name} must be a number in [0, 1), got the bool {rho!r}")
+    if isinstance(rho, Tensor):
+        if rho.numel() != 1:
+            raise ValueError(f"{name} must be a scalar in [0, 1), got a tensor of shape {tuple(rho.shape)}")
+        if not _is_concrete_cpu(rho):
+            return  # checking an accelerator tensor would synchronise with the host
+        value = float(rho)
+    elif isinstance(rho, (int, float)):
+        value = float(rho)
+    else:
+        raise TypeError(f"{name} must be a float in [0, 1) or a scalar tensor, got {type(rho).__name__}")
+    if not (0.0 <= value < 1.0):  # also rejects NaN
+        raise ValueError(f"{name} must be in [0, 1), got {value!r}")
+
+
+def _check_multiplier(multiplier) -> None:
+    if isinstance(multiplier, bool):
+        raise TypeError(f"multiplier must be a number >= 0, got the bool {multiplier!r}")
+    if isinstance(multiplier, Tensor):
+        if multiplier.numel() != 1:
+            raise ValueError(
+                f"multiplier must be a scalar >= 0, got a tensor of shape {tuple(multiplier.shape)}"
+            )
+        if not _is_concrete_cpu(multiplier):
+            return
+        value = float(multiplier)
+    elif isinstance(multiplier, (int, float)):
+        value = float(multiplier)
+    else:
+        raise TypeError(f"multiplier must be a float >= 0 or a scalar tensor, got {type(multiplier).__name__}")
+    # NaN/inf multipliers are a non-finite input, handled by the NaN policy rather than rejected here.
+    if value < 0.0:
+        raise ValueError(f"multiplier must be >= 0 (the Lagrange multiplier lambda), got {value!r}")
+
+
+def _check_pair(g_r: Tensor, g_c: Tensor) -> None:
+    if not isinstance(g_r, Tensor) or not isinstance(g_c, Tensor):
+        raise TypeError(
+            f"g_r and g_c must be tensors, got {type(g_r).__name__} and {type(g_c).__name__}"
+        )
+    if g_r.shape != g_c.shape:
+        raise ValueError(
+            f"g_r and g_c must have the same shape, got g_r {tuple(g_r.shape)} and g_c {tuple(g_c.shape)}"
+        )
+    if g_r.dtype != g_c.dtype or g_r.device != g_c.device:
+        raise ValueError(
+            f"g_r and g_c must share dtype and device, got {g_r.dtype}/{g_r.device} and {g_c.dtype}/{g_c.device}"
+        )
+    if not g_r.is_floating_point():
+        raise ValueError(f"g_r and g_c must be floating point, got {g_r.dtype}")
+
+
+def gram(g_r: Tensor, g_c: Tensor) -> Tensor:
+    """The Gram scalars ``(<g_r, g_r>, <g_r, g_c>, <g_c, g_c>)`` as a float64 tensor of shape ``[3]``.
+
+    Inputs of any shape are flattened. Products of float32 (or lower) values are exact in float64, so
+    the only rounding is the float64 accumulation.
+    """
+    m = torch.stack((g_r.reshape(-1), g_c.reshape(-1))).to(torch.float64)
+    return gram_of_rows(m)
+
+
+def gram_of_rows(m: Tensor) -> Tensor:
+    """Gram scalars of a ``[2, n]`` matrix holding ``g_r`` and ``g_c`` as rows (float64 accumulation)."""
+    g = m.to(torch.float64)
+    gg = g @ g.T
+    return torch.stack((gg[0, 0], gg[0, 1], gg[1, 1]))
+
+
+def rho_from_cos(cos: Tensor, rho0) -> Tensor:
+    """Adaptive radius of paper App. B.4: ``rho0 * sin(phi / 2)`` with ``cos(phi) = cos``."""
+    return rho0 * torch.sqrt(torch.clamp((1.0 - cos) * 0.5, min=0.0))
+
+
+def _cos_from_gram(g: Tensor) -> Tensor:
+    g_rr, g_rc, g_cc = g.unbind()
+    norm_prod = torch.sqrt(g_rr * g_cc)
+    safe = torch.where(norm_prod > 0, norm_prod, torch.ones_like(norm_prod))
+    return torch.where(norm_prod > 0, torch.clamp(g_rc / safe, -1.0, 1.0), torch.zeros_like(norm_prod))
+
+
+def adaptive_rho(g_r: Tensor, g_c: Tensor, rho0: float) -> Tensor:
+    """``rho0 * sin(phi / 2)``, phi the angle between ``g_r`` and ``g_c`` (paper App. B.4), a float64 0-d tensor.
+
+    Aligned gradients get ``rho = 0`` (the Lagrangian step), opposed ones ``rho -> rho0``. When either
+    gradient is zero the angle is undefined and cos is taken as 0.
+    """
+    _check_pair(g_r, g_c)
+    _check_rho(rho0, "rho0")
+    return rho_from_cos(_cos_from_gram(gram(g_r, g_c)), rho0)
+
+
+def harmonic_weights(g: Tensor, multiplier, rho) -> HarmonicStats:
+    """Solve the dual of Eq. (1) in closed form from the Gram scalars ``g = (g_rr, g_rc, g_cc)``.
+
+    Returns the weights ``(w_r, w_c)`` with ``h = w_r g_r + w_c g_c`` and the diagnostics. All arithmetic
+    is float64 tensor arithmetic on ``g``'s device; nothing is read back to the host. Arguments are not
+    validated here (see :func:`harmonic_gradient`).
+    """
+    g = g.to(torch.float64)
+    g_rr, g_rc, g_cc = g.unbind()
+    lam = torch.as_tensor(multiplier, dtype=torch.float64, device=g.device).reshape(())
+    rho = torch.as_tensor(rho, dtype=torch.float64, device=g.device).reshape(())
+    zero, one = torch.zeros_like(g_rr), torch.ones_like(g_rr)
+
+    finite = torch.isfinite(g).all() & torch.isfinite(lam) & torch.isfinite(rho)
+
+    a = g_rr - 2.0 * g_rc + g_cc  # ||g_r - g_c||^2
+    b = g_rc - g_cc  # <g_r - g_c, g_c>
+    p1 = g_rr + (lam - 1.0) * g_rc - lam * g_cc  # <g_r - g_c, g_hat>
+    delta = torch.clamp(g_rr * g_cc - g_rc * g_rc, min=0.0)
+    ghat_sq = torch.clamp(g_rr + 2.0 * lam * g_rc + lam * lam * g_cc, min=0.0)
+    radius = rho * torch.sqrt(ghat_sq)
+
+    # Stationary point of F(a) = <d(a), g_hat> + R ||d(a)||; F' keeps the sign of p1 when R^2 A <= p1^2.
+    equal = a <= _EQUAL_TOL * (g_rr + g_cc)
+    denom = radius * radius * a - p1 * p1
+    monotone = denom <= 0
+    safe_a = torch.where(equal, one, a)
+    safe_denom = torch.where(monotone, one, denom)
+    interior = torch.clamp((-b - p1 * torch.sqrt(delta / safe_denom)) / safe_a, 0.0, 1.0)
+    endpoint = torch.where(p1 > 0, zero, one)
+    alpha = torch.where(equal, 0.5 * one, torch.where(monotone, endpoint, interior))
+
+    # ||d(a*)|| from the convex combination form: exact when d(a*) is g_r or g_c.
+    d_sq = alpha * alpha * g_rr + 2.0 * alpha * (1.0 - alpha) * g_rc + (1.0 - alpha) ** 2 * g_cc
+    d_norm = torch.sqrt(torch.clamp(d_sq, min=0.0))
+    degenerate = d_norm <= DEGENERATE_TOL * (torch.sqrt(g_rr) + torch.sqrt(g_cc))
+    step = torch.where(degenerate, zero, radius / torch.where(degenerate, one, d_norm))
+
+    nan = torch.full_like(g_rr, math.nan)
+    w_r = torch.where(finite, 1.0 + step * alpha, nan)
+    w_c = torch.where(finite, lam + step * (1.0 - alpha), nan)
+
+    dot_r = w_r * g_rr + w_c * g_rc
+    dot_c = w_r * g_rc + w_c * g_cc
+    h_sq = torch.clamp(w_r * w_r * g_rr + 2.0 * w_r * w_c * g_rc + w_c * w_c * g_cc, min=0.0)
+    ghat_pos = ghat_sq > 0
+    norm_ratio = torch.where(
+        ghat_pos, torch.sqrt(h_sq) / torch.sqrt(torch.where(ghat_pos, ghat_sq, one)), torch.where(finite, one, nan)
+    )
+    return HarmonicStats(
+        w_r=w_r,
+        w_c=w_c,
+        alpha=torch.where(finite, alpha, nan),
+        cos=_cos_from_gram(g),
+        rho=rho,
+        norm_ratio=norm_ratio,
+        dot_r=dot_r,
+        dot_c=dot_c,
+        finite=finite,
+    )
+
+
+def combine(w_r: Tensor, w_c: Tensor, g_r: Tensor, g_c: Tensor) -> Tensor:
+    """``w_r g_r + w_c g_c`` computed in at least float32 and returned in the gradients' dtype."""
+    work = torch.promote_types(g_r.dtype, torch.float32)
+    h = w_r.to(work) * g_r.to(work) + w_c.to(work) * g_c.to(work)
+    return h.to(g_r.dtype)
+
+
+def harmonic_gradient(
+    g_r: Tensor,
+    g_c: Tensor,
+    multiplier,
+    rho,
+    *,
+    return_stats: bool = False,
+) -> Tensor | tuple[Tensor, HarmonicStats]:
+    """The harmonic gradient ``h`` of paper Eq. (1) for two flat gradients of equal shape.
+
+    Args:
+        g_r: gradient of the reward loss.
+        g_c: gradient of the (unscaled) cost loss, same shape, dtype and device as ``g_r``.
+        multiplier: the Lagrange multiplier ``lambda >= 0`` (float or scalar tensor).
+        rho: trust-region factor in ``[0, 1)`` (float or scalar tensor, e.g. from :func:`adaptive_rho`).
+        return_stats: also return the :class:`HarmonicStats` diagnostics.
+
+    Returns:
+        ``h`` with the dtype of the inputs (and the stats when asked). ``rho = 0`` gives ``g_r + lambda g_c``.
+
+    Raises:
+        ValueError: mismatched shapes, ``rho`` outside ``[0, 1)`` or a negative multiplier (scalar tensors on
+            an accelerator are not checked, to avoid a host synchronisation).
+
+    Example:
+        >>> g_r, g_c = torch.tensor([1.0, 0.0]), torch.tensor([-0.5, 1.0])
+        >>> h = harmonic_gradient(g_r, g_c, multiplier=1.0, rho=0.5)
+        >>> bool((g_r @ h > 0) and (g_c @ h > 0))
+        True
+    """
+    _check_pair(g_r, g_c)
+    _check_multiplier(multiplier)
+    _check_rho(rho)
+    stats = harmonic_weights(gram(g_r, g_c), multiplier, rho)
+    h = combine(stats.w_r, stats.w_c, g_r, g_c)
+    return (h, stats) if return_stats else h

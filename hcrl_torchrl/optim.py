@@ -1,0 +1,316 @@
+"""``HarmonicGradientOptimizerWrapper``: step any torch optimizer along the harmonic gradient.
+
+The wrapper separates the two jobs of a multi-objective step: computing the per-objective gradients
+(one batched backward when autograd supports it, two plain backward passes otherwise) and combining them
+(:func:`hcrl_torchrl.harmonic.harmonic_weights`, one closed-form solve over all parameters at once). It
+then writes the combined gradient into ``.grad`` and steps the wrapped optimizer.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections import OrderedDict
+from collections.abc import Mapping
+from typing import Any
+
+import torch
+from torch import Tensor
+from torch.optim import Optimizer
+
+from .harmonic import _check_rho, _cos_from_gram, combine, gram_of_rows, harmonic_weights, rho_from_cos
+
+__all__ = ["HarmonicGradientOptimizerWrapper"]
+
+_BACKWARD_MODES = ("auto", "batched", "sequential")
+_NONFINITE_POLICIES = ("raise", "skip")
+
+
+def _reached_leaves(loss: Tensor) -> set[int]:
+    """ids of the leaf tensors that ``loss``'s autograd graph accumulates gradient into."""
+    found: set[int] = set()
+    seen: set = set()
+    stack = [loss.grad_fn]
+    while stack:
+        fn = stack.pop()
+        if fn is None or fn in seen:
+            continue
+        seen.add(fn)
+        variable = getattr(fn, "variable", None)
+        if variable is not None:
+            found.add(id(variable))
+        stack.extend(next_fn for next_fn, _ in fn.next_functions)
+    return found
+
+
+class HarmonicGradientOptimizerWrapper(Optimizer):
+    """Wrap a torch optimizer so that each step follows HCRL's harmonic gradient (paper Eq. 1, Alg. 1).
+
+    ``step(loss_td)`` reads the reward loss ``loss_td[reward_key]``, the unscaled cost loss
+    ``loss_td[cost_key]`` and the multiplier ``loss_td[multiplier_key]`` (a TensorDict or any mapping),
+    computes both gradients with respect to the wrapped optimizer's parameters, and
+
+    * harmonises them globally over the parameters that both losses reach (the paper's ``h`` lives in the
+      whole policy-parameter space): one Gram matrix, one closed-form solve, ``h = w_r g_r + w_c g_c``;
+    * gives a parameter reached by one loss only its nominal gradient (``g_r`` or ``lambda g_c``);
+    * **replaces** ``.grad`` of every parameter either loss reaches (previous contents are discarded) and
+      leaves the ``.grad`` of the other parameters untouched, so they still step with whatever another
+      loss put there;
+    * steps the wrapped optimizer.
+
+    ``rho`` is ``rho0 * sin(phi / 2)`` (paper App. B.4) when ``adaptive_rho`` else ``rho0``. After the step no
+    autograd graph is kept alive by the wrapper: the losses' graphs are freed by the last backward.
+
+    The wrapper is an :class:`~torch.optim.Optimizer`: ``param_groups``, ``state``, ``defaults``,
+    ``state_dict``, ``load_state_dict``, ``zero_grad`` and ``add_param_group`` are the wrapped optimizer's, so
+    LR schedulers and checkpointing work on it directly. ``step()`` without a loss mapping steps the inner
+    optimizer on the current ``.grad`` (that is what ``GradScaler.step(wrapper)`` calls).
+
+    Args:
+        optimizer: any ``torch.optim.Optimizer``.
+        reward_key, cost_key, multiplier_key: keys of the reward loss, cost loss and multiplier.
+        rho0: trust-region factor in ``[0, 1)`` (paper default 0.9).
+        adaptive_rho: use ``rho0 * sin(phi / 2)`` (bool; strings are rejected).
+        nonfinite: ``"raise"`` (default) raises ``FloatingPointError`` naming the non-finite loss, before
+            any ``.grad`` is written; ``"skip"`` leaves parameters and ``.grad`` untouched and counts the step
+            in ``skipped_steps``. Either costs one host read of a flag per step. With a ``grad_scaler`` the
+            scaler's own inf check decides instead and no flag is read.
+        backward: ``"auto"`` tries one batched backward (``is_grads_batched``) and falls back to two plain
+            backward passes for graphs vmap cannot handle; ``"batched"`` or ``"sequential"`` force one.
+
+    Attributes:
+        last_stats: dict of 0-d tensors from the last harmonised step, read without a host sync: ``alpha``
+            (a*), ``cos`` (cos(g_r, g_c)), ``rho``, ``norm_ratio`` (||h|| / ||g_hat||), ``dot_r``
+            (<g_r, h>), ``dot_c`` (<g_c, h>), ``finite``.
+
+    Example:
+        >>> net = torch.nn.Linear(3, 1)
+        >>> opt = HarmonicGradientOptimizerWrapper(torch.optim.Adam(net.parameters(), lr=1e-3))
+        >>> x = torch.randn(8, 3)
+        >>> losses = {"loss_actor": net(x).mean(), "loss_actor_cost": (net(x) ** 2).mean(),
+        ...           "lagrange": torch.tensor(0.5)}
+        >>> opt.step(losses)
+        >>> sorted(opt.last_stats)[:3]
+        ['alpha', 'cos', 'dot_c']
+    """
+
+    def __init__(
+        self,
+        optimizer: Optimizer,
+        *,
+        reward_key: Any = "loss_actor",
+        cost_key: Any = "loss_actor_cost",
+        multiplier_key: Any = "lagrange",
+        rho0: float = 0.9,
+        adaptive_rho: bool = True,
+        nonfinite: str = "raise",
+        backward: str = "auto",
+    ) -> None:
+        if not isinstance(optimizer, Optimizer):
+            raise TypeError(f"optimizer must be a torch.optim.Optimizer, got {type(optimizer).__name__}")
+        if isinstance(optimizer, HarmonicGradientOptimizerWrapper):
+            raise TypeError("optimizer is already a HarmonicGradientOptimizerWrapper; wrap the inner optimizer once")
+        _check_rho(rho0, "rho0")
+        if not isinstance(adaptive_rho, bool):
+            raise TypeError(f"adaptive_rho must be a bool, got {adaptive_rho!r} ({type(adaptive_rho).__name__})")
+        if nonfinite not in _NONFINITE_POLICIES:
+            raise ValueError(f"nonfinite must be one of {_NONFINITE_POLICIES}, got {nonfinite!r}")
+        if backward not in _BACKWARD_MODES:
+            raise ValueError(f"backward must be one of {_BACKWARD_MODES}, got {backward!r}")
+        self.optimizer = optimizer
+        self.reward_key = reward_key
+        self.cost_key = cost_key
+        self.multiplier_key = multiplier_key
+        self.rho0 = float(rho0)
+        self.adaptive_rho = adaptive_rho
+        self.nonfinite = nonfinite
+        self.backward = backward
+        self.skipped_steps = 0
+        self.last_stats: dict[str, Tensor] = {}
+        self._batched_ok: bool | None = {"auto": None, "batched": True, "sequential": False}[backward]
+        # What Optimizer.__init__ sets up for hooks, without copying the inner optimizer's param groups.
+        self._optimizer_step_pre_hooks = OrderedDict()
+        self._optimizer_step_post_hooks = OrderedDict()
+        self._optimizer_state_dict_pre_hooks = OrderedDict()
+        self._optimizer_state_dict_post_hooks = OrderedDict()
+        self._optimizer_load_state_dict_pre_hooks = OrderedDict()
+        self._optimizer_load_state_dict_post_hooks = OrderedDict()
+        self._patch_step_function()
+
+    # --- the inner optimizer's state is the wrapper's state -------------------------------------------
+    @property
+    def param_groups(self) -> list[dict[str, Any]]:
+        return self.optimizer.param_groups
+
+    @property
+    def state(self):
+        return self.optimizer.state
+
+    @property
+    def defaults(self) -> dict[str, Any]:
+        return self.optimizer.defaults
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.optimizer.state_dict()
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.optimizer.load_state_dict(state_dict)
+
+    def zero_grad(self, set_to_none: bool = True) -> None:
+        self.optimizer.zero_grad(set_to_none=set_to_none)
+
+    def add_param_group(self, param_group: dict[str, Any]) -> None:
+        self.optimizer.add_param_group(param_group)
+
+    def __getstate__(self) -> dict[str, Any]:
+        return self.__dict__.copy()
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._patch_step_function()
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}(rho0={self.rho0}, adaptive_rho={self.adaptive_rho}, "
+            f"keys=({self.reward_key!r}, {self.cost_key!r}, {self.multiplier_key!r}), optimizer={self.optimizer!r})"
+        )
+
+    # --- the step ------------------------------------------------------------------------------------
+    @torch.no_grad()
+    def step(self, loss_td: Mapping | None = None, *, grad_scaler=None, closure=None):
+        """Harmonise the two losses' gradients, write them to ``.grad`` and step the inner optimizer.
+
+        ``step()`` with no mapping steps the inner optimizer on the current ``.grad``. With a
+        ``torch.amp.GradScaler`` the losses are scaled before the backward and ``grad_scaler.step`` unscales,
+        checks for infs and steps (the caller still calls ``grad_scaler.update()``); a joint scaling of
+        ``(g_r, g_c)`` leaves the harmonic direction unchanged, so this is exact.
+        """
+        if closure is not None or callable(loss_td):
+            raise TypeError(
+                "HarmonicGradientOptimizerWrapper.step does not take a closure: it needs the two losses "
+                "separately; pass a TensorDict or mapping with the reward loss, cost loss and multiplier"
+            )
+        if loss_td is None:
+            return self.optimizer.step()
+        loss_r, loss_c, multiplier = self._read(loss_td)
+        if grad_scaler is not None:
+            loss_r, loss_c = grad_scaler.scale(loss_r), grad_scaler.scale(loss_c)
+        params = [p for group in self.param_groups for p in group["params"] if p.requires_grad]
+        with torch.enable_grad():
+            grads_r, grads_c = self._gradients(loss_r, loss_c, params)
+        if not self._write_grads(params, grads_r, grads_c, multiplier, check=grad_scaler is None):
+            return None
+        if grad_scaler is not None:
+            return grad_scaler.step(self.optimizer)
+        return self.optimizer.step()
+
+    def _read(self, loss_td: Mapping) -> tuple[Tensor, Tensor, Tensor]:
+        values = []
+        for role, key in (("reward loss", self.reward_key), ("cost loss", self.cost_key),
+                          ("multiplier", self.multiplier_key)):
+            try:
+                value = loss_td[key]
+            except KeyError:
+                keys = list(loss_td.keys())
+                raise KeyError(f"the {role} key {key!r} is not in the loss mapping; its keys are {keys}") from None
+            if not isinstance(value, Tensor) or value.numel() != 1:
+                shape = tuple(value.shape) if isinstance(value, Tensor) else type(value).__name__
+                raise ValueError(f"the {role} {key!r} must be a scalar tensor, got {shape}")
+            values.append(value.reshape(()))
+        loss_r, loss_c, multiplier = values
+        for role, key, loss in (("reward", self.reward_key, loss_r), ("cost", self.cost_key, loss_c)):
+            if loss.grad_fn is None:
+                raise ValueError(
+                    f"the {role} loss {key!r} does not require grad: compute it with autograd enabled "
+                    "from the wrapped optimizer's parameters"
+                )
+        if _cpu_value_negative(multiplier):
+            raise ValueError(f"the multiplier {self.multiplier_key!r} must be >= 0, got {float(multiplier)!r}")
+        return loss_r, loss_c, multiplier.detach()
+
+    def _gradients(self, loss_r: Tensor, loss_c: Tensor, params: list[Tensor]):
+        """Per-parameter gradients of both losses; ``None`` where a loss does not reach a parameter."""
+        if self._batched_ok is not False:
+            probing = self._batched_ok is None
+            try:
+                stacked = torch.stack((loss_r, loss_c.to(loss_r.dtype)))
+                eye = torch.eye(2, dtype=stacked.dtype, device=stacked.device)
+                reached_r, reached_c = _reached_leaves(loss_r), _reached_leaves(loss_c)
+                both = torch.autograd.grad(
+                    stacked, params, grad_outputs=eye, is_grads_batched=True, allow_unused=True,
+                    retain_graph=probing,  # keep the graph for the fallback only while probing
+                )
+            except RuntimeError as err:
+                if not probing:
+                    raise
+                warnings.warn(
+                    f"batched backward failed ({str(err).splitlines()[0]}); using two backward passes from now on",
+                    stacklevel=3,
+                )
+                self._batched_ok = False
+            else:
+                self._batched_ok = True
+                grads_r = [g[0] if g is not None and id(p) in reached_r else None for p, g in zip(params, both)]
+                grads_c = [g[1] if g is not None and id(p) in reached_c else None for p, g in zip(params, both)]
+                return grads_r, grads_c
+        grads_r = torch.autograd.grad(loss_r, params, retain_graph=True, allow_unused=True)
+        grads_c = torch.autograd.grad(loss_c, params, allow_unused=True)
+        return list(grads_r), list(grads_c)
+
+    def _write_grads(self, params, grads_r, grads_c, multiplier: Tensor, *, check: bool) -> bool:
+        shared = [i for i, (a, b) in enumerate(zip(grads_r, grads_c)) if a is not None and b is not None]
+        single = [(i, a, b) for i, (a, b) in enumerate(zip(grads_r, grads_c))
+                  if (a is None) != (b is None)]
+        new_grads: dict[int, Tensor] = {}
+        finite_flags = []
+        if shared:
+            work = shared_dtype([params[i] for i in shared])
+            rows = torch.cat(
+                [torch.stack((grads_r[i].reshape(-1), grads_c[i].reshape(-1))).to(work) for i in shared], dim=1
+            )
+            g = gram_of_rows(rows)
+            cos = _cos_from_gram(g)
+            rho = rho_from_cos(cos, self.rho0) if self.adaptive_rho else torch.full_like(cos, self.rho0)
+            stats = harmonic_weights(g, multiplier, rho)
+            h = combine(stats.w_r, stats.w_c, rows[0], rows[1])
+            for i, chunk in zip(shared, h.split([params[i].numel() for i in shared])):
+                new_grads[i] = chunk.view_as(params[i]).to(params[i].dtype)
+            self.last_stats = {name: getattr(stats, name).detach() for name in
+                               ("alpha", "cos", "rho", "norm_ratio", "dot_r", "dot_c", "finite")}
+            finite_flags.append(stats.finite)
+        for i, g_r, g_c in single:
+            grad = g_r if g_r is not None else multiplier.to(g_c.dtype) * g_c
+            new_grads[i] = grad.to(params[i].dtype)
+        if single:
+            finite_flags.append(torch.stack(torch._foreach_norm([new_grads[i] for i, _, _ in single])).isfinite().all())
+        if check and finite_flags and not bool(torch.stack(finite_flags).all()):
+            bad = self._nonfinite_source(grads_r, grads_c, multiplier)
+            if self.nonfinite == "raise":
+                raise FloatingPointError(
+                    f"non-finite {bad}; no .grad was written and no step was taken "
+                    "(use nonfinite='skip' to skip such steps)"
+                )
+            self.skipped_steps += 1
+            return False
+        for i, grad in new_grads.items():
+            params[i].grad = grad
+        return True
+
+    def _nonfinite_source(self, grads_r, grads_c, multiplier: Tensor) -> str:
+        if not bool(torch.isfinite(multiplier)):
+            return f"multiplier {self.multiplier_key!r} ({float(multiplier)})"
+        for name, key, grads in (("reward", self.reward_key, grads_r), ("cost", self.cost_key, grads_c)):
+            if any(g is not None and not bool(torch.isfinite(g).all()) for g in grads):
+                return f"gradient of the {name} loss {key!r}"
+        return "harmonic solve"
+
+
+def shared_dtype(params: list[Tensor]) -> torch.dtype:
+    """The floating dtype every parameter's gradient can be represented in (at least float32)."""
+    dtype = torch.float32
+    for p in params:
+        dtype = torch.promote_types(dtype, p.dtype)
+    return dtype
+
+
+def _cpu_value_negative(x: Tensor) -> bool:
+    return x.device.type == "cpu" and not torch.compiler.is_compiling() and bool(x < 0)
