@@ -175,7 +175,6 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         )
 
     # --- the step ------------------------------------------------------------------------------------
-    @torch.no_grad()
     def step(self, loss_td: Mapping | None = None, *, grad_scaler=None, closure=None):
         """Harmonise the two losses' gradients, write them to ``.grad`` and step the inner optimizer.
 
@@ -195,10 +194,10 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         if grad_scaler is not None:
             loss_r, loss_c = grad_scaler.scale(loss_r), grad_scaler.scale(loss_c)
         params = [p for group in self.param_groups for p in group["params"] if p.requires_grad]
-        with torch.enable_grad():
-            grads_r, grads_c = self._gradients(loss_r, loss_c, params)
-        if not self._write_grads(params, grads_r, grads_c, multiplier, check=grad_scaler is None):
-            return None
+        grads_r, grads_c = self._gradients(loss_r, loss_c, params)
+        with torch.no_grad():
+            if not self._write_grads(params, loss_r, loss_c, grads_r, grads_c, multiplier, check=grad_scaler is None):
+                return None
         if grad_scaler is not None:
             return grad_scaler.step(self.optimizer)
         return self.optimizer.step()
@@ -253,10 +252,16 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
                 grads_c = [g[1] if g is not None and id(p) in reached_c else None for p, g in zip(params, both)]
                 return grads_r, grads_c
         grads_r = torch.autograd.grad(loss_r, params, retain_graph=True, allow_unused=True)
-        grads_c = torch.autograd.grad(loss_c, params, allow_unused=True)
-        return list(grads_r), list(grads_c)
+        # Differentiating both losses (the reward one with a zero seed) frees the union of the two graphs;
+        # a plain backward of loss_c alone would leave the reward-only part of the graph alive.
+        reached_c = _reached_leaves(loss_c)
+        grads_c = torch.autograd.grad(
+            (loss_r, loss_c), params, grad_outputs=(torch.zeros_like(loss_r), torch.ones_like(loss_c)),
+            allow_unused=True,
+        )
+        return list(grads_r), [g if id(p) in reached_c else None for p, g in zip(params, grads_c)]
 
-    def _write_grads(self, params, grads_r, grads_c, multiplier: Tensor, *, check: bool) -> bool:
+    def _write_grads(self, params, loss_r, loss_c, grads_r, grads_c, multiplier: Tensor, *, check: bool) -> bool:
         shared = [i for i, (a, b) in enumerate(zip(grads_r, grads_c)) if a is not None and b is not None]
         single = [(i, a, b) for i, (a, b) in enumerate(zip(grads_r, grads_c))
                   if (a is None) != (b is None)]
@@ -283,7 +288,7 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         if single:
             finite_flags.append(torch.stack(torch._foreach_norm([new_grads[i] for i, _, _ in single])).isfinite().all())
         if check and finite_flags and not bool(torch.stack(finite_flags).all()):
-            bad = self._nonfinite_source(grads_r, grads_c, multiplier)
+            bad = self._nonfinite_source(loss_r, loss_c, grads_r, grads_c, multiplier)
             if self.nonfinite == "raise":
                 raise FloatingPointError(
                     f"non-finite {bad}; no .grad was written and no step was taken "
@@ -295,13 +300,20 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
             params[i].grad = grad
         return True
 
-    def _nonfinite_source(self, grads_r, grads_c, multiplier: Tensor) -> str:
+    def _nonfinite_source(self, loss_r, loss_c, grads_r, grads_c, multiplier: Tensor) -> str:
+        """Name what is non-finite, for the error message (runs only once something is)."""
         if not bool(torch.isfinite(multiplier)):
             return f"multiplier {self.multiplier_key!r} ({float(multiplier)})"
-        for name, key, grads in (("reward", self.reward_key, grads_r), ("cost", self.cost_key, grads_c)):
-            if any(g is not None and not bool(torch.isfinite(g).all()) for g in grads):
-                return f"gradient of the {name} loss {key!r}"
-        return "harmonic solve"
+        for name, key, loss in (("reward", self.reward_key, loss_r), ("cost", self.cost_key, loss_c)):
+            if not bool(torch.isfinite(loss)):
+                return f"value of the {name} loss {key!r} ({float(loss)})"
+        bad = [
+            f"the {name} loss {key!r}"
+            for name, key, grads in (("reward", self.reward_key, grads_r), ("cost", self.cost_key, grads_c))
+            if any(g is not None and not bool(torch.isfinite(g).all()) for g in grads)
+        ]
+        # a batched backward spreads a NaN of one loss's graph to both rows, so several may be named
+        return "gradient of " + " and of ".join(bad) if bad else "harmonic solve"
 
 
 def shared_dtype(params: list[Tensor]) -> torch.dtype:

@@ -1,0 +1,334 @@
+"""HarmonicGradientOptimizerWrapper: steps equal hand-made harmonic steps; Optimizer protocol; edge cases."""
+
+import copy
+import gc
+import io
+import weakref
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torch import nn
+
+from hcrl_torchrl import HarmonicGradientOptimizerWrapper, adaptive_rho, harmonic_gradient
+
+
+class Model(nn.Module):
+    """A shared trunk reached by both losses, a reward-only head, a cost-only head and an unused layer."""
+
+    def __init__(self):
+        super().__init__()
+        self.trunk = nn.Sequential(nn.Linear(4, 8), nn.GELU(), nn.Linear(8, 8))
+        self.reward_head = nn.Linear(8, 1)
+        self.cost_head = nn.Linear(8, 1)
+        self.unused = nn.Linear(3, 3)
+
+    def losses(self, x, lam=0.7):
+        z = self.trunk(x)
+        return TensorDict(
+            loss_actor=(self.reward_head(z) ** 2).mean() + z.mean(),
+            loss_actor_cost=(self.cost_head(z) - 1).abs().mean() - z.mean(),
+            lagrange=torch.tensor(lam),
+        )
+
+
+def make(seed=0):
+    torch.manual_seed(seed)
+    return Model(), torch.randn(16, 4)
+
+
+def expected_grads(model, x, lam=0.7, rho0=0.9, adaptive=True):
+    """Harmonic step built by hand from flat per-objective gradients (the paper's Alg. 1)."""
+    td = model.losses(x, lam)
+    trunk = list(model.trunk.parameters())
+    g_r = torch.autograd.grad(td["loss_actor"], trunk + list(model.reward_head.parameters()), retain_graph=True)
+    g_c = torch.autograd.grad(td["loss_actor_cost"], trunk + list(model.cost_head.parameters()))
+    n = len(trunk)
+    flat_r = torch.cat([g.reshape(-1) for g in g_r[:n]])
+    flat_c = torch.cat([g.reshape(-1) for g in g_c[:n]])
+    rho = adaptive_rho(flat_r, flat_c, rho0) if adaptive else rho0
+    h = harmonic_gradient(flat_r, flat_c, lam, rho)
+    grads = {}
+    for p, chunk in zip(trunk, h.split([p.numel() for p in trunk])):
+        grads[p] = chunk.view_as(p)
+    for p, g in zip(model.reward_head.parameters(), g_r[n:]):
+        grads[p] = g
+    for p, g in zip(model.cost_head.parameters(), g_c[n:]):
+        grads[p] = lam * g
+    return grads
+
+
+@pytest.mark.parametrize("backward", ["auto", "batched", "sequential"])
+@pytest.mark.parametrize("adaptive", [True, False])
+def test_sgd_step_equals_hand_made(backward, adaptive):
+    model, x = make()
+    ref = copy.deepcopy(model)
+    grads = expected_grads(ref, x, adaptive=adaptive)
+    opt = HarmonicGradientOptimizerWrapper(
+        torch.optim.SGD(model.parameters(), lr=0.1), backward=backward, adaptive_rho=adaptive
+    )
+    opt.step(model.losses(x))
+    for (name, p), p_ref in zip(model.named_parameters(), ref.parameters()):
+        if name.startswith("unused"):
+            assert p.grad is None and torch.equal(p, p_ref)
+            continue
+        torch.testing.assert_close(p.grad, grads[p_ref], rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(p, p_ref - 0.1 * grads[p_ref], rtol=1e-5, atol=1e-6)
+
+
+def test_adam_steps_equal_hand_made():
+    model, x = make(1)
+    ref = copy.deepcopy(model)
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.Adam(model.parameters(), lr=1e-2))
+    ref_opt = torch.optim.Adam(ref.parameters(), lr=1e-2)
+    for _ in range(3):
+        grads = expected_grads(ref, x)
+        for p in ref.parameters():
+            p.grad = grads.get(p)
+        ref_opt.step()
+        opt.step(model.losses(x))
+    for p, p_ref in zip(model.parameters(), ref.parameters()):
+        torch.testing.assert_close(p, p_ref, rtol=1e-5, atol=1e-6)
+
+
+def test_mixed_param_groups_and_untouched_grads():
+    model, x = make(2)
+    ref = copy.deepcopy(model)
+    grads = expected_grads(ref, x)
+    marker = torch.full_like(model.unused.weight, 3.0)
+    model.unused.weight.grad = marker.clone()  # e.g. left there by another loss: must survive the step
+    groups = [
+        {"params": list(model.trunk.parameters()), "lr": 0.1},
+        {"params": list(model.reward_head.parameters()) + list(model.cost_head.parameters()), "lr": 0.01},
+        {"params": list(model.unused.parameters()), "lr": 1.0},
+    ]
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(groups))
+    opt.step(model.losses(x))
+    for (name, p), p_ref in zip(model.named_parameters(), ref.parameters()):
+        if name == "unused.weight":
+            assert torch.equal(p.grad, marker)
+            torch.testing.assert_close(p, p_ref - 1.0 * marker)
+        elif name == "unused.bias":
+            assert p.grad is None and torch.equal(p, p_ref)
+        else:
+            lr = 0.1 if name.startswith("trunk") else 0.01
+            torch.testing.assert_close(p, p_ref - lr * grads[p_ref], rtol=1e-5, atol=1e-6)
+
+
+def test_replaces_existing_grads():
+    model, x = make(3)
+    ref = copy.deepcopy(model)
+    grads = expected_grads(ref, x)
+    for p in model.trunk.parameters():
+        p.grad = torch.full_like(p, 100.0)
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.trunk.parameters(), lr=0.1))
+    opt.step(model.losses(x))
+    for p, p_ref in zip(model.trunk.parameters(), ref.trunk.parameters()):
+        torch.testing.assert_close(p.grad, grads[p_ref], rtol=1e-5, atol=1e-6)
+
+
+def test_frozen_parameters_are_skipped():
+    model, x = make(4)
+    model.reward_head.weight.requires_grad_(False)
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1))
+    before = model.reward_head.weight.clone()
+    opt.step(model.losses(x))
+    assert model.reward_head.weight.grad is None and torch.equal(model.reward_head.weight, before)
+
+
+def test_optimizer_protocol_state_dict_and_scheduler():
+    model, x = make(5)
+    inner = torch.optim.Adam(model.parameters(), lr=1e-2)
+    opt = HarmonicGradientOptimizerWrapper(inner)
+    assert isinstance(opt, torch.optim.Optimizer)
+    assert opt.param_groups is inner.param_groups and opt.state is inner.state
+    sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=0.5)
+    opt.step(model.losses(x))
+    sched.step()
+    assert inner.param_groups[0]["lr"] == pytest.approx(5e-3)
+    # state dict round trip: a restored copy takes identical further steps
+    clone = copy.deepcopy(model)
+    opt2 = HarmonicGradientOptimizerWrapper(torch.optim.Adam(clone.parameters(), lr=1.0))
+    buffer = io.BytesIO()  # a checkpoint round trip (Adam shares its 'step' tensors with a live state_dict)
+    torch.save(opt.state_dict(), buffer)
+    buffer.seek(0)
+    opt2.load_state_dict(torch.load(buffer))
+    assert opt2.param_groups[0]["lr"] == pytest.approx(5e-3)
+    assert opt.state_dict()["state"].keys() == inner.state_dict()["state"].keys()
+    opt.step(model.losses(x))
+    opt2.step(clone.losses(x))
+    for p, q in zip(model.parameters(), clone.parameters()):
+        torch.testing.assert_close(p, q)
+    opt.zero_grad()
+    assert all(p.grad is None for p in model.parameters())
+
+
+def saved_tensor_refs(fn):
+    """Run fn while recording weak references to everything autograd saves for the backward."""
+
+    class Holder:
+        def __init__(self, tensor):
+            self.tensor = tensor
+
+    refs = []
+
+    def pack(tensor):
+        holder = Holder(tensor)
+        refs.append(weakref.ref(holder))
+        return holder
+
+    with torch.autograd.graph.saved_tensors_hooks(pack, lambda holder: holder.tensor):
+        out = fn()
+    return out, refs
+
+
+@pytest.mark.parametrize("backward", ["auto", "batched", "sequential"])
+def test_no_graph_retained_after_step(backward):
+    model, x = make(6)
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1), backward=backward)
+    opt.step(model.losses(x))  # the first step may probe the batched backward
+    td, refs = saved_tensor_refs(lambda: model.losses(x))
+    assert refs and any(r() is not None for r in refs)
+    opt.step(td)
+    gc.collect()
+    assert all(r() is None for r in refs), "the step left saved tensors of the losses' graph alive"
+
+
+def test_last_stats():
+    model, x = make(6)
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1))
+    opt.step(model.losses(x))
+    stats = opt.last_stats
+    assert set(stats) == {"alpha", "cos", "rho", "norm_ratio", "dot_r", "dot_c", "finite"}
+    assert all(isinstance(v, torch.Tensor) and not v.requires_grad for v in stats.values())
+    assert 0 <= float(stats["rho"]) < 0.9 and bool(stats["finite"])
+    assert float(stats["rho"]) == pytest.approx(0.9 * ((1 - float(stats["cos"])) / 2) ** 0.5)
+
+
+class NoVmap(torch.autograd.Function):
+    """A custom op without vmap support: the batched backward cannot run through it."""
+
+    @staticmethod
+    def forward(ctx, x):
+        ctx.save_for_backward(x)
+        return x * 2
+
+    @staticmethod
+    def backward(ctx, grad):
+        (x,) = ctx.saved_tensors
+        return grad * 2 + 0 * grad.sum().item() * x.sum()  # .item() on the batched grad breaks vmap
+
+
+def test_falls_back_to_sequential_backward():
+    model, x = make(7)
+    ref = copy.deepcopy(model)
+    grads = expected_grads(ref, x)
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1))
+    td = model.losses(x)
+    td["loss_actor"] = NoVmap.apply(td["loss_actor"]) / 2  # same value and gradient
+    with pytest.warns(UserWarning, match="batched backward failed"):
+        opt.step(td)
+    assert opt._batched_ok is False
+    for p, p_ref in zip(model.trunk.parameters(), ref.trunk.parameters()):
+        torch.testing.assert_close(p.grad, grads[p_ref], rtol=1e-5, atol=1e-6)
+
+
+def test_grad_scaler_gives_the_unscaled_step():
+    model, x = make(8)
+    ref = copy.deepcopy(model)
+    grads = expected_grads(ref, x)
+    scaler = torch.amp.GradScaler("cpu", init_scale=2.0**12)
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1))
+    opt.step(model.losses(x), grad_scaler=scaler)
+    scaler.update()
+    for p, p_ref in zip(model.trunk.parameters(), ref.trunk.parameters()):
+        torch.testing.assert_close(p, p_ref - 0.1 * grads[p_ref], rtol=1e-5, atol=1e-6)
+
+
+def nan_losses(model, x):
+    td = model.losses(x)
+    td["loss_actor_cost"] = td["loss_actor_cost"] * torch.tensor(float("nan"))
+    return td
+
+
+def test_nonfinite_raises_before_writing():
+    model, x = make(9)
+    before = [p.clone() for p in model.parameters()]
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1))
+    with pytest.raises(FloatingPointError, match="non-finite value of the cost loss 'loss_actor_cost' \\(nan\\)"):
+        opt.step(nan_losses(model, x))
+    assert all(p.grad is None for p in model.parameters())
+    assert all(torch.equal(p, b) for p, b in zip(model.parameters(), before))
+
+
+def test_nonfinite_gradient_is_named():
+    model, x = make(9)
+    td = model.losses(x)
+    td["loss_actor"] = td["loss_actor"] + 0 * torch.sqrt(-model.reward_head.bias.abs().sum() - 1)  # nan grad
+    td["loss_actor"] = torch.nan_to_num(td["loss_actor"])  # finite value, non-finite gradient
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1), backward="sequential")
+    with pytest.raises(FloatingPointError, match="non-finite gradient of the reward loss 'loss_actor'; no .grad"):
+        opt.step(td)
+
+
+def test_nonfinite_skip_policy():
+    model, x = make(9)
+    before = [p.clone() for p in model.parameters()]
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1), nonfinite="skip")
+    assert opt.step(nan_losses(model, x)) is None
+    assert opt.skipped_steps == 1 and not bool(opt.last_stats["finite"])
+    assert all(torch.equal(p, b) for p, b in zip(model.parameters(), before))
+    opt.step(model.losses(x))
+    assert not torch.equal(next(model.parameters()), before[0])
+
+
+def test_grad_scaler_skips_nonfinite_step():
+    model, x = make(9)
+    before = [p.clone() for p in model.parameters()]
+    scaler = torch.amp.GradScaler("cpu", init_scale=2.0**4)
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1))
+    opt.step(nan_losses(model, x), grad_scaler=scaler)
+    scaler.update()
+    assert scaler.get_scale() == 2.0**3  # the scaler saw the inf and backed off
+    assert all(torch.equal(p, b) for p, b in zip(model.parameters(), before))
+
+
+def test_mapping_input_and_custom_keys():
+    model, x = make(10)
+    td = model.losses(x)
+    losses = {"loss_objective": td["loss_actor"], "loss_objective_cost": td["loss_actor_cost"], "lam": td["lagrange"]}
+    opt = HarmonicGradientOptimizerWrapper(
+        torch.optim.SGD(model.parameters(), lr=0.1),
+        reward_key="loss_objective", cost_key="loss_objective_cost", multiplier_key="lam",
+    )
+    opt.step(losses)
+    assert model.trunk[0].weight.grad is not None
+    assert "loss_objective" in repr(opt)
+
+
+def test_bad_arguments():
+    model, x = make(11)
+    inner = torch.optim.SGD(model.parameters(), lr=0.1)
+    with pytest.raises(ValueError, match=r"rho0 must be in \[0, 1\), got 1.0"):
+        HarmonicGradientOptimizerWrapper(inner, rho0=1.0)
+    with pytest.raises(TypeError, match="adaptive_rho must be a bool, got 'false'"):
+        HarmonicGradientOptimizerWrapper(inner, adaptive_rho="false")
+    with pytest.raises(ValueError, match="nonfinite must be one of"):
+        HarmonicGradientOptimizerWrapper(inner, nonfinite="ignore")
+    with pytest.raises(TypeError, match="must be a torch.optim.Optimizer"):
+        HarmonicGradientOptimizerWrapper(model)
+    opt = HarmonicGradientOptimizerWrapper(inner)
+    with pytest.raises(TypeError, match="does not take a closure"):
+        opt.step(closure=lambda: model.losses(x)["loss_actor"])
+    with pytest.raises(TypeError, match="does not take a closure"):
+        opt.step(lambda: model.losses(x)["loss_actor"])
+    td = model.losses(x)
+    with pytest.raises(KeyError, match="cost loss key 'loss_actor_cost' is not in the loss mapping"):
+        opt.step(td.exclude("loss_actor_cost"))
+    td = model.losses(x, lam=-1.0)
+    with pytest.raises(ValueError, match="multiplier 'lagrange' must be >= 0, got -1.0"):
+        opt.step(td)
+    td = model.losses(x)
+    td["loss_actor"] = td["loss_actor"].detach()
+    with pytest.raises(ValueError, match="reward loss 'loss_actor' does not require grad"):
+        opt.step(td)
