@@ -42,7 +42,6 @@ __all__ = [
     "gram",
     "harmonic_gradient",
     "harmonic_weights",
-    "rho_from_cos",
 ]
 
 #: Relative size of ``||d(a*)||`` (against ``||g_r|| + ||g_c||``) below which the harmonic correction has no
@@ -138,8 +137,8 @@ def gram(g_r: Tensor, g_c: Tensor) -> Tensor:
     Inputs of any shape are flattened. Products of float32 (or lower) values are exact in float64, so
     the only rounding is the float64 accumulation.
     """
-    m = torch.stack((g_r.reshape(-1), g_c.reshape(-1))).to(torch.float64)
-    return gram_of_rows(m)
+    a, b = g_r.reshape(-1).to(torch.float64), g_c.reshape(-1).to(torch.float64)
+    return torch.stack((a @ a, a @ b, b @ b))
 
 
 def gram_of_rows(m: Tensor) -> Tensor:
@@ -149,19 +148,146 @@ def gram_of_rows(m: Tensor) -> Tensor:
     return torch.stack((gg[0, 0], gg[0, 1], gg[1, 1]))
 
 
-def rho_from_cos(cos: Tensor, rho0) -> Tensor:
-    """Adaptive radius of paper App. B.4: ``rho0 * sin(phi / 2)`` with ``cos(phi) = cos``."""
-    return rho0 * torch.sqrt(torch.clamp((1.0 - cos) * 0.5, min=0.0))
+class _TensorOps:
+    """Scalar arithmetic on 0-d device tensors: no host synchronisation, traceable by torch.compile."""
+
+    where = staticmethod(torch.where)
+    sqrt = staticmethod(torch.sqrt)
+
+    @staticmethod
+    def clamp(x, lo=None, hi=None):
+        return torch.clamp(x, min=lo, max=hi)
+
+    @staticmethod
+    def all_finite(*xs):
+        return torch.isfinite(torch.stack(xs)).all()
 
 
-def _cos_from_gram(g: Tensor) -> Tensor:
-    g_rr, g_rc, g_cc = g.unbind()
-    norm_prod = torch.sqrt(g_rr * g_cc)
-    safe = torch.where(norm_prod > 0, norm_prod, torch.ones_like(norm_prod))
-    return torch.where(norm_prod > 0, torch.clamp(g_rc / safe, -1.0, 1.0), torch.zeros_like(norm_prod))
+class _FloatOps:
+    """The same arithmetic on Python floats: for CPU tensors, where reading them costs nothing and a
+    few dozen 0-d tensor ops would cost more than the solve."""
+
+    sqrt = staticmethod(math.sqrt)
+
+    @staticmethod
+    def where(cond, a, b):
+        return a if cond else b
+
+    @staticmethod
+    def clamp(x, lo=None, hi=None):
+        if lo is not None and not x >= lo:  # NaN stays NaN
+            x = lo if x < lo else x
+        if hi is not None and x > hi:
+            x = hi
+        return x
+
+    @staticmethod
+    def all_finite(*xs):
+        return all(math.isfinite(x) for x in xs)
 
 
-def adaptive_rho(g_r: Tensor, g_c: Tensor, rho0: float) -> Tensor:
+def _solve(g_rr, g_rc, g_cc, lam, rho, rho0, ops):
+    """Closed-form minimiser of the dual F(a) = <d(a), g_hat> + R ||d(a)|| and the diagnostics.
+
+    Written once for both op sets (0-d float64 tensors or Python floats). ``rho0`` not None means the
+    adaptive radius rho0 * sin(phi / 2) replaces ``rho``. Every division has a guarded denominator, as
+    ``where`` evaluates both branches.
+    """
+    finite = ops.all_finite(g_rr, g_rc, g_cc, lam, rho if rho0 is None else rho0)
+    if ops is _FloatOps and not finite:
+        nan = math.nan
+        return (nan,) * 5 + (rho if rho0 is None else nan, nan, nan, nan, False)
+
+    norm_prod = ops.sqrt(ops.clamp(g_rr * g_cc, 0.0))
+    cos = ops.where(norm_prod > 0, ops.clamp(g_rc / ops.where(norm_prod > 0, norm_prod, 1.0), -1.0, 1.0), 0.0 * g_rc)
+    if rho0 is not None:
+        rho = rho0 * ops.sqrt(ops.clamp((1.0 - cos) * 0.5, 0.0))
+
+    a = g_rr - 2.0 * g_rc + g_cc  # ||g_r - g_c||^2
+    b = g_rc - g_cc  # <g_r - g_c, g_c>
+    p1 = g_rr + (lam - 1.0) * g_rc - lam * g_cc  # <g_r - g_c, g_hat>
+    delta = ops.clamp(g_rr * g_cc - g_rc * g_rc, 0.0)
+    ghat_sq = ops.clamp(g_rr + 2.0 * lam * g_rc + lam * lam * g_cc, 0.0)
+    radius = rho * ops.sqrt(ghat_sq)
+
+    # Stationary point of F; F' keeps the sign of p1 everywhere when R^2 A <= p1^2 (F monotone).
+    equal = a <= _EQUAL_TOL * (g_rr + g_cc)
+    denom = radius * radius * a - p1 * p1
+    monotone = denom <= 0
+    interior = ops.clamp(
+        (-b - p1 * ops.sqrt(delta / ops.where(monotone, 1.0, denom))) / ops.where(equal, 1.0, a), 0.0, 1.0
+    )
+    alpha = ops.where(equal, 0.5 + 0.0 * a, ops.where(monotone, ops.where(p1 > 0, 0.0 * a, 1.0 + 0.0 * a), interior))
+
+    # ||d(a*)|| from the convex-combination form: exact when d(a*) is g_r or g_c.
+    beta = 1.0 - alpha
+    d_norm = ops.sqrt(ops.clamp(alpha * alpha * g_rr + 2.0 * alpha * beta * g_rc + beta * beta * g_cc, 0.0))
+    degenerate = d_norm <= DEGENERATE_TOL * (ops.sqrt(g_rr) + ops.sqrt(g_cc))
+    step = ops.where(degenerate, 0.0 * d_norm, radius / ops.where(degenerate, 1.0, d_norm))
+
+    w_r = 1.0 + step * alpha
+    w_c = lam + step * beta
+    dot_r = w_r * g_rr + w_c * g_rc
+    dot_c = w_r * g_rc + w_c * g_cc
+    h_norm = ops.sqrt(ops.clamp(w_r * w_r * g_rr + 2.0 * w_r * w_c * g_rc + w_c * w_c * g_cc, 0.0))
+    ghat_pos = ghat_sq > 0
+    norm_ratio = ops.where(ghat_pos, h_norm / ops.sqrt(ops.where(ghat_pos, ghat_sq, 1.0)), 1.0 + 0.0 * h_norm)
+    return w_r, w_c, alpha, cos, norm_ratio, rho, dot_r, dot_c, h_norm, finite
+
+
+def _host_scalars(g: Tensor, multiplier, rho) -> tuple[list[float], float, float] | None:
+    """The solve's inputs as Python floats when reading them costs no device sync, else None."""
+    if not _is_concrete_cpu(g):
+        return None
+    scalars = []
+    for x in (multiplier, rho):
+        if isinstance(x, (int, float)):
+            scalars.append(float(x))
+        elif _is_concrete_cpu(x):
+            scalars.append(float(x))
+        else:
+            return None
+    return g.tolist(), scalars[0], scalars[1]
+
+
+def harmonic_weights(g: Tensor, multiplier, rho, *, adaptive: bool = False) -> HarmonicStats:
+    """Solve the dual of Eq. (1) in closed form from the Gram scalars ``g = (g_rr, g_rc, g_cc)``.
+
+    Returns the weights ``(w_r, w_c)`` with ``h = w_r g_r + w_c g_c`` and the diagnostics, as 0-d float64
+    tensors on ``g``'s device. With ``adaptive=True``, ``rho`` is read as rho0 and the radius used is
+    ``rho0 * sin(phi / 2)`` (paper App. B.4). On an accelerator (or under torch.compile) all arithmetic is
+    device tensor arithmetic and nothing is read back to the host; on the CPU the same formulas run on
+    Python floats. Arguments are not validated here (see :func:`harmonic_gradient`).
+    """
+    rho0 = rho if adaptive else None
+    host = _host_scalars(g, multiplier, rho)
+    if host is not None:
+        (g_rr, g_rc, g_cc), lam, rho_f = host
+        out = _solve(g_rr, g_rc, g_cc, lam, rho_f, rho_f if adaptive else None, _FloatOps)
+        values = torch.tensor(out[:-1], dtype=torch.float64).unbind()
+        finite = torch.tensor(out[-1])
+    else:
+        g = g.to(torch.float64)
+        as_t = lambda x: torch.as_tensor(x, dtype=torch.float64, device=g.device).reshape(())  # noqa: E731
+        lam = as_t(multiplier)
+        rho_t = as_t(rho)
+        g_rr, g_rc, g_cc = g.unbind()
+        *values, finite = _solve(g_rr, g_rc, g_cc, lam, rho_t, rho_t if adaptive else None, _TensorOps)
+        nan = torch.full_like(g_rr, math.nan)
+        values = [torch.where(finite, v, nan) if i != 5 else v for i, v in enumerate(values)]
+    w_r, w_c, alpha, cos, norm_ratio, rho_used, dot_r, dot_c, _ = values
+    return HarmonicStats(w_r=w_r, w_c=w_c, alpha=alpha, cos=cos, rho=rho_used, norm_ratio=norm_ratio,
+                         dot_r=dot_r, dot_c=dot_c, finite=finite)
+
+
+def combine(w_r: Tensor, w_c: Tensor, g_r: Tensor, g_c: Tensor) -> Tensor:
+    """``w_r g_r + w_c g_c`` computed in at least float32 and returned in the gradients' dtype."""
+    work = torch.promote_types(g_r.dtype, torch.float32)
+    h = torch.add(g_r.to(work) * w_r.to(work), g_c.to(work) * w_c.to(work))
+    return h.to(g_r.dtype)
+
+
+def adaptive_rho(g_r: Tensor, g_c: Tensor, rho0) -> Tensor:
     """``rho0 * sin(phi / 2)``, phi the angle between ``g_r`` and ``g_c`` (paper App. B.4), a float64 0-d tensor.
 
     Aligned gradients get ``rho = 0`` (the Lagrangian step), opposed ones ``rho -> rho0``. When either
@@ -169,76 +295,7 @@ def adaptive_rho(g_r: Tensor, g_c: Tensor, rho0: float) -> Tensor:
     """
     _check_pair(g_r, g_c)
     _check_rho(rho0, "rho0")
-    return rho_from_cos(_cos_from_gram(gram(g_r, g_c)), rho0)
-
-
-def harmonic_weights(g: Tensor, multiplier, rho) -> HarmonicStats:
-    """Solve the dual of Eq. (1) in closed form from the Gram scalars ``g = (g_rr, g_rc, g_cc)``.
-
-    Returns the weights ``(w_r, w_c)`` with ``h = w_r g_r + w_c g_c`` and the diagnostics. All arithmetic
-    is float64 tensor arithmetic on ``g``'s device; nothing is read back to the host. Arguments are not
-    validated here (see :func:`harmonic_gradient`).
-    """
-    g = g.to(torch.float64)
-    g_rr, g_rc, g_cc = g.unbind()
-    lam = torch.as_tensor(multiplier, dtype=torch.float64, device=g.device).reshape(())
-    rho = torch.as_tensor(rho, dtype=torch.float64, device=g.device).reshape(())
-    zero, one = torch.zeros_like(g_rr), torch.ones_like(g_rr)
-
-    finite = torch.isfinite(g).all() & torch.isfinite(lam) & torch.isfinite(rho)
-
-    a = g_rr - 2.0 * g_rc + g_cc  # ||g_r - g_c||^2
-    b = g_rc - g_cc  # <g_r - g_c, g_c>
-    p1 = g_rr + (lam - 1.0) * g_rc - lam * g_cc  # <g_r - g_c, g_hat>
-    delta = torch.clamp(g_rr * g_cc - g_rc * g_rc, min=0.0)
-    ghat_sq = torch.clamp(g_rr + 2.0 * lam * g_rc + lam * lam * g_cc, min=0.0)
-    radius = rho * torch.sqrt(ghat_sq)
-
-    # Stationary point of F(a) = <d(a), g_hat> + R ||d(a)||; F' keeps the sign of p1 when R^2 A <= p1^2.
-    equal = a <= _EQUAL_TOL * (g_rr + g_cc)
-    denom = radius * radius * a - p1 * p1
-    monotone = denom <= 0
-    safe_a = torch.where(equal, one, a)
-    safe_denom = torch.where(monotone, one, denom)
-    interior = torch.clamp((-b - p1 * torch.sqrt(delta / safe_denom)) / safe_a, 0.0, 1.0)
-    endpoint = torch.where(p1 > 0, zero, one)
-    alpha = torch.where(equal, 0.5 * one, torch.where(monotone, endpoint, interior))
-
-    # ||d(a*)|| from the convex combination form: exact when d(a*) is g_r or g_c.
-    d_sq = alpha * alpha * g_rr + 2.0 * alpha * (1.0 - alpha) * g_rc + (1.0 - alpha) ** 2 * g_cc
-    d_norm = torch.sqrt(torch.clamp(d_sq, min=0.0))
-    degenerate = d_norm <= DEGENERATE_TOL * (torch.sqrt(g_rr) + torch.sqrt(g_cc))
-    step = torch.where(degenerate, zero, radius / torch.where(degenerate, one, d_norm))
-
-    nan = torch.full_like(g_rr, math.nan)
-    w_r = torch.where(finite, 1.0 + step * alpha, nan)
-    w_c = torch.where(finite, lam + step * (1.0 - alpha), nan)
-
-    dot_r = w_r * g_rr + w_c * g_rc
-    dot_c = w_r * g_rc + w_c * g_cc
-    h_sq = torch.clamp(w_r * w_r * g_rr + 2.0 * w_r * w_c * g_rc + w_c * w_c * g_cc, min=0.0)
-    ghat_pos = ghat_sq > 0
-    norm_ratio = torch.where(
-        ghat_pos, torch.sqrt(h_sq) / torch.sqrt(torch.where(ghat_pos, ghat_sq, one)), torch.where(finite, one, nan)
-    )
-    return HarmonicStats(
-        w_r=w_r,
-        w_c=w_c,
-        alpha=torch.where(finite, alpha, nan),
-        cos=_cos_from_gram(g),
-        rho=rho,
-        norm_ratio=norm_ratio,
-        dot_r=dot_r,
-        dot_c=dot_c,
-        finite=finite,
-    )
-
-
-def combine(w_r: Tensor, w_c: Tensor, g_r: Tensor, g_c: Tensor) -> Tensor:
-    """``w_r g_r + w_c g_c`` computed in at least float32 and returned in the gradients' dtype."""
-    work = torch.promote_types(g_r.dtype, torch.float32)
-    h = w_r.to(work) * g_r.to(work) + w_c.to(work) * g_c.to(work)
-    return h.to(g_r.dtype)
+    return harmonic_weights(gram(g_r, g_c), 0.0, rho0, adaptive=True).rho
 
 
 def harmonic_gradient(
@@ -247,6 +304,7 @@ def harmonic_gradient(
     multiplier,
     rho,
     *,
+    adaptive: bool = False,
     return_stats: bool = False,
 ) -> Tensor | tuple[Tensor, HarmonicStats]:
     """The harmonic gradient ``h`` of paper Eq. (1) for two flat gradients of equal shape.
@@ -256,6 +314,7 @@ def harmonic_gradient(
         g_c: gradient of the (unscaled) cost loss, same shape, dtype and device as ``g_r``.
         multiplier: the Lagrange multiplier ``lambda >= 0`` (float or scalar tensor).
         rho: trust-region factor in ``[0, 1)`` (float or scalar tensor, e.g. from :func:`adaptive_rho`).
+        adaptive: read ``rho`` as rho0 and use ``rho0 * sin(phi / 2)`` (paper App. B.4), from the same Gram.
         return_stats: also return the :class:`HarmonicStats` diagnostics.
 
     Returns:
@@ -273,7 +332,9 @@ def harmonic_gradient(
     """
     _check_pair(g_r, g_c)
     _check_multiplier(multiplier)
-    _check_rho(rho)
-    stats = harmonic_weights(gram(g_r, g_c), multiplier, rho)
+    if not isinstance(adaptive, bool):
+        raise TypeError(f"adaptive must be a bool, got {adaptive!r}")
+    _check_rho(rho, "rho0" if adaptive else "rho")
+    stats = harmonic_weights(gram(g_r, g_c), multiplier, rho, adaptive=adaptive)
     h = combine(stats.w_r, stats.w_c, g_r, g_c)
     return (h, stats) if return_stats else h

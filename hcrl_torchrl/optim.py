@@ -17,7 +17,7 @@ import torch
 from torch import Tensor
 from torch.optim import Optimizer
 
-from .harmonic import _check_rho, _cos_from_gram, combine, gram_of_rows, harmonic_weights, rho_from_cos
+from .harmonic import _check_rho, combine, gram_of_rows, harmonic_weights
 
 __all__ = ["HarmonicGradientOptimizerWrapper"]
 
@@ -74,8 +74,11 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
             any ``.grad`` is written; ``"skip"`` leaves parameters and ``.grad`` untouched and counts the step
             in ``skipped_steps``. Either costs one host read of a flag per step. With a ``grad_scaler`` the
             scaler's own inf check decides instead and no flag is read.
-        backward: ``"auto"`` tries one batched backward (``is_grads_batched``) and falls back to two plain
-            backward passes for graphs vmap cannot handle; ``"batched"`` or ``"sequential"`` force one.
+        backward: how the two gradients are computed. ``"batched"``: one backward over both losses with
+            ``is_grads_batched`` (vmap), falling back to sequential with a warning on the first step if vmap
+            cannot handle the graph; ``"sequential"``: two backward passes, the second one over both
+            graphs with a zero seed for the reward loss so that every saved tensor is freed; ``"auto"``
+            (default) is sequential on the CPU, where it measures faster, and batched on accelerators.
 
     Attributes:
         last_stats: dict of 0-d tensors from the last harmonised step, read without a host sync: ``alpha``
@@ -126,7 +129,7 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         self.backward = backward
         self.skipped_steps = 0
         self.last_stats: dict[str, Tensor] = {}
-        self._batched_ok: bool | None = {"auto": None, "batched": True, "sequential": False}[backward]
+        self._batched_ok: bool | None = None if backward != "sequential" else False  # None: not yet probed
         # What Optimizer.__init__ sets up for hooks, without copying the inner optimizer's param groups.
         self._optimizer_step_pre_hooks = OrderedDict()
         self._optimizer_step_post_hooks = OrderedDict()
@@ -228,6 +231,8 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
 
     def _gradients(self, loss_r: Tensor, loss_c: Tensor, params: list[Tensor]):
         """Per-parameter gradients of both losses; ``None`` where a loss does not reach a parameter."""
+        if self._batched_ok is None and self.backward == "auto" and loss_r.device.type == "cpu":
+            self._batched_ok = False  # on the CPU, two passes beat vmap's batched backward (bench/harmonic.py)
         if self._batched_ok is not False:
             probing = self._batched_ok is None
             try:
@@ -272,10 +277,7 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
             rows = torch.cat(
                 [torch.stack((grads_r[i].reshape(-1), grads_c[i].reshape(-1))).to(work) for i in shared], dim=1
             )
-            g = gram_of_rows(rows)
-            cos = _cos_from_gram(g)
-            rho = rho_from_cos(cos, self.rho0) if self.adaptive_rho else torch.full_like(cos, self.rho0)
-            stats = harmonic_weights(g, multiplier, rho)
+            stats = harmonic_weights(gram_of_rows(rows), multiplier, self.rho0, adaptive=self.adaptive_rho)
             h = combine(stats.w_r, stats.w_c, rows[0], rows[1])
             for i, chunk in zip(shared, h.split([params[i].numel() for i in shared])):
                 new_grads[i] = chunk.view_as(params[i]).to(params[i].dtype)

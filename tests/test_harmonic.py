@@ -9,8 +9,17 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+import hcrl_torchrl.harmonic as harmonic_module
 from hcrl_torchrl import adaptive_rho, harmonic_gradient
 from hcrl_torchrl.harmonic import DEGENERATE_TOL, gram, harmonic_weights
+
+
+@pytest.fixture(autouse=True, params=["host", "device"])
+def ops_path(request, monkeypatch):
+    """Run every test on both code paths of the solve: Python floats (CPU) and 0-d tensors (CUDA, compile)."""
+    if request.param == "device":
+        monkeypatch.setattr(harmonic_module, "_host_scalars", lambda *args: None)
+    return request.param
 
 
 def socp_value(g_r, g_c, lam, rho):
@@ -36,7 +45,7 @@ vectors = st.integers(2, 6).flatmap(
 )
 
 
-@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(vectors, st.floats(0, 5), st.floats(0, 0.99))
 def test_matches_socp_optimum(pair, lam, rho):
     g_r, g_c = (np.asarray(v, dtype=np.float64) for v in pair)
@@ -56,7 +65,7 @@ def test_matches_socp_optimum(pair, lam, rho):
     assert np.linalg.norm(h) <= (1 + rho) * np.linalg.norm(g_hat) * (1 + 1e-9) + 1e-12
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(vectors, st.floats(0, 5), st.floats(0.05, 0.99))
 def test_interior_alpha_equalises_decreases(pair, lam, rho):
     g_r, g_c = (torch.tensor(v, dtype=torch.float64) for v in pair)
@@ -273,3 +282,16 @@ def test_bad_types():
         harmonic_gradient(torch.zeros(2), torch.zeros(2), 1.0, True)
     with pytest.raises(ValueError, match="rho0 must be in"):
         adaptive_rho(torch.ones(2), torch.ones(2), 1.0)
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(vectors, st.floats(0, 5), st.floats(0, 0.99), st.booleans())
+def test_host_and_device_paths_agree(pair, lam, rho, adaptive):
+    g = gram(torch.tensor(pair[0], dtype=torch.float64), torch.tensor(pair[1], dtype=torch.float64))
+    host = harmonic_weights(g, lam, rho, adaptive=adaptive)
+    device = harmonic_module._solve(*g.unbind(), torch.tensor(lam, dtype=torch.float64),
+                                    torch.tensor(rho, dtype=torch.float64),
+                                    torch.tensor(rho, dtype=torch.float64) if adaptive else None,
+                                    harmonic_module._TensorOps)
+    for name, value in zip(("w_r", "w_c", "alpha", "cos", "norm_ratio", "rho", "dot_r", "dot_c"), device):
+        torch.testing.assert_close(getattr(host, name), value, rtol=1e-12, atol=1e-12, msg=name)

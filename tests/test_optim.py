@@ -223,7 +223,7 @@ def test_falls_back_to_sequential_backward():
     model, x = make(7)
     ref = copy.deepcopy(model)
     grads = expected_grads(ref, x)
-    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1))
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1), backward="batched")
     td = model.losses(x)
     td["loss_actor"] = NoVmap.apply(td["loss_actor"]) / 2  # same value and gradient
     with pytest.warns(UserWarning, match="batched backward failed"):
