@@ -39,6 +39,7 @@ __all__ = [
     "DEGENERATE_TOL",
     "HarmonicStats",
     "adaptive_rho",
+    "batched_gram",
     "gram",
     "harmonic_gradient",
     "harmonic_weights",
@@ -141,6 +142,12 @@ def gram(g_r: Tensor, g_c: Tensor) -> Tensor:
     return torch.stack((a @ a, a @ b, b @ b))
 
 
+def batched_gram(g_r: Tensor, g_c: Tensor) -> Tensor:
+    """Gram scalars over the last dimension, shape ``[..., 3]`` (float64): many independent solves at once."""
+    a, b = g_r.to(torch.float64), g_c.to(torch.float64)
+    return torch.stack(((a * a).sum(-1), (a * b).sum(-1), (b * b).sum(-1)), dim=-1)
+
+
 def gram_of_rows(m: Tensor) -> Tensor:
     """Gram scalars of a ``[2, n]`` matrix holding ``g_r`` and ``g_c`` as rows (float64 accumulation)."""
     g = m.to(torch.float64)
@@ -160,7 +167,10 @@ class _TensorOps:
 
     @staticmethod
     def all_finite(*xs):
-        return torch.isfinite(torch.stack(xs)).all()
+        flag = torch.isfinite(xs[0])
+        for x in xs[1:]:
+            flag = flag & torch.isfinite(x)
+        return flag
 
 
 class _FloatOps:
@@ -237,7 +247,7 @@ def _solve(g_rr, g_rc, g_cc, lam, rho, rho0, ops):
 
 def _host_scalars(g: Tensor, multiplier, rho) -> tuple[list[float], float, float] | None:
     """The solve's inputs as Python floats when reading them costs no device sync, else None."""
-    if not _is_concrete_cpu(g):
+    if not _is_concrete_cpu(g) or g.shape != (3,):
         return None
     scalars = []
     for x in (multiplier, rho):
@@ -253,13 +263,14 @@ def _host_scalars(g: Tensor, multiplier, rho) -> tuple[list[float], float, float
 def harmonic_weights(g: Tensor, multiplier, rho, *, adaptive: bool = False) -> HarmonicStats:
     """Solve the dual of Eq. (1) in closed form from the Gram scalars ``g = (g_rr, g_rc, g_cc)``.
 
-    Returns the weights ``(w_r, w_c)`` with ``h = w_r g_r + w_c g_c`` and the diagnostics, as 0-d float64
-    tensors on ``g``'s device. With ``adaptive=True``, ``rho`` is read as rho0 and the radius used is
+    Returns the weights ``(w_r, w_c)`` with ``h = w_r g_r + w_c g_c`` and the diagnostics as float64
+    tensors on ``g``'s device. ``g`` may carry batch dimensions (shape ``[..., 3]``, e.g. from
+    :func:`batched_gram`), with ``multiplier`` and ``rho`` broadcastable to ``g.shape[:-1]``: each batch
+    entry is an independent solve. With ``adaptive=True``, ``rho`` is read as rho0 and the radius used is
     ``rho0 * sin(phi / 2)`` (paper App. B.4). On an accelerator (or under torch.compile) all arithmetic is
-    device tensor arithmetic and nothing is read back to the host; on the CPU the same formulas run on
-    Python floats. Arguments are not validated here (see :func:`harmonic_gradient`).
+    device tensor arithmetic and nothing is read back to the host; for a single solve on the CPU the same
+    formulas run on Python floats. Arguments are not validated here (see :func:`harmonic_gradient`).
     """
-    rho0 = rho if adaptive else None
     host = _host_scalars(g, multiplier, rho)
     if host is not None:
         (g_rr, g_rc, g_cc), lam, rho_f = host
@@ -268,10 +279,9 @@ def harmonic_weights(g: Tensor, multiplier, rho, *, adaptive: bool = False) -> H
         finite = torch.tensor(out[-1])
     else:
         g = g.to(torch.float64)
-        as_t = lambda x: torch.as_tensor(x, dtype=torch.float64, device=g.device).reshape(())  # noqa: E731
-        lam = as_t(multiplier)
-        rho_t = as_t(rho)
-        g_rr, g_rc, g_cc = g.unbind()
+        g_rr, g_rc, g_cc = g.unbind(-1)
+        lam = torch.as_tensor(multiplier, dtype=torch.float64, device=g.device).expand_as(g_rr)
+        rho_t = torch.as_tensor(rho, dtype=torch.float64, device=g.device).expand_as(g_rr)
         *values, finite = _solve(g_rr, g_rc, g_cc, lam, rho_t, rho_t if adaptive else None, _TensorOps)
         nan = torch.full_like(g_rr, math.nan)
         values = [torch.where(finite, v, nan) if i != 5 else v for i, v in enumerate(values)]

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 import hcrl_torchrl.harmonic as harmonic_module
 from hcrl_torchrl import adaptive_rho, harmonic_gradient
-from hcrl_torchrl.harmonic import DEGENERATE_TOL, gram, harmonic_weights
+from hcrl_torchrl.harmonic import DEGENERATE_TOL, batched_gram, gram, harmonic_weights
 
 
 @pytest.fixture(autouse=True, params=["host", "device"])
@@ -295,3 +295,16 @@ def test_host_and_device_paths_agree(pair, lam, rho, adaptive):
                                     harmonic_module._TensorOps)
     for name, value in zip(("w_r", "w_c", "alpha", "cos", "norm_ratio", "rho", "dot_r", "dot_c"), device):
         torch.testing.assert_close(getattr(host, name), value, rtol=1e-12, atol=1e-12, msg=name)
+
+
+def test_batched_solves_match_single_solves():
+    gen = torch.Generator().manual_seed(3)
+    g_r, g_c = torch.randn(32, 5, generator=gen, dtype=torch.float64), torch.randn(32, 5, generator=gen, dtype=torch.float64)
+    g_c[0] = 0.0  # a degenerate entry among regular ones
+    g_r[1, 0] = float("nan")  # a non-finite entry does not spill into the others
+    lam = torch.rand(32, generator=gen, dtype=torch.float64) * 3
+    stats = harmonic_weights(batched_gram(g_r, g_c), lam, 0.8, adaptive=True)
+    assert stats.w_r.shape == (32,) and stats.finite.tolist() == [True] + [False] + [True] * 30
+    for i in (0, *range(2, 32)):
+        h_i = harmonic_gradient(g_r[i], g_c[i], float(lam[i]), 0.8, adaptive=True)
+        torch.testing.assert_close(stats.w_r[i] * g_r[i] + stats.w_c[i] * g_c[i], h_i)
