@@ -1,6 +1,7 @@
 """hcrl_torchrl: Harmonic Constrained RL (HCRL) for TorchRL."""
 
 from .harmonic import HarmonicStats, adaptive_rho, harmonic_gradient, harmonic_weights
+from .multipliers import LagrangeMultiplier, PIDLagrangeMultiplier
 from .optim import HarmonicGradientOptimizerWrapper
 
 __version__ = "0.1.0"
@@ -8,6 +9,8 @@ __version__ = "0.1.0"
 __all__ = [
     "HarmonicGradientOptimizerWrapper",
     "HarmonicStats",
+    "LagrangeMultiplier",
+    "PIDLagrangeMultiplier",
     "adaptive_rho",
     "harmonic_gradient",
     "harmonic_weights",

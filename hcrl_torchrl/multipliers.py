@@ -1,0 +1,194 @@
+"""Lagrange multipliers for constrained RL and optimisation: one interface, ``update`` and ``value``.
+
+Both classes are ``nn.Module``s whose state lives in buffers (saved by ``state_dict``, moved by ``.to``,
+and not returned by ``parameters()``, since no optimizer trains them: ``update`` applies the rule itself).
+Each may carry a batch ``shape`` so that many independent problems (the planar benchmark's starting
+points, several constraints) are updated at once.
+
+* :class:`LagrangeMultiplier`: projected dual ascent, lambda <- clip(lambda + lr (J_c - d), 0, max_value)
+  (paper Sec. 3), with the paper's SoftPlus parametrisation as the default (Table 8).
+* :class:`PIDLagrangeMultiplier`: the PID Lagrangian of Stooke et al. (2020) with an anti-windup integral.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor, nn
+
+__all__ = ["LagrangeMultiplier", "PIDLagrangeMultiplier"]
+
+_ACTIVATIONS = ("softplus", "projection")
+
+
+def _check_number(name: str, value, *, low: float, strict: bool = False, high: float | None = None,
+                  allow_inf: bool = False) -> float:
+    """``value`` as a float in [low, high] (or (low, high] when strict); a ValueError naming it otherwise."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TypeError(f"{name} must be a number, got {value!r}")
+    value = float(value)
+    ok = (value > low if strict else value >= low) and (high is None or value <= high)
+    ok = ok and (math.isfinite(value) or (allow_inf and value == math.inf))
+    if not ok:
+        accepted = (f"> {low}" if strict else f">= {low}") + ("" if high is None else f" and <= {high}")
+        raise ValueError(f"{name} must be {accepted}, got {value!r}")
+    return value
+
+
+def _violation(cost_estimate, cost_limit, like: Tensor) -> Tensor:
+    """J_c - d as a float tensor of the multiplier's shape; rejects non-finite costs and negative limits."""
+    cost_limit = _check_number("cost_limit", cost_limit, low=0.0)
+    cost = torch.as_tensor(cost_estimate, dtype=like.dtype, device=like.device)
+    if not bool(torch.isfinite(cost).all()):  # one read per update: a NaN here would poison lambda for good
+        raise ValueError(
+            f"cost_estimate must be finite, got {cost.tolist() if cost.numel() <= 8 else 'non-finite values'}; "
+            "lambda was not changed (no episode finished? check the cost pipeline)"
+        )
+    try:
+        return torch.broadcast_to(cost, like.shape) - cost_limit
+    except RuntimeError:
+        raise ValueError(
+            f"cost_estimate has shape {tuple(cost.shape)}, which does not broadcast to the multiplier's "
+            f"shape {tuple(like.shape)}"
+        ) from None
+
+
+class LagrangeMultiplier(nn.Module):
+    """lambda >= 0 updated by dual ascent on J_c - d (the naive Lagrangian).
+
+    Args:
+        initial_value: lambda_0 (paper Table 8: 0.1).
+        max_value: upper clip of lambda (paper: 20; ``math.inf`` for none).
+        lr: dual step size beta_1 (paper: 1e-5, scheduled to 1e-6; assign ``.lr`` to schedule it).
+        activation: ``"softplus"`` (paper): lambda = softplus(raw) and the ascent step is taken on the
+            pre-activation, raw += lr (J_c - d). For large lambda this is the projected step; near 0, lambda
+            decays geometrically instead of like 1/t (which the exact chain-rule step, scaled by
+            sigmoid(raw), would give), so a satisfied constraint releases its multiplier quickly; ``"projection"``:
+            lambda += lr (J_c - d), then clipped to [0, max_value] (exactly the paper's update formula,
+            reaches 0).
+        shape: batch shape of independent multipliers.
+
+    Example:
+        >>> lam = LagrangeMultiplier(initial_value=0.1, lr=0.5, activation="projection")
+        >>> float(lam.update(cost_estimate=3.0, cost_limit=1.0))
+        1.1
+    """
+
+    def __init__(
+        self,
+        initial_value: float = 0.1,
+        *,
+        max_value: float = 20.0,
+        lr: float = 1e-5,
+        activation: str = "softplus",
+        shape: tuple[int, ...] | torch.Size = (),
+    ) -> None:
+        super().__init__()
+        self.max_value = _check_number("max_value", max_value, low=0.0, strict=True, allow_inf=True)
+        initial_value = _check_number("initial_value", initial_value, low=0.0, high=self.max_value)
+        self.lr = _check_number("lr", lr, low=0.0, strict=True)
+        if activation not in _ACTIVATIONS:
+            raise ValueError(f"activation must be one of {_ACTIVATIONS}, got {activation!r}")
+        if activation == "softplus" and initial_value <= 0.0:
+            raise ValueError("initial_value must be > 0 with activation='softplus' (softplus never reaches 0)")
+        self.activation = activation
+        init = torch.full(tuple(shape), initial_value, dtype=torch.float32)
+        # raw = softplus^{-1}(lambda_0) = log(expm1(lambda_0)), computed stably in float64
+        raw = init.double().expm1().log().float() if activation == "softplus" else init
+        self.register_buffer("raw", raw)
+
+    @property
+    def value(self) -> Tensor:
+        """The current lambda (detached)."""
+        if self.activation == "softplus":
+            return torch.clamp(nn.functional.softplus(self.raw), max=self.max_value)
+        return self.raw.clone()
+
+    @torch.no_grad()
+    def update(self, cost_estimate, cost_limit: float = 0.0) -> Tensor:
+        """One dual-ascent step on J_c - d; returns the new lambda."""
+        violation = _violation(cost_estimate, cost_limit, self.raw)
+        if self.activation == "softplus":
+            self.raw.add_(self.lr * violation)
+            raw_max = math.log(math.expm1(self.max_value)) if self.max_value < 50 else self.max_value
+            self.raw.clamp_(max=raw_max)
+        else:
+            self.raw.add_(self.lr * violation).clamp_(0.0, self.max_value)
+        return self.value
+
+    def forward(self) -> Tensor:
+        return self.value
+
+    def extra_repr(self) -> str:
+        return f"activation={self.activation!r}, lr={self.lr}, max_value={self.max_value}, shape={tuple(self.raw.shape)}"
+
+
+class PIDLagrangeMultiplier(nn.Module):
+    """PID Lagrangian multiplier (Stooke, Achiam and Abbeel, 2020).
+
+    With the error e = J_c - d at each update:
+
+        I      <- clip(I + k_i e, 0, max_value)          (anti-windup: the integral never exceeds the cap
+                                                          and never goes negative)
+        P      <- (1 - ema_p) e + ema_p P                (ema_p = 0: no smoothing)
+        D      <- max(0, J_c - J_c_prev)  smoothed with ema_d, 0 at the first update
+        lambda  = clip(k_p P + I + k_d D, 0, max_value)
+
+    Defaults are the paper's RL gains (Table 8: k_p 0.1, k_i 0.005, k_d 0.001); its planar experiment uses
+    k_p 1.0. ``initial_value`` seeds the integral, so lambda starts at lambda_0 when the cost is on the limit.
+    """
+
+    def __init__(
+        self,
+        initial_value: float = 0.1,
+        *,
+        kp: float = 0.1,
+        ki: float = 0.005,
+        kd: float = 0.001,
+        max_value: float = 20.0,
+        ema_p: float = 0.0,
+        ema_d: float = 0.0,
+        shape: tuple[int, ...] | torch.Size = (),
+    ) -> None:
+        super().__init__()
+        self.max_value = _check_number("max_value", max_value, low=0.0, strict=True, allow_inf=True)
+        initial_value = _check_number("initial_value", initial_value, low=0.0, high=self.max_value)
+        self.kp = _check_number("kp", kp, low=0.0)
+        self.ki = _check_number("ki", ki, low=0.0)
+        self.kd = _check_number("kd", kd, low=0.0)
+        self.ema_p = _check_number("ema_p", ema_p, low=0.0, high=1.0)
+        self.ema_d = _check_number("ema_d", ema_d, low=0.0, high=1.0)
+        shape = tuple(shape)
+        self.register_buffer("integral", torch.full(shape, initial_value, dtype=torch.float32))
+        self.register_buffer("proportional", torch.zeros(shape))
+        self.register_buffer("derivative", torch.zeros(shape))
+        self.register_buffer("previous_cost", torch.zeros(shape))
+        self.register_buffer("lam", torch.full(shape, initial_value, dtype=torch.float32))
+        self.register_buffer("updates", torch.zeros((), dtype=torch.long))
+
+    @property
+    def value(self) -> Tensor:
+        """The current lambda (detached)."""
+        return self.lam.clone()
+
+    @torch.no_grad()
+    def update(self, cost_estimate, cost_limit: float = 0.0) -> Tensor:
+        """One PID step on J_c - d; returns the new lambda."""
+        error = _violation(cost_estimate, cost_limit, self.lam)
+        cost = error + float(cost_limit)
+        self.integral.add_(self.ki * error).clamp_(0.0, self.max_value)
+        self.proportional.mul_(self.ema_p).add_((1.0 - self.ema_p) * error)
+        rise = torch.clamp(cost - self.previous_cost, min=0.0) * (self.updates > 0)
+        self.derivative.mul_(self.ema_d).add_((1.0 - self.ema_d) * rise)
+        self.previous_cost.copy_(cost)
+        self.updates.add_(1)
+        self.lam.copy_(torch.clamp(self.kp * self.proportional + self.integral + self.kd * self.derivative,
+                                   0.0, self.max_value))
+        return self.value
+
+    def forward(self) -> Tensor:
+        return self.value
+
+    def extra_repr(self) -> str:
+        return f"kp={self.kp}, ki={self.ki}, kd={self.kd}, max_value={self.max_value}, shape={tuple(self.lam.shape)}"
