@@ -90,11 +90,14 @@ def _multiplier(method: str, protocol: Protocol, shape):
                               max_value=float("inf"), shape=shape)
 
 
-def run_method(problem: PlanarProblem, method: str, x0: Tensor, protocol: Protocol) -> dict[str, Tensor]:
+def run_method(problem: PlanarProblem, method: str, x0: Tensor, protocol: Protocol, *,
+               direction=None) -> dict[str, Tensor]:
     """Run one method from every start in ``x0`` [N, 2].
 
     Returns the trajectory ``path`` [T+1, N, 2], the multiplier used ``lambda`` [T, N], cos(grad f, grad c)
-    ``cos`` [T, N] and, for h_lag, ``norm_ratio`` = ||h|| / ||g_hat|| [T, N].
+    ``cos`` [T, N] and, for h_lag, ``norm_ratio`` = ||h|| / ||g_hat|| [T, N]. ``direction``, a callable
+    ``(grad_f, grad_c, c, lam) -> d``, replaces the method's primal direction (for ablations; the
+    multiplier is still the method's).
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; available: {METHODS}")
@@ -109,14 +112,16 @@ def run_method(problem: PlanarProblem, method: str, x0: Tensor, protocol: Protoc
         if equality:
             signed = lam[:, 0] - lam[:, 1]
             lam, grad_c = signed.abs(), grad_c * torch.sign(signed).unsqueeze(-1)
-        if method == "h_lag":
+        if direction is not None:
+            step_dir = direction(grad_f, grad_c, c, lam)
+        elif method == "h_lag":
             stats = harmonic_weights(batched_gram(grad_f, grad_c), lam, protocol.rho0, adaptive=protocol.adaptive_rho)
-            direction = stats.w_r.unsqueeze(-1) * grad_f + stats.w_c.unsqueeze(-1) * grad_c
+            step_dir = stats.w_r.unsqueeze(-1) * grad_f + stats.w_c.unsqueeze(-1) * grad_c
             ratios.append(stats.norm_ratio)
         else:
-            direction = grad_f + lam.unsqueeze(-1) * grad_c
+            step_dir = grad_f + lam.unsqueeze(-1) * grad_c
         cosines.append(torch.nn.functional.cosine_similarity(grad_f, grad_c, dim=-1))
-        x = x - protocol.lr_x * direction
+        x = x - protocol.lr_x * step_dir
         multiplier.update(torch.stack((c, -c), -1) if equality else c, 0.0)
         path.append(x.clone())
         lambdas.append(lam)

@@ -1,0 +1,2 @@
+- output_dir=docs/planar
+- overwrite=true
