@@ -71,7 +71,7 @@ class LagrangeMultiplier(nn.Module):
 
     Example:
         >>> lam = LagrangeMultiplier(initial_value=0.1, lr=0.5, activation="projection")
-        >>> float(lam.update(cost_estimate=3.0, cost_limit=1.0))
+        >>> round(float(lam.update(cost_estimate=3.0, cost_limit=1.0)), 6)
         1.1
     """
 

@@ -1,0 +1,71 @@
+"""What the Lagrangian losses share: the multiplier, the cost limit and the plain Lagrangian total."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDictBase
+from torch import Tensor, nn
+
+from ..multipliers import LagrangeMultiplier, PIDLagrangeMultiplier
+
+__all__ = ["LagrangianMixin", "check_cost_limit"]
+
+
+def check_cost_limit(cost_limit) -> float:
+    if isinstance(cost_limit, bool) or not isinstance(cost_limit, (int, float)):
+        raise TypeError(f"cost_limit must be a number >= 0, got {cost_limit!r}")
+    if not (math.isfinite(cost_limit) and cost_limit >= 0):
+        raise ValueError(f"cost_limit must be a finite number >= 0, got {cost_limit!r}")
+    return float(cost_limit)
+
+
+class LagrangianMixin:
+    """Multiplier handling for a LossModule with one reward objective and one cost objective.
+
+    Subclasses set ``reward_objective_key`` and ``cost_objective_key`` (the two actor losses whose
+    gradients are g_r and g_c). Every other ``loss_*`` entry trains its own parameters only, so the plain
+    Lagrangian update is the sum of all ``loss_*`` entries with the cost objective scaled by lambda.
+    """
+
+    reward_objective_key: str
+    cost_objective_key: str
+
+    def _init_lagrangian(self, multiplier, cost_limit) -> None:
+        if not isinstance(multiplier, (LagrangeMultiplier, PIDLagrangeMultiplier)):
+            if not (isinstance(multiplier, nn.Module) and hasattr(multiplier, "update") and hasattr(multiplier, "value")):
+                raise TypeError(
+                    "multiplier must be a LagrangeMultiplier, a PIDLagrangeMultiplier or an nn.Module with "
+                    f"update(cost_estimate, cost_limit) and .value, got {type(multiplier).__name__}"
+                )
+        if tuple(multiplier.value.shape) not in ((), (1,)):
+            raise ValueError(f"the loss needs a scalar multiplier, got shape {tuple(multiplier.value.shape)}")
+        self.multiplier = multiplier
+        self.cost_limit = check_cost_limit(cost_limit)
+
+    def _lagrange(self, like: Tensor) -> Tensor:
+        return self.multiplier.value.reshape(()).to(device=like.device, dtype=like.dtype)
+
+    def update_multiplier(self, cost_estimate) -> Tensor:
+        """One multiplier step on ``cost_estimate`` against ``self.cost_limit``; returns the new lambda."""
+        return self.multiplier.update(cost_estimate, self.cost_limit)
+
+    def lagrangian(self, loss_td: TensorDictBase) -> Tensor:
+        """The plain Lagrangian total: every ``loss_*`` entry, with the cost objective weighted by lambda.
+
+        ``lagrangian(loss_td).backward(); optimizer.step()`` is the naive-Lagrangian update (the
+        harmonic update replaces it with :class:`~hcrl_torchrl.HarmonicGradientOptimizerWrapper` on the two
+        objective keys).
+        """
+        lam = loss_td.get("lagrange")
+        total = None
+        for key in loss_td.keys():
+            if not (isinstance(key, str) and key.startswith("loss_")):
+                continue
+            term = loss_td.get(key)
+            term = lam * term if key == self.cost_objective_key else term
+            total = term if total is None else total + term
+        if total is None:
+            raise KeyError(f"no loss_* entries in {list(loss_td.keys())}")
+        return total

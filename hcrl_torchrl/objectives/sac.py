@@ -1,0 +1,361 @@
+"""``LagrangianSACLoss``: SAC-Lag with the DSAC-T distributional critic (the backbone of DSAC-HLag)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict.nn import TensorDictModule, dispatch
+from tensordict.utils import NestedKey
+from torch import Tensor
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.objectives.common import LossModule
+from torchrl.objectives.utils import _vmap_func, distance_loss
+
+from .common import LagrangianMixin
+
+__all__ = ["LagrangianSACLoss", "dsac_t_critic_surrogate"]
+
+_CRITICS = ("dsac-t", "sac")
+_COST_REDUCTIONS = ("max", "mean")
+
+
+def dsac_t_critic_surrogate(q: Tensor, std: Tensor, y_q: Tensor, y_z: Tensor, sigma_bar: Tensor,
+                            *, epsilon: float = 0.1, clip_bound: float = 3.0) -> Tensor:
+    """Per-sample surrogate whose gradient is DSAC-T's variance-adjusted critic gradient (Duan et al. 2024).
+
+    With omega = sigma_bar^2 + epsilon and b = clip_bound * sigma_bar, the gradient with respect to the
+    critic's mean ``q`` and standard deviation ``std`` is
+
+        omega * [ -(y_q - q) / (std^2 + eps) * dq  -  (clip(y_z - q, -b, b)^2 - std^2) / (std^3 + eps) * dstd ].
+
+    The coefficients are computed from detached values, so only ``q`` and ``std`` carry the gradient.
+    ``sigma_bar`` broadcasts against ``q`` (one moving average per critic of the ensemble).
+    """
+    q_d, std_d = q.detach(), std.detach()
+    bound = clip_bound * sigma_bar
+    omega = sigma_bar.pow(2) + epsilon
+    coef_q = (y_q - q_d) / (std_d.pow(2) + epsilon)
+    clipped = torch.maximum(torch.minimum(y_z - q_d, bound), -bound)
+    coef_std = (clipped.pow(2) - std_d.pow(2)) / (std_d.pow(3) + epsilon)
+    return -omega * (coef_q * q + coef_std * std)
+
+
+def _required(td: TensorDictBase, key, name: str) -> Tensor:
+    value = td.get(key, None)
+    if value is None:
+        raise KeyError(f"('next', {key!r}) is missing from the input tensordict (the {name} key; rename it with "
+                       f"loss.set_keys({name}=...)); 'next' holds {list(td.keys())}")
+    return value
+
+
+class LagrangianSACLoss(LagrangianMixin, LossModule):
+    """SAC-Lagrangian loss with a DSAC-T (``critic="dsac-t"``) or twin-Q (``critic="sac"``) critic.
+
+    One loss entry per objective, each training only its own parameters:
+
+    * ``loss_actor``: E[alpha log pi(a|s) - min_j Q_j(s, a)], a ~ pi (reparametrised), critics frozen: g_r;
+    * ``loss_actor_cost``: E[Qc(s, a)] on the same actions, the *unscaled* cost term whose gradient is g_c;
+      the cost ensemble is reduced pessimistically (``cost_reduction="max"``, default) or by its mean;
+    * ``loss_qvalue``, ``loss_qvalue_cost``: the reward and cost critics;
+    * ``loss_alpha``: -log alpha E[log pi + H_target].
+
+    Entries ``lagrange`` (the lambda used), ``cost_estimate`` (E[Qc(s, pi(s))], what
+    :meth:`update_multiplier` consumes by default), ``alpha`` and ``entropy`` are logged scalars.
+    :meth:`lagrangian` gives the plain Lagrangian total; :class:`~hcrl_torchrl.HarmonicGradientOptimizerWrapper`'s
+    default keys are this loss's.
+
+    DSAC-T (as in its official code, see docs/objectives.md): Gaussian return critics with mean
+    ``state_action_value`` and std ``state_action_value_std``; a target policy (``delay_actor``); the target
+    mean uses min over the target critics' means (expected-value substitution), the sampled target return
+    ``Z' = Q'_k + clip(z, -3, 3) sigma'_k`` comes from the critic k with the smaller mean; the critic gradient
+    is variance-adjusted with the moving average sigma_bar of each critic's batch-mean std (rate ``tau_b``),
+    the clip bound ``clip_bound * sigma_bar`` and ``epsilon`` (:func:`dsac_t_critic_surrogate`). The cost
+    critic is of the same kind, without the entropy term, with the ensemble reduced by ``cost_reduction``
+    (for "max" the sampled return comes from the critic with the larger mean). Targets are one-step TD:
+    ``r + gamma (1 - terminated) (...)``; truncated transitions bootstrap.
+
+    Args:
+        actor_network: a ProbabilisticActor (e.g. TanhNormal) writing ``action``.
+        qvalue_network: reward critic reading observation and ``action``, writing ``state_action_value``
+            (and ``state_action_value_std`` for dsac-t); copied into ``num_qvalue_nets`` independent nets.
+        cost_qvalue_network: cost critic, same kind, writing ``state_action_cost_value`` (and
+            ``state_action_cost_value_std``).
+        multiplier: a :class:`~hcrl_torchrl.LagrangeMultiplier` or :class:`~hcrl_torchrl.PIDLagrangeMultiplier`.
+        cost_limit: d >= 0 (paper main tables: 0).
+
+    Example:
+        >>> from hcrl_torchrl.modules import make_sac_models
+        >>> from hcrl_torchrl import LagrangeMultiplier
+        >>> actor, critic, cost_critic = make_sac_models(obs_dim=3, action_dim=2, num_cells=(32, 32))
+        >>> loss = LagrangianSACLoss(actor, critic, cost_critic, multiplier=LagrangeMultiplier())
+        >>> td = TensorDict({"observation": torch.randn(8, 3), "action": torch.rand(8, 2) * 2 - 1,
+        ...     "next": {"observation": torch.randn(8, 3), "reward": torch.randn(8, 1),
+        ...              "cost": torch.rand(8, 1), "done": torch.zeros(8, 1, dtype=torch.bool),
+        ...              "terminated": torch.zeros(8, 1, dtype=torch.bool)}}, [8])
+        >>> out = loss(td)
+        >>> sorted(k for k in out.keys() if k.startswith("loss_"))
+        ['loss_actor', 'loss_actor_cost', 'loss_alpha', 'loss_qvalue', 'loss_qvalue_cost']
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Tensordict keys, renamable with ``set_keys``."""
+
+        action: NestedKey = "action"
+        state_action_value: NestedKey = "state_action_value"
+        state_action_value_std: NestedKey = "state_action_value_std"
+        state_action_cost_value: NestedKey = "state_action_cost_value"
+        state_action_cost_value_std: NestedKey = "state_action_cost_value_std"
+        reward: NestedKey = "reward"
+        cost: NestedKey = "cost"
+        done: NestedKey = "done"
+        terminated: NestedKey = "terminated"
+        priority: NestedKey = "td_error"
+        priority_weight: NestedKey = "priority_weight"
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    reward_objective_key = "loss_actor"
+    cost_objective_key = "loss_actor_cost"
+
+    actor_network: TensorDictModule
+    qvalue_network: TensorDictModule
+    cost_qvalue_network: TensorDictModule
+    actor_network_params: TensorDictParams
+    qvalue_network_params: TensorDictParams
+    cost_qvalue_network_params: TensorDictParams
+    target_actor_network_params: TensorDictParams
+    target_qvalue_network_params: TensorDictParams
+    target_cost_qvalue_network_params: TensorDictParams
+
+    def __init__(
+        self,
+        actor_network: TensorDictModule,
+        qvalue_network: TensorDictModule,
+        cost_qvalue_network: TensorDictModule,
+        *,
+        multiplier,
+        cost_limit: float = 0.0,
+        critic: str = "dsac-t",
+        num_qvalue_nets: int = 2,
+        gamma: float = 0.99,
+        cost_gamma: float | None = None,
+        alpha_init: float | None = None,
+        fixed_alpha: bool = False,
+        target_entropy: float | str = "auto",
+        cost_reduction: str = "max",
+        delay_actor: bool | None = None,
+        tau_b: float = 0.005,
+        epsilon: float = 0.1,
+        clip_z: float = 3.0,
+        clip_bound: float = 3.0,
+        loss_function: str = "l2",
+        reduction: str = "mean",
+        use_prioritized_weights: str | bool = "auto",
+    ) -> None:
+        if critic not in _CRITICS:
+            raise ValueError(f"critic must be one of {_CRITICS}, got {critic!r}")
+        if cost_reduction not in _COST_REDUCTIONS:
+            raise ValueError(f"cost_reduction must be one of {_COST_REDUCTIONS}, got {cost_reduction!r}")
+        if not isinstance(num_qvalue_nets, int) or num_qvalue_nets < 1:
+            raise ValueError(f"num_qvalue_nets must be an integer >= 1, got {num_qvalue_nets!r}")
+        cost_gamma = gamma if cost_gamma is None else cost_gamma
+        for name, value in (("gamma", gamma), ("cost_gamma", cost_gamma)):
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+        for name, value in (("tau_b", tau_b), ("epsilon", epsilon), ("clip_z", clip_z), ("clip_bound", clip_bound)):
+            if not value > 0:
+                raise ValueError(f"{name} must be > 0, got {value!r}")
+        if target_entropy != "auto" and not isinstance(target_entropy, (int, float)):
+            raise ValueError(f"target_entropy must be 'auto' or a number, got {target_entropy!r}")
+        super().__init__()
+        self._init_lagrangian(multiplier, cost_limit)
+        self.critic = critic
+        self.cost_reduction = cost_reduction
+        self.num_qvalue_nets = num_qvalue_nets
+        self.gamma, self.cost_gamma = float(gamma), float(cost_gamma)
+        self.tau_b, self.epsilon, self.clip_z, self.clip_bound = tau_b, epsilon, clip_z, clip_bound
+        self.loss_function = loss_function
+        self.reduction = reduction
+        self.use_prioritized_weights = use_prioritized_weights
+        self.delay_actor = (critic == "dsac-t") if delay_actor is None else bool(delay_actor)
+
+        self.convert_to_functional(actor_network, "actor_network", create_target_params=self.delay_actor)
+        policy_params = list(actor_network.parameters())
+        self.convert_to_functional(qvalue_network, "qvalue_network", num_qvalue_nets,
+                                   create_target_params=True, compare_against=policy_params)
+        self.convert_to_functional(cost_qvalue_network, "cost_qvalue_network", num_qvalue_nets,
+                                   create_target_params=True, compare_against=policy_params)
+        device = next(iter(self.actor_network_params.values(True, True))).device
+        if alpha_init is None:
+            alpha_init = math.e if critic == "dsac-t" else 1.0  # DSAC-T starts at log alpha = 1
+        log_alpha = torch.tensor(math.log(alpha_init), device=device)
+        if fixed_alpha:
+            self.register_buffer("log_alpha", log_alpha)
+        else:
+            self.register_parameter("log_alpha", torch.nn.Parameter(log_alpha))
+        self._auto_entropy = target_entropy == "auto"
+        self.register_buffer("target_entropy",
+                             torch.tensor(math.nan if self._auto_entropy else float(target_entropy), device=device))
+        # moving averages of each critic's batch-mean std (DSAC-T); NaN until the first batch
+        self.register_buffer("sigma_bar", torch.full((num_qvalue_nets,), math.nan, device=device))
+        self.register_buffer("cost_sigma_bar", torch.full((num_qvalue_nets,), math.nan, device=device))
+        self._vmap_q = _vmap_func(self.qvalue_network, (None, 0), randomness=self.vmap_randomness)
+        self._vmap_qc = _vmap_func(self.cost_qvalue_network, (None, 0), randomness=self.vmap_randomness)
+
+    # --- keys ------------------------------------------------------------------------------------------
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass  # targets are computed in the loss: nothing to forward
+
+    @property
+    def in_keys(self):
+        keys = [self.tensor_keys.action, ("next", self.tensor_keys.reward), ("next", self.tensor_keys.cost),
+                ("next", self.tensor_keys.done), ("next", self.tensor_keys.terminated),
+                *self.actor_network.in_keys, *[("next", k) for k in self.actor_network.in_keys],
+                *self.qvalue_network.in_keys, *self.cost_qvalue_network.in_keys]
+        return list(dict.fromkeys(keys))
+
+    @property
+    def out_keys(self):
+        return ["loss_actor", "loss_actor_cost", "loss_qvalue", "loss_qvalue_cost", "loss_alpha",
+                "alpha", "entropy", "lagrange", "cost_estimate"]
+
+    # --- pieces ----------------------------------------------------------------------------------------
+    @property
+    def _alpha(self) -> Tensor:
+        return self.log_alpha.detach().exp()
+
+    def _sample(self, tensordict: TensorDictBase, params) -> tuple[Tensor, Tensor]:
+        """Reparametrised action and its log-probability under the actor with ``params``."""
+        with set_exploration_type(ExplorationType.RANDOM), params.to_module(self.actor_network,
+                                                                             preserve_module_state=False):
+            # a shallow selection: the actor's loc/scale (which carry grad) are not written into the input
+            dist = self.actor_network.get_dist(tensordict.select(*self.actor_network.in_keys, strict=False))
+            action = dist.rsample()
+            log_prob = dist.log_prob(action)
+        if self._auto_entropy and torch.isnan(self.target_entropy):
+            self.target_entropy.fill_(-float(action.shape[-1]))  # -dim(A)
+        return action, log_prob
+
+    def _critic_outputs(self, vmap_fn, params, tensordict: TensorDictBase, action: Tensor, mean_key, std_key):
+        """(mean, std or None), each [num_qvalue_nets, *batch], for ``action`` at the states of ``tensordict``."""
+        in_keys = self.qvalue_network.in_keys if vmap_fn is self._vmap_q else self.cost_qvalue_network.in_keys
+        td = tensordict.select(*in_keys, strict=False)
+        td.set(self.tensor_keys.action, action)
+        out = vmap_fn(td, params)
+        mean = out.get(mean_key).squeeze(-1)
+        std = out.get(std_key).squeeze(-1) if self.critic == "dsac-t" else None
+        return mean, std
+
+    def _reduce_cost(self, values: Tensor) -> Tensor:
+        return values.max(0).values if self.cost_reduction == "max" else values.mean(0)
+
+    def actor_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor, dict]:
+        """``loss_actor`` (reward objective, with entropy) and ``loss_actor_cost`` (unscaled cost objective)."""
+        weights = self._maybe_get_priority_weight(tensordict)
+        action, log_prob = self._sample(tensordict, self.actor_network_params)
+        keys = self.tensor_keys
+        q, _ = self._critic_outputs(self._vmap_q, self.qvalue_network_params.detach(), tensordict, action,
+                                    keys.state_action_value, keys.state_action_value_std)
+        qc, _ = self._critic_outputs(self._vmap_qc, self.cost_qvalue_network_params.detach(), tensordict, action,
+                                     keys.state_action_cost_value, keys.state_action_cost_value_std)
+        loss_actor = self._reduce_loss(self._alpha * log_prob - q.min(0).values, tensordict, weights=weights)
+        loss_cost = self._reduce_loss(self._reduce_cost(qc), tensordict, weights=weights)
+        return loss_actor, loss_cost, {"log_prob": log_prob.detach()}
+
+    def alpha_loss(self, log_prob: Tensor) -> Tensor:
+        return self._reduce_loss(-self.log_alpha * (log_prob + self.target_entropy))
+
+    def _targets(self, next_td: TensorDictBase, reward: Tensor, cost: Tensor, not_terminal: Tensor):
+        """TD targets (no grad): reward (y_q, y_z) and cost (y_q, y_z); y_z is None for critic="sac"."""
+        keys = self.tensor_keys
+        actor_params = self.target_actor_network_params if self.delay_actor else self.actor_network_params
+        next_action, next_log_prob = self._sample(next_td, actor_params)
+        q, std = self._critic_outputs(self._vmap_q, self.target_qvalue_network_params, next_td, next_action,
+                                      keys.state_action_value, keys.state_action_value_std)
+        qc, stdc = self._critic_outputs(self._vmap_qc, self.target_cost_qvalue_network_params, next_td,
+                                        next_action, keys.state_action_cost_value, keys.state_action_cost_value_std)
+        entropy_term = self._alpha * next_log_prob
+        if self.critic == "sac":
+            y_q = reward + self.gamma * not_terminal * (q.min(0).values - entropy_term)
+            y_c = cost + self.cost_gamma * not_terminal * self._reduce_cost(qc)
+            return (y_q, None), (y_c, None)
+
+        def sampled_return(mean, sd, pick):
+            z = torch.randn_like(mean).clamp(-self.clip_z, self.clip_z)
+            returns = mean + z * sd
+            if pick == "mean":
+                return returns.mean(0)
+            index = (mean.argmin(0) if pick == "min" else mean.argmax(0)).unsqueeze(0)
+            return returns.gather(0, index).squeeze(0)
+
+        z_r = sampled_return(q, std, "min")
+        z_c = sampled_return(qc, stdc, self.cost_reduction)
+        y_q = reward + self.gamma * not_terminal * (q.min(0).values - entropy_term)
+        y_z = reward + self.gamma * not_terminal * (z_r - entropy_term)
+        yc_q = cost + self.cost_gamma * not_terminal * self._reduce_cost(qc)
+        yc_z = cost + self.cost_gamma * not_terminal * z_c
+        return (y_q, y_z), (yc_q, yc_z)
+
+    @torch.no_grad()
+    def _update_sigma_bar(self, buffer: Tensor, std: Tensor) -> Tensor:
+        batch_mean = std.detach().reshape(std.shape[0], -1).mean(-1)
+        buffer.copy_(torch.where(torch.isnan(buffer), batch_mean, (1 - self.tau_b) * buffer + self.tau_b * batch_mean))
+        return buffer
+
+    def _critic_loss(self, mean: Tensor, std: Tensor | None, y: tuple, sigma_bar: Tensor) -> Tensor:
+        """Per-sample loss summed over the ensemble."""
+        y_q, y_z = y
+        if self.critic == "sac":
+            return distance_loss(mean, y_q.expand_as(mean), loss_function=self.loss_function).sum(0)
+        sb = self._update_sigma_bar(sigma_bar, std).reshape(-1, *([1] * (mean.ndim - 1)))
+        return dsac_t_critic_surrogate(mean, std, y_q, y_z, sb, epsilon=self.epsilon,
+                                       clip_bound=self.clip_bound).sum(0)
+
+    def qvalue_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor, dict]:
+        """``loss_qvalue`` and ``loss_qvalue_cost`` (DSAC-T surrogates or twin-Q TD losses)."""
+        weights = self._maybe_get_priority_weight(tensordict)
+        keys = self.tensor_keys
+        nxt = tensordict.get("next")
+        reward = _required(nxt, keys.reward, "reward").squeeze(-1)
+        cost = _required(nxt, keys.cost, "cost").squeeze(-1).to(reward.dtype)
+        not_terminal = (~_required(nxt, keys.terminated, "terminated").squeeze(-1)).to(reward.dtype)
+        with torch.no_grad():
+            y_r, y_c = self._targets(nxt.copy(), reward, cost, not_terminal)
+        action = tensordict.get(keys.action)
+        q, std = self._critic_outputs(self._vmap_q, self.qvalue_network_params, tensordict, action,
+                                      keys.state_action_value, keys.state_action_value_std)
+        qc, stdc = self._critic_outputs(self._vmap_qc, self.cost_qvalue_network_params, tensordict, action,
+                                        keys.state_action_cost_value, keys.state_action_cost_value_std)
+        loss_q = self._reduce_loss(self._critic_loss(q, std, y_r, self.sigma_bar), tensordict, weights=weights)
+        loss_qc = self._reduce_loss(self._critic_loss(qc, stdc, y_c, self.cost_sigma_bar), tensordict, weights=weights)
+        td_error = (q.detach() - y_r[0].unsqueeze(0)).abs().max(0).values
+        return loss_q, loss_qc, {"td_error": td_error}
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        loss_q, loss_qc, meta_q = self.qvalue_loss(tensordict)
+        loss_actor, loss_cost, meta_a = self.actor_loss(tensordict)
+        loss_alpha = self.alpha_loss(meta_a["log_prob"])
+        tensordict.set(self.tensor_keys.priority, meta_q["td_error"])
+        out = TensorDict(
+            {
+                "loss_actor": loss_actor,
+                "loss_actor_cost": loss_cost,
+                "loss_qvalue": loss_q,
+                "loss_qvalue_cost": loss_qc,
+                "loss_alpha": loss_alpha,
+                "alpha": self._alpha,
+                "entropy": -meta_a["log_prob"].mean(),
+                "lagrange": self._lagrange(loss_actor),
+                "cost_estimate": loss_cost.detach(),
+            },
+            batch_size=[],
+        )
+        self._clear_weakrefs(tensordict, out, "actor_network_params", "qvalue_network_params",
+                             "cost_qvalue_network_params", "target_actor_network_params",
+                             "target_qvalue_network_params", "target_cost_qvalue_network_params")
+        return out
