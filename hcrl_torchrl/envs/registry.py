@@ -1,0 +1,91 @@
+"""``make_env``: every constrained task of the library by its Safety-Gymnasium id."""
+
+from __future__ import annotations
+
+import functools
+from typing import Callable
+
+import torch
+from torchrl.envs import EnvBase, ParallelEnv, SerialEnv
+
+from .safety_gymnasium import safety_gymnasium_available, wrap_safety_gymnasium
+from .velocity import VELOCITY_TASKS, make_velocity_env
+
+__all__ = ["available_envs", "make_env", "register_env", "resolve_device"]
+
+_BACKENDS = ("auto", "native", "safety-gymnasium")
+_VECTORIZE = ("serial", "parallel")
+_NATIVE: dict[str, Callable[..., EnvBase]] = {}
+
+
+def register_env(env_id: str, builder: Callable[..., EnvBase]) -> None:
+    """Register a native builder ``builder(device=..., seed=..., **kwargs) -> EnvBase`` under ``env_id``."""
+    if env_id in _NATIVE:
+        raise ValueError(f"{env_id!r} is already registered")
+    _NATIVE[env_id] = builder
+
+
+for _task in VELOCITY_TASKS.values():
+    register_env(_task.env_id, functools.partial(make_velocity_env, _task))
+
+
+def available_envs() -> list[str]:
+    """The ids ``make_env`` accepts."""
+    return sorted(_NATIVE)
+
+
+def resolve_device(device) -> torch.device:
+    """``"auto"`` is CUDA when available, else CPU; anything else is passed to ``torch.device``."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        return torch.device(device)
+    except (RuntimeError, TypeError) as err:
+        raise ValueError(f"device must be 'auto' or a torch device string, got {device!r}") from err
+
+
+def _single(name: str, backend: str, device, seed, kwargs) -> EnvBase:
+    if backend == "safety-gymnasium":
+        if kwargs:
+            raise ValueError(f"backend='safety-gymnasium' takes no extra keyword arguments, got {sorted(kwargs)}")
+        return wrap_safety_gymnasium(name, device=device, seed=seed)
+    return _NATIVE[name](device=device, seed=seed, **kwargs)
+
+
+def make_env(name: str, *, seed: int | None = None, num_envs: int = 1, device="cpu", backend: str = "auto",
+             vectorize: str = "serial", **kwargs) -> EnvBase:
+    """A TorchRL env for the constrained task ``name`` with ``("next", "cost")`` in its reward spec.
+
+    Args:
+        name: a Safety-Gymnasium id, see :func:`available_envs`.
+        seed: seeds the first reset (``make_env(id, seed=s).reset()`` starts where
+            ``safety_gymnasium.make(id).reset(seed=s)`` does); in a batched env the first sub-env gets ``seed``
+            and the others distinct seeds derived from it (TorchRL's seed chain).
+        num_envs: > 1 gives a batched env (``vectorize="serial"`` in-process, ``"parallel"`` one process per
+            env, which needs an ``if __name__ == "__main__"`` guard in scripts).
+        device: ``"cpu"``, ``"cuda"``, ... or ``"auto"``.
+        backend: ``"native"`` (this library's tasks on current Gymnasium / MuJoCo), ``"safety-gymnasium"``
+            (the original package through TorchRL's SafetyGymnasiumEnv) or ``"auto"`` (the original when it
+            imports, else native).
+        **kwargs: passed to the native builder (e.g. Gymnasium env kwargs).
+    """
+    if not isinstance(name, str) or name not in _NATIVE:
+        raise ValueError(f"unknown env id {name!r}; available: {', '.join(available_envs())}")
+    if backend not in _BACKENDS:
+        raise ValueError(f"backend must be one of {_BACKENDS}, got {backend!r}")
+    if vectorize not in _VECTORIZE:
+        raise ValueError(f"vectorize must be one of {_VECTORIZE}, got {vectorize!r}")
+    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+        raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+        raise ValueError(f"seed must be an integer or None, got {seed!r}")
+    device = resolve_device(device)
+    if backend == "auto":
+        backend = "safety-gymnasium" if safety_gymnasium_available() else "native"
+    if num_envs == 1:
+        return _single(name, backend, device, seed, kwargs)
+    create = functools.partial(_single, name, backend, device, None, kwargs)
+    batched = (SerialEnv if vectorize == "serial" else ParallelEnv)(num_envs, create, device=device)
+    if seed is not None:
+        batched.set_seed(seed)
+    return batched

@@ -1,0 +1,160 @@
+"""Cost-aware velocity tasks: reproducibility against the original Safety-Gymnasium, specs, batching."""
+
+import json
+import math
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs
+
+from hcrl_torchrl.envs import VELOCITY_TASKS, available_envs, make_env, safety_gymnasium_available
+from hcrl_torchrl.envs.safety_gymnasium import wrap_safety_gymnasium
+
+pytestmark = [pytest.mark.filterwarnings("ignore::DeprecationWarning"), pytest.mark.filterwarnings("ignore::UserWarning")]
+
+REFERENCE = json.loads((Path(__file__).parent / "data" / "safety_gymnasium_velocity.json").read_text())
+
+# How many steps of each task reproduce the original (Safety-Gymnasium 1.0.0 on MuJoCo 2.3.3) to 1e-4, see
+# docs/envs.md: Swimmer, HalfCheetah and Walker2d every recorded step; Hopper, Ant and Humanoid until their
+# first ground contact, after which MuJoCo >= 3's contact solver gives different trajectories. The first
+# observation matches for every task.
+EXACT_STEPS = {"SafetySwimmerVelocity-v1": None, "SafetyHalfCheetahVelocity-v1": None,
+               "SafetyWalker2dVelocity-v1": None, "SafetyHopperVelocity-v1": 9,
+               "SafetyAntVelocity-v1": 1, "SafetyHumanoidVelocity-v1": 8}
+
+
+def test_registry_lists_the_six_velocity_tasks():
+    assert set(VELOCITY_TASKS) <= set(available_envs())
+    assert len(VELOCITY_TASKS) == 6
+
+
+@pytest.mark.parametrize("traj", REFERENCE["trajectories"], ids=lambda t: f"{t['env_id']}-{t['seed']}")
+def test_reproduces_the_original(traj):
+    env_id = traj["env_id"]
+    env = make_env(env_id, seed=traj["seed"], backend="native")
+    obs = env.reset()["observation"].double().numpy()
+    ref = np.asarray(traj["first_observation"])
+    np.testing.assert_allclose(obs, ref, atol=1e-6)
+    steps = len(traj["action"]) if EXACT_STEPS[env_id] is None else EXACT_STEPS[env_id]
+    env = make_env(env_id, seed=traj["seed"], backend="native")  # a fresh env: the seed applies to its first reset
+    td = env.reset()
+    for k in range(steps):
+        td["action"] = torch.tensor(traj["action"][k])
+        td = env.step(td)
+        nxt = td["next"]
+        assert float(nxt["reward"]) == pytest.approx(traj["reward"][k], abs=1e-4), k
+        assert float(nxt["cost"]) == traj["cost"][k], k
+        assert bool(nxt["terminated"]) == traj["terminated"][k], k
+        np.testing.assert_allclose(nxt["observation"].double().numpy(), traj["observation"][k], atol=1e-4)
+        td = env.step_mdp(td)
+
+
+def test_reference_exercises_the_cost():
+    assert sum(sum(t["cost"]) for t in REFERENCE["trajectories"] if EXACT_STEPS[t["env_id"]] is None) >= 10
+
+
+@pytest.mark.parametrize("env_id", sorted(VELOCITY_TASKS))
+def test_specs_keys_and_cost_rule(env_id):
+    task = VELOCITY_TASKS[env_id]
+    env = make_env(env_id, seed=1)
+    check_env_specs(env)
+    assert env.observation_spec["observation"].shape == (task.obs_dim,)
+    assert env.observation_spec["observation"].dtype == torch.float32
+    assert env.reward_spec["cost"].shape == (1,) and env.reward_spec["cost"].dtype == torch.float32
+    rollout = env.rollout(30)
+    nxt = rollout["next"]
+    speed = nxt["x_velocity"] if not task.planar else torch.hypot(nxt["x_velocity"], nxt["y_velocity"])
+    torch.testing.assert_close(nxt["cost"].squeeze(-1), (speed > task.threshold).float())
+    torch.testing.assert_close(nxt["episode_cost"][-1, 0], nxt["cost"].sum())
+    torch.testing.assert_close(nxt["episode_reward"][-1, 0], nxt["reward"].sum())
+
+
+def test_cost_fires_above_the_threshold():
+    """Drive HalfCheetah's x-velocity above 3.2096 by setting the state: the cost must switch on."""
+    env = make_env("SafetyHalfCheetahVelocity-v1", seed=0)
+    td = env.reset()
+    sim = env.base_env._env.unwrapped
+    qpos, qvel = sim.data.qpos.copy(), sim.data.qvel.copy()
+    qvel[0] = 8.0  # root x-velocity
+    sim.set_state(qpos, qvel)
+    td = env.rand_step(td)
+    assert float(td["next", "x_velocity"]) > 3.2096
+    assert float(td["next", "cost"]) == 1.0
+
+
+def test_batched_serial_env_and_collector():
+    from torchrl.collectors import Collector
+
+    env = make_env("SafetyHopperVelocity-v1", seed=3, num_envs=3)
+    first = env.reset()["observation"]  # the seeded reset: sub-env 0 gets the seed itself
+    assert first.shape == (3, 11) and not torch.allclose(first[0], first[1])
+    torch.testing.assert_close(first[0], make_env("SafetyHopperVelocity-v1", seed=3).reset()["observation"])
+    check_env_specs(env)
+    collector = Collector(env, policy=None, frames_per_batch=30, total_frames=60)
+    for batch in collector:
+        assert ("next", "cost") in batch.keys(True) and batch["next", "cost"].shape[-1] == 1
+    collector.shutdown()
+
+
+def test_parallel_env():
+    env = make_env("SafetySwimmerVelocity-v1", seed=0, num_envs=2, vectorize="parallel")
+    try:
+        rollout = env.rollout(5)
+        assert rollout["next", "cost"].shape == (2, 5, 1)
+    finally:
+        env.close()
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="unknown env id 'SafetyCatVelocity-v1'; available: .*SafetyAntVelocity-v1"):
+        make_env("SafetyCatVelocity-v1")
+    with pytest.raises(ValueError, match="backend must be one of"):
+        make_env("SafetyAntVelocity-v1", backend="isaac")
+    with pytest.raises(ValueError, match="num_envs must be an integer >= 1, got 0"):
+        make_env("SafetyAntVelocity-v1", num_envs=0)
+    with pytest.raises(ValueError, match="device must be 'auto' or a torch device string"):
+        make_env("SafetyAntVelocity-v1", device="gpu0")
+
+
+@pytest.mark.skipif(safety_gymnasium_available(), reason="the original package imports here")
+def test_missing_original_backend_says_how_to_install():
+    with pytest.raises(ImportError, match=r"pip install .*safety-gymnasium==1.0.0"):
+        make_env("SafetyHopperVelocity-v1", backend="safety-gymnasium")
+
+
+class FakeSafetyEnv(gym.Env):
+    """A 6-tuple env like Safety-Gymnasium's: cost 1 whenever the action's first entry is positive."""
+
+    observation_space = gym.spaces.Box(-np.inf, np.inf, (3,), np.float64)
+    action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return self.np_random.normal(size=3), {}
+
+    def step(self, action):
+        self.t += 1
+        cost = float(action[0] > 0)
+        return self.np_random.normal(size=3), float(action.sum()), cost, False, self.t >= 5, {}
+
+
+def test_safety_gymnasium_adapter_normalises_cost():
+    env = wrap_safety_gymnasium(FakeSafetyEnv(), seed=0)
+    check_env_specs(env)
+    assert "cost" not in env.observation_spec.keys()
+    assert env.reward_spec["cost"].shape == (1,) and env.reward_spec["cost"].dtype == torch.float32
+    rollout = env.rollout(5)
+    torch.testing.assert_close(rollout["next", "cost"], (rollout["action"][:, :1] > 0).float())
+    torch.testing.assert_close(rollout["next", "episode_cost"][-1], rollout["next", "cost"].sum(0))
+
+
+@pytest.mark.skipif(not safety_gymnasium_available(), reason="safety_gymnasium does not import on this Python")
+def test_real_safety_gymnasium_backend_matches_native():
+    real = make_env("SafetyHalfCheetahVelocity-v1", seed=0, backend="safety-gymnasium")
+    native = make_env("SafetyHalfCheetahVelocity-v1", seed=0, backend="native")
+    torch.testing.assert_close(real.reset()["observation"], native.reset()["observation"], atol=1e-6, rtol=0)
+    assert math.isfinite(float(real.rollout(3)["next", "cost"].sum()))
