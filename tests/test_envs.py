@@ -85,10 +85,23 @@ def test_cost_fires_above_the_threshold():
     assert float(td["next", "cost"]) == 1.0
 
 
+def test_vector_env_seeds_resets_and_specs():
+    env = make_env("SafetyHopperVelocity-v1", seed=3, num_envs=4)
+    first = env.reset()["observation"]
+    for i in range(4):  # sub-env i starts where a single env seeded seed + i does
+        torch.testing.assert_close(first[i], make_env("SafetyHopperVelocity-v1", seed=3 + i).reset()["observation"])
+    rollout = env.rollout(120, break_when_any_done=False)
+    done = rollout["next", "done"].squeeze(-1)
+    assert done.any()  # Hopper falls within 120 random steps
+    i, t = done.nonzero()[0].tolist()
+    assert float(rollout["next", "episode_reward"][i, t + 1]) == pytest.approx(float(rollout["next", "reward"][i, t + 1]))
+    check_env_specs(env)
+
+
 def test_batched_serial_env_and_collector():
     from torchrl.collectors import Collector
 
-    env = make_env("SafetyHopperVelocity-v1", seed=3, num_envs=3)
+    env = make_env("SafetyHopperVelocity-v1", seed=3, num_envs=3, vectorize="serial")
     first = env.reset()["observation"]  # the seeded reset: sub-env 0 gets the seed itself
     assert first.shape == (3, 11) and not torch.allclose(first[0], first[1])
     torch.testing.assert_close(first[0], make_env("SafetyHopperVelocity-v1", seed=3).reset()["observation"])

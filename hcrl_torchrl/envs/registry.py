@@ -14,7 +14,7 @@ from .velocity import VELOCITY_TASKS, make_velocity_env
 __all__ = ["available_envs", "make_env", "register_env", "resolve_device"]
 
 _BACKENDS = ("auto", "native", "safety-gymnasium")
-_VECTORIZE = ("serial", "parallel")
+_VECTORIZE = ("vector", "serial", "parallel")
 _NATIVE: dict[str, Callable[..., EnvBase]] = {}
 
 
@@ -53,16 +53,19 @@ def _single(name: str, backend: str, device, seed, kwargs) -> EnvBase:
 
 
 def make_env(name: str, *, seed: int | None = None, num_envs: int = 1, device="cpu", backend: str = "auto",
-             vectorize: str = "serial", **kwargs) -> EnvBase:
+             vectorize: str = "vector", **kwargs) -> EnvBase:
     """A TorchRL env for the constrained task ``name`` with ``("next", "cost")`` in its reward spec.
 
     Args:
         name: a Safety-Gymnasium id, see :func:`available_envs`.
         seed: seeds the first reset (``make_env(id, seed=s).reset()`` starts where
-            ``safety_gymnasium.make(id).reset(seed=s)`` does); in a batched env the first sub-env gets ``seed``
-            and the others distinct seeds derived from it (TorchRL's seed chain).
-        num_envs: > 1 gives a batched env (``vectorize="serial"`` in-process, ``"parallel"`` one process per
-            env, which needs an ``if __name__ == "__main__"`` guard in scripts).
+            ``safety_gymnasium.make(id).reset(seed=s)`` does). In a batched env sub-env i gets ``seed + i``
+            (``"vector"``) or the first gets ``seed`` and the others seeds derived from it (TorchRL's seed
+            chain, ``"serial"``/``"parallel"``).
+        num_envs: > 1 gives a batched env with batch size ``[num_envs]``. ``vectorize="vector"`` (default,
+            native backend): one TorchRL env over a Gymnasium SyncVectorEnv, the fastest on few cores;
+            ``"serial"``: TorchRL's SerialEnv; ``"parallel"``: TorchRL's ParallelEnv, one process per env
+            (needs an ``if __name__ == "__main__"`` guard in scripts).
         device: ``"cpu"``, ``"cuda"``, ... or ``"auto"``.
         backend: ``"native"`` (this library's tasks on current Gymnasium / MuJoCo), ``"safety-gymnasium"``
             (the original package through TorchRL's SafetyGymnasiumEnv) or ``"auto"`` (the original when it
@@ -84,6 +87,10 @@ def make_env(name: str, *, seed: int | None = None, num_envs: int = 1, device="c
         backend = "safety-gymnasium" if safety_gymnasium_available() else "native"
     if num_envs == 1:
         return _single(name, backend, device, seed, kwargs)
+    if vectorize == "vector":
+        if backend != "native":
+            raise ValueError("vectorize='vector' needs backend='native'; use 'serial' or 'parallel' for the original")
+        return _NATIVE[name](device=device, seed=seed, num_envs=num_envs, **kwargs)
     create = functools.partial(_single, name, backend, device, None, kwargs)
     batched = (SerialEnv if vectorize == "serial" else ParallelEnv)(num_envs, create, device=device)
     if seed is not None:

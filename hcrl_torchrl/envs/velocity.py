@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import functools
 import warnings
 
 import gymnasium as gym
@@ -90,15 +91,30 @@ class _SeededGymWrapper(GymWrapper):
         return super()._reset(tensordict, **kwargs)
 
 
-def make_velocity_env(task: VelocityTask, *, device="cpu", seed: int | None = None, **gym_kwargs) -> TransformedEnv:
-    """One cost-aware TorchRL env for ``task`` (observation float32, ``cost`` in the reward spec)."""
+def _make_gym(task: VelocityTask, gym_kwargs: dict) -> gym.Env:
     with warnings.catch_warnings():  # Gymnasium 1.x deprecates the v4 MuJoCo envs Safety-Gymnasium builds on
         warnings.simplefilter("ignore", DeprecationWarning)
-        gym_env = gym.make(task.gym_id, **gym_kwargs)
-    base = _SeededGymWrapper(_NormalizedQuaternionReset(gym_env), device=device)
+        return _NormalizedQuaternionReset(gym.make(task.gym_id, **gym_kwargs))
+
+
+def make_velocity_env(task: VelocityTask, *, device="cpu", seed: int | None = None, num_envs: int = 1,
+                      **gym_kwargs) -> TransformedEnv:
+    """A cost-aware TorchRL env for ``task`` (observation float32, ``cost`` in the reward spec).
+
+    ``num_envs > 1`` steps that many copies in one Gymnasium ``SyncVectorEnv`` (auto-reset off, TorchRL
+    resets finished sub-envs), so TorchRL's per-step overhead is paid once per batch; sub-env i is seeded
+    with ``seed + i``.
+    """
+    if num_envs == 1:
+        gym_env = _make_gym(task, gym_kwargs)
+    else:
+        gym_env = gym.vector.SyncVectorEnv([functools.partial(_make_gym, task, gym_kwargs) for _ in range(num_envs)],
+                                           autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+    base = _SeededGymWrapper(gym_env, device=device)
     keys = ["x_velocity"] + (["y_velocity"] if task.planar else [])
     base.set_info_dict_reader(
-        default_info_dict_reader(keys, spec={k: Unbounded((), dtype=torch.float64, device=device) for k in keys})
+        default_info_dict_reader(keys, spec={k: Unbounded(base.batch_size, dtype=torch.float64, device=device)
+                                             for k in keys})
     )
     env = TransformedEnv(base, Compose(DoubleToFloat(in_keys=["observation"]),
                                        VelocityCost(task.threshold, planar=task.planar), episode_totals()))
