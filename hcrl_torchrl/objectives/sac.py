@@ -198,6 +198,7 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         else:
             self.register_parameter("log_alpha", torch.nn.Parameter(log_alpha))
         self._auto_entropy = target_entropy == "auto"
+        self._target_entropy_set = not self._auto_entropy
         self.register_buffer("target_entropy",
                              torch.tensor(math.nan if self._auto_entropy else float(target_entropy), device=device))
         # moving averages of each critic's batch-mean std (DSAC-T); NaN until the first batch
@@ -236,8 +237,9 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
             dist = self.actor_network.get_dist(tensordict.select(*self.actor_network.in_keys, strict=False))
             action = dist.rsample()
             log_prob = dist.log_prob(action)
-        if self._auto_entropy and torch.isnan(self.target_entropy):
+        if self._auto_entropy and not self._target_entropy_set:  # a Python flag: no device read per call
             self.target_entropy.fill_(-float(action.shape[-1]))  # -dim(A)
+            self._target_entropy_set = True
         return action, log_prob
 
     def _critic_outputs(self, vmap_fn, params, tensordict: TensorDictBase, action: Tensor, mean_key, std_key):
