@@ -1,0 +1,47 @@
+# DSAC-HLag and its baselines (paper Alg. 1 on DSAC-T): python sota-implementations/dsac_hlag.py
+#   constraint=none|lag|pid|hlag  -> DSAC, DSAC-Lag, DSAC-PIDLag, DSAC-HLag
+#   -m rho0=0.1,0.5,0.9           -> the paper's rho ablation as a sweep;  preset=quick for a few minutes
+defaults:
+  - algorithm: dsac
+  - env: hopper
+  - constraint: hlag
+  - logger: csv
+  - preset: paper
+  - _self_
+  - preset_values@_global_: ${algorithm}_${preset}
+
+rho0: 0.9                  # harmonic trust region (paper default 0.9)
+seed: 0
+total_frames: 1000000      # env steps (paper: 1M off-policy)
+cost_limit: 0.0            # d (paper main tables: 0)
+device: auto               # cuda when available
+resume: null               # a run dir to continue
+frames_per_batch: 1000     # env steps collected between rounds of updates
+frames_per_update: 20      # DSAC-T collects 20 env steps per update
+init_random_frames: 10000  # warm-up with random actions
+eval_every: 10000
+eval_episodes: 5
+checkpoint_every: 50000
+progress_bar: true
+agent:
+  critic: dsac-t           # or sac (twin Q)
+  num_cells: [256, 256, 256]
+  gamma: 0.99
+  tau: 0.005
+  policy_delay: 2          # actor, alpha and targets every 2nd iteration
+  batch_size: 256
+  buffer_size: 1000000
+  actor_lr: 1e-4
+  actor_lr_end: 1e-6
+  critic_lr: 3e-4
+  critic_lr_end: 1e-6
+  alpha_lr: 3e-4
+
+hydra:
+  run:
+    dir: outputs/dsac_${constraint.name}/${env.id}/seed${seed}_${now:%Y%m%d-%H%M%S}
+  sweep:
+    dir: multirun/dsac_${now:%Y%m%d-%H%M%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  job:
+    chdir: false

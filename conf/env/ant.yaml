@@ -1,0 +1,3 @@
+# SafetyAntVelocity-v1 (hcrl_torchrl.envs.make_env id; any available id works: env.id=...)
+id: SafetyAntVelocity-v1
+num_envs: 1

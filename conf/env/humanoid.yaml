@@ -1,0 +1,3 @@
+# SafetyHumanoidVelocity-v1 (hcrl_torchrl.envs.make_env id; any available id works: env.id=...)
+id: SafetyHumanoidVelocity-v1
+num_envs: 1

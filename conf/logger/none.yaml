@@ -1,0 +1,3 @@
+backend: none
+project: hcrl_torchrl
+mode: offline

@@ -1,0 +1,43 @@
+# PPO-HLag and its baselines: python sota-implementations/ppo_hlag.py
+#   constraint=none|lag|pid|hlag  -> PPO, PPO-Lag, PPO-PIDLag, PPO-HLag;  preset=quick for a few minutes
+defaults:
+  - algorithm: ppo
+  - env: hopper
+  - constraint: hlag
+  - logger: csv
+  - preset: paper
+  - _self_
+  - preset_values@_global_: ${algorithm}_${preset}
+
+rho0: 0.9
+seed: 0
+total_frames: 10000000     # env steps (paper: 10M on-policy)
+cost_limit: 0.0
+device: auto
+resume: null
+frames_per_batch: 20000    # env steps per PPO batch
+eval_every: 200000
+eval_episodes: 5
+checkpoint_every: 1000000
+progress_bar: true
+agent:
+  num_cells: [256, 256, 256]
+  gamma: 0.99
+  lmbda: 0.95
+  clip_epsilon: 0.2
+  entropy_coeff: 0.0
+  epochs: 10
+  minibatch_size: 64
+  actor_lr: 1e-4
+  actor_lr_end: 1e-6
+  critic_lr: 3e-4
+  critic_lr_end: 1e-6
+
+hydra:
+  run:
+    dir: outputs/ppo_${constraint.name}/${env.id}/seed${seed}_${now:%Y%m%d-%H%M%S}
+  sweep:
+    dir: multirun/ppo_${now:%Y%m%d-%H%M%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  job:
+    chdir: false

@@ -1,0 +1,1 @@
+# paper-scale run (Table 8)

@@ -1,0 +1,1 @@
+# a few minutes on 2 CPU cores

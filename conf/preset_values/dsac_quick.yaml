@@ -1,0 +1,11 @@
+# @package _global_
+total_frames: 10000
+frames_per_batch: 500
+init_random_frames: 1000
+eval_every: 5000
+eval_episodes: 2
+checkpoint_every: 5000
+agent:
+  num_cells: [64, 64]
+  batch_size: 128
+  buffer_size: 10000

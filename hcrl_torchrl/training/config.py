@@ -1,0 +1,51 @@
+"""Checks a training config before anything runs: bad input fails here, with the value and what is accepted."""
+
+from __future__ import annotations
+
+import math
+
+from omegaconf import DictConfig
+
+from ..envs import available_envs
+
+__all__ = ["CONSTRAINTS", "check_config"]
+
+#: constraint handling: none (unconstrained), lag (naive Lagrangian), pid (PID Lagrangian), hlag (harmonic)
+CONSTRAINTS = ("none", "lag", "pid", "hlag")
+
+
+def _number(cfg, key, *, low=None, high=None, low_open=False, high_open=False, integer=False):
+    value = cfg[key] if not isinstance(key, tuple) else cfg[key[0]][key[1]]
+    name = key if isinstance(key, str) else ".".join(key)
+    ok_type = isinstance(value, int) if integer else isinstance(value, (int, float))
+    if isinstance(value, bool) or not ok_type or (not integer and not math.isfinite(value)):
+        raise ValueError(f"{name} must be {'an integer' if integer else 'a finite number'}, got {value!r}")
+    if low is not None and (value <= low if low_open else value < low):
+        raise ValueError(f"{name} must be {'>' if low_open else '>='} {low}, got {value!r}")
+    if high is not None and (value >= high if high_open else value > high):
+        raise ValueError(f"{name} must be {'<' if high_open else '<='} {high}, got {value!r}")
+    return value
+
+
+def check_config(cfg: DictConfig) -> None:
+    """Validate the keys every training script shares (raises ValueError naming the key)."""
+    _number(cfg, "rho0", low=0.0, high=1.0, high_open=True)
+    _number(cfg, "cost_limit", low=0.0)
+    _number(cfg, "seed", low=0, integer=True)
+    _number(cfg, "total_frames", low=0, low_open=True, integer=True)
+    if cfg.constraint.name not in CONSTRAINTS:
+        raise ValueError(f"constraint must be one of {CONSTRAINTS}, got {cfg.constraint.name!r}")
+    if cfg.env.id not in available_envs():
+        raise ValueError(f"unknown env id {cfg.env.id!r}; available: {', '.join(available_envs())}")
+    _number(cfg, ("env", "num_envs"), low=1, integer=True)
+    _number(cfg, ("constraint", "lambda0"), low=0.0)
+    _number(cfg, ("constraint", "lr"), low=0.0, low_open=True)
+    if not isinstance(cfg.constraint.adaptive_rho, bool):
+        raise ValueError(f"constraint.adaptive_rho must be true or false, got {cfg.constraint.adaptive_rho!r}")
+    if cfg.logger.backend not in ("csv", "wandb", "none"):
+        raise ValueError(f"logger.backend must be csv, wandb or none, got {cfg.logger.backend!r}")
+    if cfg.logger.backend == "wandb" and cfg.logger.mode not in ("offline", "online", "disabled"):
+        raise ValueError(f"logger.mode must be offline, online or disabled, got {cfg.logger.mode!r}")
+    for key in ("eval_every", "checkpoint_every", "frames_per_batch"):
+        _number(cfg, key, low=0, low_open=True, integer=True)
+    _number(cfg, "eval_episodes", low=1, integer=True)

@@ -1,0 +1,181 @@
+"""What every training script shares: the run directory, resuming, logging, evaluation and checkpoints."""
+
+from __future__ import annotations
+
+import json
+import random
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from tqdm import tqdm
+
+from ..envs import make_env, resolve_device
+from .config import check_config
+
+__all__ = ["Run", "evaluate"]
+
+CHECKPOINT = "checkpoint.pt"
+
+
+@torch.no_grad()
+def evaluate(policy, env, episodes: int, max_steps: int = 1000) -> dict[str, float]:
+    """TAR and cost as in the paper: the mean undiscounted episode reward and episode cost of the
+    deterministic policy over ``episodes`` episodes of the (single, unbatched) evaluation env."""
+    rewards, costs = [], []
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        for _ in range(episodes):
+            rollout = env.rollout(max_steps, policy, auto_cast_to_device=True)  # stops at the episode's end
+            rewards.append(float(rollout["next", "episode_reward"][-1]))
+            costs.append(float(rollout["next", "episode_cost"][-1]))
+    return {"TAR": float(np.mean(rewards)), "cost": float(np.mean(costs)), "episodes": episodes,
+            "TAR_std": float(np.std(rewards)), "cost_std": float(np.std(costs))}
+
+
+class Run:
+    """A run directory (Hydra's), its logger and progress bar, and its checkpoint.
+
+    ``Run(cfg, algorithm)`` checks the config first. A fresh run refuses a directory that already holds a
+    checkpoint or an ``eval.json`` (nothing is overwritten); ``resume=<run dir>`` continues that run with its
+    counters, networks, optimizers, multiplier, replay buffer and RNG states.
+    """
+
+    def __init__(self, cfg: DictConfig, algorithm: str) -> None:
+        check_config(cfg)
+        self.cfg, self.algorithm = cfg, algorithm
+        self.device = resolve_device(cfg.device)
+        self.resumed = cfg.resume is not None
+        self.dir = Path(cfg.resume) if self.resumed else Path(HydraConfig.get().runtime.output_dir)
+        if self.resumed and not (self.dir / CHECKPOINT).exists():
+            raise FileNotFoundError(f"resume={cfg.resume!r}: no {CHECKPOINT} there")
+        if not self.resumed and ((self.dir / CHECKPOINT).exists() or (self.dir / "eval.json").exists()):
+            raise FileExistsError(f"{self.dir} already holds a run; pass resume={self.dir} or another hydra.run.dir")
+        self.dir.mkdir(parents=True, exist_ok=True)
+        (self.dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
+        self.frames = 0
+        self.iterations = 0
+        self.next_eval = cfg.eval_every
+        self.next_checkpoint = cfg.checkpoint_every
+        self.history: list[dict] = []
+        self._seed(cfg.seed)
+        self.logger = self._make_logger()
+        self._start = time.perf_counter()
+        self._bar = None
+
+    # --- setup ------------------------------------------------------------------------------------------
+    @staticmethod
+    def _seed(seed: int) -> None:
+        random.seed(seed)
+        np.random.seed(seed)
+        torch.manual_seed(seed)
+
+    def _make_logger(self):
+        backend = self.cfg.logger.backend
+        if backend == "none":
+            return None
+        from torchrl.record.loggers import CSVLogger, WandbLogger
+
+        name = f"{self.algorithm}_{self.cfg.constraint.name}_{self.cfg.env.id}_seed{self.cfg.seed}"
+        if backend == "csv":
+            return CSVLogger(exp_name="logs", log_dir=str(self.dir))
+        return WandbLogger(exp_name=name, save_dir=str(self.dir), project=self.cfg.logger.project,
+                           offline=self.cfg.logger.mode == "offline", config=OmegaConf.to_container(self.cfg))
+
+    def make_envs(self):
+        """(training env, evaluation env), the latter seeded apart from the former."""
+        cfg = self.cfg
+        env = make_env(cfg.env.id, seed=cfg.seed, num_envs=cfg.env.num_envs, device=self.device)
+        eval_env = make_env(cfg.env.id, seed=cfg.seed + 10_000, device=self.device)
+        return env, eval_env
+
+    # --- the loop ---------------------------------------------------------------------------------------
+    def iterate(self, collector):
+        """Yield the collector's batches, counting frames and showing a progress bar."""
+        self._bar = tqdm(total=self.cfg.total_frames, initial=self.frames, desc=f"{self.algorithm}-{self.cfg.constraint.name}",
+                         disable=not self.cfg.progress_bar, dynamic_ncols=True)
+        for data in collector:
+            if self.frames >= self.cfg.total_frames:
+                break
+            self.frames += data.numel()
+            self.iterations += 1
+            self._bar.update(data.numel())
+            yield data
+            if self.frames >= self.cfg.total_frames:
+                break
+        self._bar.close()
+
+    def log(self, metrics: dict[str, float], data: TensorDictBase | None = None) -> None:
+        """Log scalars at the current frame count (with train TAR / cost of episodes finished in ``data``)."""
+        metrics = dict(metrics)
+        if data is not None:
+            done = data["next", "done"].squeeze(-1)
+            if bool(done.any()):
+                metrics["train/TAR"] = float(data["next", "episode_reward"].squeeze(-1)[done].mean())
+                metrics["train/cost"] = float(data["next", "episode_cost"].squeeze(-1)[done].mean())
+        metrics["frames_per_s"] = self.frames / max(time.perf_counter() - self._start, 1e-9)
+        if self.logger is not None:
+            for key, value in metrics.items():
+                self.logger.log_scalar(key, float(value), step=self.frames)
+        if self._bar is not None:
+            shown = {k.split("/")[-1]: f"{v:.3g}" for k, v in metrics.items()
+                     if k in ("train/TAR", "train/cost", "lagrange")}
+            self._bar.set_postfix(shown, refresh=False)
+
+    def due(self, what: str) -> bool:
+        attr = f"next_{what}"
+        if self.frames >= getattr(self, attr):
+            every = self.cfg.eval_every if what == "eval" else self.cfg.checkpoint_every
+            setattr(self, attr, (self.frames // every + 1) * every)
+            return True
+        return False
+
+    def evaluate(self, policy, env) -> dict:
+        result = {**evaluate(policy, env, self.cfg.eval_episodes), "frames": self.frames}
+        self.history.append(result)
+        self.log({"eval/TAR": result["TAR"], "eval/cost": result["cost"]})
+        return result
+
+    def finish(self, policy, env) -> dict:
+        """Final evaluation, written to ``<run dir>/eval.json``."""
+        result = self.evaluate(policy, env)
+        out = {**result, "algorithm": self.algorithm, "constraint": self.cfg.constraint.name,
+               "env": self.cfg.env.id, "seed": self.cfg.seed, "rho0": self.cfg.rho0,
+               "cost_limit": self.cfg.cost_limit, "history": self.history,
+               "wall_time_s": time.perf_counter() - self._start}
+        (self.dir / "eval.json").write_text(json.dumps(out, indent=2))
+        return out
+
+    # --- checkpoints ------------------------------------------------------------------------------------
+    def save(self, agent, buffer=None) -> None:
+        state = {"agent": agent.state_dict(), "frames": self.frames, "iterations": self.iterations,
+                 "next_eval": self.next_eval, "next_checkpoint": self.next_checkpoint, "history": self.history,
+                 "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}}
+        tmp = self.dir / (CHECKPOINT + ".tmp")
+        torch.save(state, tmp)
+        if buffer is not None:
+            buffer.dumps(self.dir / "replay_buffer")
+        tmp.replace(self.dir / CHECKPOINT)  # atomic: a crash mid-save keeps the previous checkpoint
+
+    def restore(self, agent, buffer=None) -> None:
+        """Load the checkpoint of a resumed run (no-op for a fresh one)."""
+        if not self.resumed:
+            return
+        state = torch.load(self.dir / CHECKPOINT, weights_only=False)
+        agent.load_state_dict(state["agent"])
+        self.frames, self.iterations = state["frames"], state["iterations"]
+        self.next_eval, self.next_checkpoint = state["next_eval"], state["next_checkpoint"]
+        self.history = state["history"]
+        torch.set_rng_state(state["rng"]["torch"])
+        np.random.set_state(state["rng"]["numpy"])
+        random.setstate(state["rng"]["python"])
+        if buffer is not None and (self.dir / "replay_buffer").exists():
+            buffer.loads(self.dir / "replay_buffer")
+
+    @property
+    def frames_left(self) -> int:
+        return max(self.cfg.total_frames - self.frames, 0)

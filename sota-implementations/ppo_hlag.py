@@ -1,0 +1,34 @@
+"""PPO-HLag and, by ``constraint=``, PPO, PPO-Lag and PPO-PIDLag.
+
+    python sota-implementations/ppo_hlag.py preset=quick
+"""
+
+import hydra
+
+from hcrl_torchrl.training import PPOAgent, Run, make_collector
+
+
+@hydra.main(config_path="../conf", config_name="ppo_hlag", version_base="1.3")
+def main(cfg):
+    run = Run(cfg, algorithm="ppo")
+    env, eval_env = run.make_envs()
+    agent = PPOAgent(cfg, env, run.device)
+    run.restore(agent)
+    collector = make_collector(cfg, env, agent.policy, run.frames_left, run.device)
+    for data in run.iterate(collector):
+        agent.schedule(run.frames / cfg.total_frames)
+        metrics = agent.update(data)                        # reward and cost GAE, epochs of minibatches
+        lam = agent.update_multiplier(data)
+        run.log({**metrics, "lagrange": float(agent.loss.multiplier.value) if lam is None else lam}, data)
+        if run.due("eval"):
+            run.evaluate(agent.policy, eval_env)
+        if run.due("checkpoint"):
+            run.save(agent)
+    collector.shutdown()
+    run.save(agent)
+    result = run.finish(agent.policy, eval_env)
+    print(f"TAR {result['TAR']:.2f}  cost {result['cost']:.2f}  ({result['frames']} frames) -> {run.dir}")
+
+
+if __name__ == "__main__":
+    main()
