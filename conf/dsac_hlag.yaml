@@ -42,6 +42,6 @@ hydra:
     dir: outputs/dsac_${constraint.name}/${env.id}/seed${seed}_${now:%Y%m%d-%H%M%S}
   sweep:
     dir: multirun/dsac_${now:%Y%m%d-%H%M%S}
-    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+    subdir: ${hydra.job.num}_${constraint.name}_${env.id}_rho${rho0}_seed${seed}
   job:
     chdir: false

@@ -38,6 +38,6 @@ hydra:
     dir: outputs/ppo_${constraint.name}/${env.id}/seed${seed}_${now:%Y%m%d-%H%M%S}
   sweep:
     dir: multirun/ppo_${now:%Y%m%d-%H%M%S}
-    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+    subdir: ${hydra.job.num}_${constraint.name}_${env.id}_rho${rho0}_seed${seed}
   job:
     chdir: false

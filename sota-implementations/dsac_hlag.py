@@ -24,7 +24,7 @@ def main(cfg):
         if run.frames >= cfg.init_random_frames:
             agent.schedule(run.frames / cfg.total_frames)
             for _ in range(max(data.numel() // cfg.frames_per_update, 1)):
-                metrics = agent.update(buffer.sample())      # critics; actor (harmonic step) every 2nd
+                metrics.update(agent.update(buffer.sample()))  # critics; actor (harmonic step) every 2nd
         lam = agent.update_multiplier(data)                 # lambda <- lambda + beta (J_c - d)
         run.log({**metrics, "lagrange": float(agent.loss.multiplier.value)} if lam is None
                 else {**metrics, "lagrange": lam}, data)

@@ -141,8 +141,11 @@ class Run:
         return result
 
     def finish(self, policy, env) -> dict:
-        """Final evaluation, written to ``<run dir>/eval.json``."""
-        result = self.evaluate(policy, env)
+        """Final evaluation (reusing a periodic one made at the same frame count), written to ``eval.json``."""
+        if self.history and self.history[-1]["frames"] == self.frames:
+            result = self.history[-1]
+        else:
+            result = self.evaluate(policy, env)
         out = {**result, "algorithm": self.algorithm, "constraint": self.cfg.constraint.name,
                "env": self.cfg.env.id, "seed": self.cfg.seed, "rho0": self.cfg.rho0,
                "cost_limit": self.cfg.cost_limit, "history": self.history,

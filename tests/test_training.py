@@ -1,0 +1,103 @@
+"""The training entry points end to end on tiny configs: runs, sweep, resume, report, bad input."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = {
+    "dsac": ["env=hopper", "total_frames=400", "frames_per_batch=200", "init_random_frames=200", "eval_every=200",
+             "eval_episodes=1", "checkpoint_every=200", "agent.num_cells=[16]", "agent.batch_size=32",
+             "agent.buffer_size=1000", "frames_per_update=20", "progress_bar=false", "device=cpu"],
+    "ppo": ["env=hopper", "total_frames=400", "frames_per_batch=200", "eval_every=200", "eval_episodes=1",
+            "checkpoint_every=200", "agent.num_cells=[16]", "agent.epochs=2", "agent.minibatch_size=100",
+            "progress_bar=false", "device=cpu"],
+}
+SCRIPT = {"dsac": "dsac_hlag.py", "ppo": "ppo_hlag.py"}
+
+
+def run_script(algo, *overrides, tiny=True):
+    flags = [o for o in overrides if o.startswith("-")]  # Hydra's flags (-m) go before the overrides
+    overrides = [o for o in overrides if not o.startswith("-")]
+    args = [sys.executable, str(ROOT / "sota-implementations" / SCRIPT[algo]), *flags,
+            *(TINY[algo] if tiny else []), *overrides]
+    return subprocess.run(args, capture_output=True, text=True, cwd=ROOT, timeout=300)
+
+
+def check_run(run_dir: Path, frames: int):
+    result = json.loads((run_dir / "eval.json").read_text())
+    assert {"TAR", "cost", "episodes", "frames"} <= set(result)
+    assert result["frames"] == frames and result["episodes"] == 1
+    assert (run_dir / "checkpoint.pt").exists()
+    return result
+
+
+@pytest.mark.parametrize("algo,constraint,logger", [("dsac", "hlag", "csv"), ("dsac", "pid", "none"),
+                                                     ("ppo", "hlag", "wandb"), ("ppo", "lag", "csv")])
+def test_tiny_run(tmp_path, algo, constraint, logger):
+    run_dir = tmp_path / "run"
+    proc = run_script(algo, f"constraint={constraint}", f"logger={logger}", f"hydra.run.dir={run_dir}")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = check_run(run_dir, 400)
+    assert result["constraint"] == constraint and result["algorithm"] == algo
+    if logger == "csv":
+        scalars = run_dir / "logs" / "scalars"
+        assert (scalars / "lagrange.csv").exists() and (scalars / "eval" / "TAR.csv").exists()
+        if constraint == "hlag":
+            assert (scalars / "harmonic" / "alpha.csv").exists() and (scalars / "harmonic" / "cos.csv").exists()
+    if logger == "wandb":
+        assert list((run_dir / "wandb").glob("offline-run-*")), "no offline wandb run was written"
+
+
+def test_rho_sweep_and_report(tmp_path):
+    sweep = tmp_path / "sweep"
+    proc = run_script("dsac", "-m", "rho0=0.1,0.5", f"hydra.sweep.dir={sweep}", "logger=none")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    runs = sorted(p.parent for p in sweep.rglob("eval.json"))
+    assert len(runs) == 2
+    assert sorted(json.loads((r / "eval.json").read_text())["rho0"] for r in runs) == [0.1, 0.5]
+    out = tmp_path / "report"
+    rep = subprocess.run([sys.executable, str(ROOT / "sota-implementations" / "report.py"), str(sweep), "--out", str(out)],
+                         capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert rep.returncode == 0, rep.stderr[-3000:]
+    table = (out / "report.md").read_text()
+    assert "DSAC-HLag (rho0=0.1)" in table and "DSAC-HLag (rho0=0.5)" in table and "Average" in table
+    for name in ("report.csv", "tar_cost.png", "curves.png"):
+        assert (out / name).stat().st_size > 0
+
+
+def test_resume_continues_the_step_counter(tmp_path):
+    run_dir = tmp_path / "run"
+    first = run_script("dsac", "total_frames=200", "logger=csv", f"hydra.run.dir={run_dir}")
+    assert first.returncode == 0, first.stderr[-3000:]
+    (run_dir / "eval.json").unlink()  # as if the run had been interrupted after its checkpoint
+    again = run_script("dsac", "total_frames=400", "logger=csv", f"resume={run_dir}", f"hydra.run.dir={tmp_path / 'h'}")
+    assert again.returncode == 0, again.stderr[-3000:]
+    result = check_run(run_dir, 400)
+    assert [h["frames"] for h in result["history"]] == [200, 400]  # the first run's evaluation is kept
+    steps = [int(line.split(",")[0]) for line in (run_dir / "logs" / "scalars" / "lagrange.csv").read_text().split()]
+    assert steps == sorted(steps) and steps[-1] == 400
+
+
+def test_existing_run_is_not_overwritten(tmp_path):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "eval.json").write_text('{"TAR": 1}')
+    proc = run_script("ppo", f"hydra.run.dir={run_dir}")
+    assert proc.returncode != 0 and "already holds a run" in proc.stderr
+    assert (run_dir / "eval.json").read_text() == '{"TAR": 1}'
+
+
+@pytest.mark.parametrize("override,message", [
+    ("rho0=1.0", "rho0 must be < 1.0, got 1.0"),
+    ("cost_limit=-1", "cost_limit must be >= 0.0, got -1"),
+    ("env.id=SafetyCatVelocity-v1", "unknown env id 'SafetyCatVelocity-v1'"),
+    ("constraint=foo", "Could not find 'constraint/foo'"),
+])
+def test_bad_input_fails_before_training(tmp_path, override, message):
+    proc = run_script("dsac", override, f"hydra.run.dir={tmp_path / 'run'}")
+    assert proc.returncode != 0 and message in proc.stderr, proc.stderr[-2000:]
+    assert not (tmp_path / "run" / "checkpoint.pt").exists()
