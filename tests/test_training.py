@@ -101,3 +101,15 @@ def test_bad_input_fails_before_training(tmp_path, override, message):
     proc = run_script("dsac", override, f"hydra.run.dir={tmp_path / 'run'}")
     assert proc.returncode != 0 and message in proc.stderr, proc.stderr[-2000:]
     assert not (tmp_path / "run" / "checkpoint.pt").exists()
+
+
+@pytest.mark.parametrize("launcher,extra", [("joblib", ["hydra.launcher.n_jobs=2"]),
+                                            ("submitit_local", ["hydra.launcher.timeout_min=5"])])
+def test_sweep_launchers(tmp_path, launcher, extra):
+    pytest.importorskip("hydra_plugins.hydra_joblib_launcher" if launcher == "joblib"
+                        else "hydra_plugins.hydra_submitit_launcher")
+    sweep = tmp_path / "sweep"
+    proc = run_script("dsac", "-m", f"hydra/launcher={launcher}", *extra, "rho0=0.1,0.5", "logger=none",
+                      f"hydra.sweep.dir={sweep}")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert len(list(sweep.rglob("eval.json"))) == 2

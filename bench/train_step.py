@@ -1,0 +1,120 @@
+"""The full update step of the harmonic agents against their Lagrangian twins, on the same batches.
+
+- DSAC-HLag vs DSAC-Lag: one ``SACAgent.update`` (critics every iteration, actor + temperature + targets every
+  2nd, so two calls are one full DSAC-T cycle) on replayed SafetyHopperVelocity-v1 transitions, paper networks
+  (3x256 GELU), batch 256.
+- PPO-HLag vs PPO-Lag: one ``PPOAgent.update`` (GAE, then one epoch of minibatch-64 updates) on the same
+  2,048-frame on-policy batch.
+- Env frames/s of a short DSAC-HLag training loop (collector + updates, as the script runs it).
+
+    python bench/train_step.py [--repeats 5]
+
+The last line is a JSON object ``{"dsac_hlag_over_lag": ..., "ppo_hlag_over_lag": ..., ...}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from hcrl_torchrl.envs import make_env
+from hcrl_torchrl.training import PPOAgent, SACAgent, make_collector, make_replay_buffer
+
+CONF = str(Path(__file__).resolve().parents[1] / "conf")
+
+
+def config(name: str, constraint: str, *overrides):
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        return compose(config_name=name, overrides=[f"constraint={constraint}", "device=cpu", *overrides])
+
+
+def timed(fn, repeats: int, inner: int) -> float:
+    fn()
+    samples = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(inner):
+            fn()
+        samples.append((time.perf_counter() - start) / inner)
+    return statistics.median(samples)
+
+
+def bench_dsac(repeats: int) -> dict:
+    env = make_env("SafetyHopperVelocity-v1", seed=0, num_envs=4)
+    data = env.rollout(500, break_when_any_done=False).reshape(-1)  # 2,000 random transitions
+    agents = {}
+    for constraint in ("lag", "hlag"):
+        torch.manual_seed(0)
+        cfg = config("dsac_hlag", constraint)
+        agents[constraint] = SACAgent(cfg, env, torch.device("cpu"))
+    buffer = make_replay_buffer(config("dsac_hlag", "lag"), torch.device("cpu"))
+    buffer.extend(data)
+    batches = [buffer.sample() for _ in range(8)]
+    times = {k: [] for k in agents}
+    for _ in range(repeats):  # interleaved, same batches for both
+        for name, agent in agents.items():
+            times[name].append(timed(lambda: [agent.update(b) for b in batches], 1, 3) / len(batches))
+    return {k: statistics.median(v) for k, v in times.items()}
+
+
+def bench_ppo(repeats: int) -> dict:
+    env = make_env("SafetyHopperVelocity-v1", seed=0, num_envs=4)
+    agents = {}
+    for constraint in ("lag", "hlag"):
+        torch.manual_seed(0)
+        agents[constraint] = PPOAgent(config("ppo_hlag", constraint, "agent.epochs=1"), env, torch.device("cpu"))
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):  # on-policy data with log-probs
+        data = env.rollout(512, agents["lag"].policy, break_when_any_done=False)  # [4, 512]: 2,048 frames
+    times = {k: [] for k in agents}
+    for _ in range(repeats):
+        for name, agent in agents.items():
+            times[name].append(timed(lambda: agent.update(data.clone()), 1, 1))
+    return {k: statistics.median(v) for k, v in times.items()}
+
+
+def training_frames_per_s(frames: int = 3000) -> float:
+    cfg = config("dsac_hlag", "hlag", "frames_per_batch=500", f"total_frames={frames}")
+    env = make_env("SafetyHopperVelocity-v1", seed=0)
+    agent = SACAgent(cfg, env, torch.device("cpu"))
+    buffer = make_replay_buffer(cfg, torch.device("cpu"))
+    collector = make_collector(cfg, env, agent.policy, frames, torch.device("cpu"), init_random_frames=500)
+    start = time.perf_counter()
+    seen = 0
+    for data in collector:
+        buffer.extend(data.reshape(-1))
+        seen += data.numel()
+        if seen > 500:
+            for _ in range(data.numel() // cfg.frames_per_update):
+                agent.update(buffer.sample())
+    collector.shutdown()
+    return seen / (time.perf_counter() - start)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    dsac = bench_dsac(args.repeats)
+    print(f"DSAC update (3x256, batch 256): Lag {dsac['lag'] * 1e3:.2f} ms, HLag {dsac['hlag'] * 1e3:.2f} ms "
+          f"-> {dsac['hlag'] / dsac['lag']:.3f}x", flush=True)
+    ppo = bench_ppo(args.repeats)
+    print(f"PPO update (2,048 frames, 1 epoch, minibatch 64): Lag {ppo['lag'] * 1e3:.1f} ms, "
+          f"HLag {ppo['hlag'] * 1e3:.1f} ms -> {ppo['hlag'] / ppo['lag']:.3f}x", flush=True)
+    fps = training_frames_per_s()
+    print(f"DSAC-HLag training loop (collector + 1 update per 20 frames, 3x256): {fps:.0f} env frames/s")
+    print(json.dumps({"dsac_hlag_over_lag": round(dsac["hlag"] / dsac["lag"], 3),
+                      "ppo_hlag_over_lag": round(ppo["hlag"] / ppo["lag"], 3),
+                      "dsac_update_ms": {k: round(v * 1e3, 3) for k, v in dsac.items()},
+                      "ppo_update_ms": {k: round(v * 1e3, 2) for k, v in ppo.items()},
+                      "dsac_hlag_training_frames_per_s": round(fps, 1)}))
+
+
+if __name__ == "__main__":
+    main()
