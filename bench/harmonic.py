@@ -19,13 +19,13 @@ import argparse
 import json
 import math
 import statistics
-import time
 
 import numpy as np
 import torch
 from scipy.optimize import minimize_scalar
 from torch import nn
 
+from _timing import median_time
 from hcrl_torchrl import HarmonicGradientOptimizerWrapper, harmonic_gradient
 from hcrl_torchrl.harmonic import gram
 
@@ -46,19 +46,6 @@ def iterative_harmonic(g_r, g_c, lam, rho):
     return g_r + lam * g_c + radius * d / d.norm()
 
 
-def timeit(fn, repeats, inner):
-    """Median seconds per call over ``repeats`` batches of ``inner`` calls (after one warm-up batch)."""
-    for _ in range(inner):
-        fn()
-    samples = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        for _ in range(inner):
-            fn()
-        samples.append((time.perf_counter() - start) / inner)
-    return statistics.median(samples)
-
-
 def bench_solve(sizes, repeats):
     rows = []
     gen = torch.Generator().manual_seed(0)
@@ -70,8 +57,8 @@ def bench_solve(sizes, repeats):
         h_iter = iterative_harmonic(g_r, g_c, lam, rho)
         agree = float((h_closed - h_iter).norm() / h_closed.norm())
         inner = max(1, int(2e6 // n))
-        t_closed = timeit(lambda: harmonic_gradient(g_r, g_c, lam, rho), repeats, inner)
-        t_iter = timeit(lambda: iterative_harmonic(g_r, g_c, lam, rho), repeats, inner)
+        t_closed = median_time(lambda: harmonic_gradient(g_r, g_c, lam, rho), repeats, inner)
+        t_iter = median_time(lambda: iterative_harmonic(g_r, g_c, lam, rho), repeats, inner)
         rows.append({"n": n, "closed_ms": t_closed * 1e3, "iterative_ms": t_iter * 1e3,
                      "speedup": t_iter / t_closed, "rel_diff": agree})
         print(f"n={n:>9,d}  closed {t_closed * 1e3:9.4f} ms  iterative {t_iter * 1e3:9.4f} ms  "
@@ -124,9 +111,9 @@ def bench_wrapper(repeats, obs_dim=17, act_dim=6, batch=256):
     # interleave the three so that machine noise hits all of them alike
     samples = {"plain": [], "auto": [], "batched": []}
     for _ in range(repeats):
-        samples["plain"].append(timeit(plain_step, 1, 20))
-        samples["auto"].append(timeit(lambda: harmonic_step("auto"), 1, 20))
-        samples["batched"].append(timeit(lambda: harmonic_step("batched"), 1, 20))
+        samples["plain"].append(median_time(plain_step, 1, 20))
+        samples["auto"].append(median_time(lambda: harmonic_step("auto"), 1, 20))
+        samples["batched"].append(median_time(lambda: harmonic_step("batched"), 1, 20))
     for key, values in samples.items():
         results[key] = statistics.median(values)
     n_params = sum(p.numel() for p in actor.parameters())

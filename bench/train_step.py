@@ -24,6 +24,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from _timing import median_time
 from hcrl_torchrl.envs import make_env
 from hcrl_torchrl.training import PPOAgent, SACAgent, make_collector, make_replay_buffer
 
@@ -33,17 +34,6 @@ CONF = str(Path(__file__).resolve().parents[1] / "conf")
 def config(name: str, constraint: str, *overrides):
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         return compose(config_name=name, overrides=[f"constraint={constraint}", "device=cpu", *overrides])
-
-
-def timed(fn, repeats: int, inner: int) -> float:
-    fn()
-    samples = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        for _ in range(inner):
-            fn()
-        samples.append((time.perf_counter() - start) / inner)
-    return statistics.median(samples)
 
 
 def bench_dsac(repeats: int) -> dict:
@@ -60,7 +50,7 @@ def bench_dsac(repeats: int) -> dict:
     times = {k: [] for k in agents}
     for _ in range(repeats):  # interleaved, same batches for both
         for name, agent in agents.items():
-            times[name].append(timed(lambda: [agent.update(b) for b in batches], 1, 3) / len(batches))
+            times[name].append(median_time(lambda: [agent.update(b) for b in batches], 1, 3) / len(batches))
     return {k: statistics.median(v) for k, v in times.items()}
 
 
@@ -75,7 +65,7 @@ def bench_ppo(repeats: int) -> dict:
     times = {k: [] for k in agents}
     for _ in range(repeats):
         for name, agent in agents.items():
-            times[name].append(timed(lambda: agent.update(data.clone()), 1, 1))
+            times[name].append(median_time(lambda: agent.update(data.clone()), 1, 1))
     return {k: statistics.median(v) for k, v in times.items()}
 
 

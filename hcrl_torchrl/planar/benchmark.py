@@ -72,7 +72,7 @@ def _fmt_iters(value: float) -> str:
 def markdown_table(results: dict, optima: dict, n_starts: int) -> str:
     """Our success rates and iterations beside the paper's Table 1, plus the optimum check."""
     lines = [
-        f"| problem | method | success (ours) | iterations (ours) | success (paper) | iterations (paper) |",
+        "| problem | method | success (ours) | iterations (ours) | success (paper) | iterations (paper) |",
         "|---|---|---:|---:|---:|---:|",
     ]
     for name, per_method in results.items():

@@ -37,6 +37,11 @@ def _params(tdparams) -> list:
     return list(tdparams.values(True, True))
 
 
+def _dims(env) -> tuple[int, int]:
+    """(observation size, action size) of a TorchRL env."""
+    return env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
+
+
 def _linear(start: float, end: float, fraction: float) -> float:
     return start + (end - start) * min(max(fraction, 0.0), 1.0)
 
@@ -104,8 +109,7 @@ class SACAgent(_Agent):
 
     def __init__(self, cfg: DictConfig, env, device) -> None:
         a = cfg.agent
-        obs_dim = env.observation_spec["observation"].shape[-1]
-        act_dim = env.action_spec.shape[-1]
+        obs_dim, act_dim = _dims(env)
         actor, critic, cost_critic = make_sac_models(obs_dim, act_dim, num_cells=list(a.num_cells),
                                                      distributional=a.critic == "dsac-t")
         self.loss = LagrangianSACLoss(actor, critic, cost_critic, multiplier=make_multiplier(cfg),
@@ -161,8 +165,7 @@ class PPOAgent(_Agent):
 
     def __init__(self, cfg: DictConfig, env, device) -> None:
         a = cfg.agent
-        obs_dim = env.observation_spec["observation"].shape[-1]
-        act_dim = env.action_spec.shape[-1]
+        obs_dim, act_dim = _dims(env)
         actor, critic, cost_critic = make_ppo_models(obs_dim, act_dim, num_cells=list(a.num_cells))
         self.loss = LagrangianPPOLoss(actor, critic, cost_critic, multiplier=make_multiplier(cfg),
                                       cost_limit=cfg.cost_limit, clip_epsilon=a.clip_epsilon,
