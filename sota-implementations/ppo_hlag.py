@@ -1,18 +1,18 @@
-"""PPO-HLag and, by ``constraint=``, PPO, PPO-Lag and PPO-PIDLag.
+"""PPO-HLag and, by ``constraint=``, PPO, PPO-Lag, PPO-PIDLag and the baselines RCPO, IPO and CPO.
 
     python sota-implementations/ppo_hlag.py preset=quick
 """
 
 import hydra
 
-from hcrl_torchrl.training import PPOAgent, Run, make_collector
+from hcrl_torchrl.training import Run, make_collector, make_onpolicy_agent
 
 
 @hydra.main(config_path="../conf", config_name="ppo_hlag", version_base="1.3")
 def main(cfg):
     run = Run(cfg, algorithm="ppo")
     env, eval_env = run.make_envs()
-    agent = PPOAgent(cfg, env, run.device)
+    agent = make_onpolicy_agent(cfg, env, run.device)     # PPO (any multiplier rule) or CPO
     run.restore(agent)
     collector = make_collector(cfg, env, agent.policy, run.frames_left, run.device)
     for data in run.iterate(collector):

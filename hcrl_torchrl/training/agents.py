@@ -18,17 +18,22 @@ from torchrl.objectives import SoftUpdate
 from ..modules import make_ppo_models, make_sac_models
 from ..multipliers import LagrangeMultiplier, PIDLagrangeMultiplier
 from ..objectives import LagrangianPPOLoss, LagrangianSACLoss
+from ..objectives.cpo import cpo_direction, line_search
+from ..objectives.ipo import IPOBarrier
 from ..optim import HarmonicGradientOptimizerWrapper
 
-__all__ = ["PPOAgent", "SACAgent", "make_multiplier"]
+__all__ = ["CPOAgent", "PPOAgent", "SACAgent", "make_multiplier", "make_onpolicy_agent", "penalized_reward"]
 
 
 def make_multiplier(cfg: DictConfig):
-    """The multiplier of ``cfg.constraint`` (``none`` gets a frozen lambda = 0)."""
+    """The multiplier of ``cfg.constraint`` (``none`` and ``cpo`` get a frozen lambda = 0; ``ipo`` the barrier
+    weight)."""
     c = cfg.constraint
     if c.name == "pid":
         return PIDLagrangeMultiplier(c.lambda0, kp=c.kp, ki=c.ki, kd=c.kd, max_value=c.max_value)
-    if c.name == "none":
+    if c.name == "ipo":
+        return IPOBarrier(kappa=c.kappa, max_weight=c.max_value)
+    if c.name in ("none", "cpo"):
         return LagrangeMultiplier(0.0, lr=1.0, activation="projection", max_value=c.max_value)
     return LagrangeMultiplier(c.lambda0, lr=c.lr, activation=c.activation, max_value=c.max_value)
 
@@ -69,14 +74,19 @@ class _Agent:
             self.actor_optim.step(TensorDict({self.reward_key: loss_r, self.cost_key: loss_c, "lagrange": lam}))
             return {f"harmonic/{k}": v for k, v in self.actor_optim.last_stats.items() if k != "finite"}
         self.actor_optim.zero_grad()
-        total = loss_r if self.constraint == "none" else loss_r + lam * loss_c
+        if self.constraint in ("none", "rcpo"):  # RCPO's penalty is inside the reward (see PPOAgent)
+            total = loss_r
+        elif self.constraint == "ipo":  # the barrier's gradient weight, normalised as in IPO / OmniSafe
+            total = (loss_r + lam * loss_c) / (1.0 + lam)
+        else:
+            total = loss_r + lam * loss_c
         total.backward()
         self.actor_optim.step()
         return {}
 
     def update_multiplier(self, data: TensorDictBase) -> float | None:
         """Multiplier step on the mean cost of the episodes that ended in ``data`` (skipped when none did)."""
-        if self.constraint == "none":
+        if self.constraint in ("none", "cpo"):
             return None
         done = data["next", "done"].squeeze(-1)
         if not bool(done.any()):
@@ -172,6 +182,8 @@ class PPOAgent(_Agent):
                                       entropy_coeff=a.entropy_coeff, cost_gamma=a.gamma, cost_lmbda=a.lmbda,
                                       normalize_advantage=True).to(device)
         self.loss.make_value_estimator(gamma=a.gamma, lmbda=a.lmbda)
+        if cfg.constraint.name == "rcpo":  # RCPO: the reward critic and advantage see r - lambda c
+            self.loss.set_keys(reward=PENALIZED_REWARD)
         self.policy = self.loss.actor_network
         self._init_actor_update(cfg, _params(self.loss.actor_network_params), a.actor_lr)
         self.critic_optim = torch.optim.Adam(
@@ -185,6 +197,8 @@ class PPOAgent(_Agent):
         """``epochs`` passes of minibatch updates over one on-policy batch (advantages computed once)."""
         loss = self.loss
         with torch.no_grad():
+            if self.constraint == "rcpo":
+                data.set(("next", PENALIZED_REWARD), penalized_reward(data, loss.multiplier.value))
             loss.value_estimator(data, params=loss.critic_network_params, target_params=None)
             loss.cost_value_estimator(data, params=loss.cost_critic_network_params)
         flat = data.reshape(-1)
@@ -204,6 +218,99 @@ class PPOAgent(_Agent):
                     sums[key] = sums.get(key, 0.0) + value
                 count += 1
         return {k: v / count for k, v in sums.items()}
+
+
+PENALIZED_REWARD = "penalized_reward"
+
+
+def penalized_reward(data: TensorDictBase, lam: torch.Tensor) -> torch.Tensor:
+    """RCPO's penalised reward r - lambda c (Tessler et al. 2019), the reward inside its return."""
+    nxt = data.get("next")
+    return nxt.get("reward") - lam.to(nxt.get("reward")) * nxt.get("cost")
+
+
+class CPOAgent(PPOAgent):
+    """CPO (Achiam et al. 2017): the PPO agent's critics and GAE, with the actor moved by the CPO trust-region
+    step (conjugate gradient on the Fisher matrix, the dual case analysis, a backtracking line search)."""
+
+    def __init__(self, cfg: DictConfig, env, device) -> None:
+        super().__init__(cfg, env, device)
+        c = cfg.constraint
+        self.target_kl, self.cg_iterations, self.damping = c.target_kl, c.cg_iterations, c.cg_damping
+        self.cost_limit = cfg.cost_limit
+        self.episode_cost = 0.0  # J_c: mean cost of the episodes that ended in the last batch
+
+    def _actor_step(self, loss_r, loss_c):  # the minibatch loop only fits the critics
+        return {}
+
+    def _flat_params(self) -> list:
+        return _params(self.loss.actor_network_params)
+
+    def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
+        metrics = super().update(data)  # GAE, then critics over epochs of minibatches
+        done = data["next", "done"].squeeze(-1)
+        if bool(done.any()):
+            self.episode_cost = float(data["next", "episode_cost"].squeeze(-1)[done].mean())
+        metrics.update(self.cpo_step(data.reshape(-1)))
+        return metrics
+
+    def cpo_step(self, flat: TensorDictBase) -> dict:
+        loss, params = self.loss, self._flat_params()
+        keys = loss.tensor_keys
+        adv = flat.get(keys.advantage)
+        adv = (adv - adv.mean()) / adv.std().clamp_min(1e-8)
+        cost_adv = flat.get(keys.cost_advantage)
+        cost_adv = cost_adv - cost_adv.mean()
+        old_log_prob = flat.get(keys.sample_log_prob).detach()
+        with torch.no_grad():
+            old = self._dist(flat)
+            old_loc, old_scale = old.loc.detach(), old.scale.detach()
+
+        def surrogates(with_grad: bool):
+            with torch.set_grad_enabled(with_grad):
+                dist = self._dist(flat)
+                ratio = (dist.log_prob(flat.get(keys.action)) - old_log_prob).exp().unsqueeze(-1)
+                kl = torch.distributions.kl_divergence(torch.distributions.Normal(old_loc, old_scale),
+                                                       torch.distributions.Normal(dist.loc, dist.scale)).sum(-1).mean()
+                return (ratio * adv).mean(), (ratio * cost_adv).mean(), kl
+
+        reward_s, cost_s, _ = surrogates(True)
+        g = torch.cat([x.reshape(-1) for x in torch.autograd.grad(reward_s, params, retain_graph=True)])
+        b = torch.cat([x.reshape(-1) for x in torch.autograd.grad(cost_s, params)])
+
+        def fvp(v: torch.Tensor) -> torch.Tensor:
+            _, _, kl = surrogates(True)
+            grads = torch.autograd.grad(kl, params, create_graph=True)
+            flat_grad = torch.cat([x.reshape(-1) for x in grads])
+            hv = torch.autograd.grad(flat_grad @ v, params)
+            return torch.cat([x.reshape(-1) for x in hv]) + self.damping * v
+
+        c = self.episode_cost - self.cost_limit
+        direction = cpo_direction(g, b, fvp, c, self.target_kl, self.cg_iterations)
+        theta = torch.cat([p.detach().reshape(-1) for p in params])
+
+        def set_params(vector: torch.Tensor) -> None:
+            offset = 0
+            for p in params:
+                p.data.copy_(vector[offset:offset + p.numel()].view_as(p))
+                offset += p.numel()
+
+        def evaluate():
+            r, cs, kl = surrogates(False)
+            return float(r), float(cs), float(kl)
+
+        accepted, stats = line_search(set_params, theta, direction, evaluate, c, self.target_kl)
+        return {"cpo/case": float(direction.case), "cpo/accepted_step": float(accepted), "cpo/kl": stats["kl"],
+                "cpo/nu": direction.nu}
+
+    def _dist(self, td: TensorDictBase):
+        with self.loss.actor_network_params.to_module(self.loss.actor_network, preserve_module_state=False):
+            return self.loss.actor_network.get_dist(td.select(*self.loss.actor_network.in_keys, strict=False))
+
+
+def make_onpolicy_agent(cfg: DictConfig, env, device) -> PPOAgent:
+    """PPOAgent for none / lag / pid / hlag / rcpo / ipo, CPOAgent for cpo."""
+    return (CPOAgent if cfg.constraint.name == "cpo" else PPOAgent)(cfg, env, device)
 
 
 def make_collector(cfg: DictConfig, env, policy, frames_left: int, device, init_random_frames: int = 0) -> Collector:

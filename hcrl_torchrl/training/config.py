@@ -10,8 +10,10 @@ from ..envs import available_envs
 
 __all__ = ["CONSTRAINTS", "check_config"]
 
-#: constraint handling: none (unconstrained), lag (naive Lagrangian), pid (PID Lagrangian), hlag (harmonic)
-CONSTRAINTS = ("none", "lag", "pid", "hlag")
+#: constraint handling: none (unconstrained), lag (naive Lagrangian), pid (PID Lagrangian), hlag (harmonic);
+#: on-policy only: rcpo (reward penalty), ipo (log barrier), cpo (trust-region projection)
+CONSTRAINTS = ("none", "lag", "pid", "hlag", "rcpo", "ipo", "cpo")
+ON_POLICY_ONLY = ("rcpo", "ipo", "cpo")
 
 
 def _number(cfg, key, *, low=None, high=None, low_open=False, high_open=False, integer=False):
@@ -27,7 +29,7 @@ def _number(cfg, key, *, low=None, high=None, low_open=False, high_open=False, i
     return value
 
 
-def check_config(cfg: DictConfig) -> None:
+def check_config(cfg: DictConfig, algorithm: str | None = None) -> None:
     """Validate the keys every training script shares (raises ValueError naming the key)."""
     _number(cfg, "rho0", low=0.0, high=1.0, high_open=True)
     _number(cfg, "cost_limit", low=0.0)
@@ -35,6 +37,8 @@ def check_config(cfg: DictConfig) -> None:
     _number(cfg, "total_frames", low=0, low_open=True, integer=True)
     if cfg.constraint.name not in CONSTRAINTS:
         raise ValueError(f"constraint must be one of {CONSTRAINTS}, got {cfg.constraint.name!r}")
+    if algorithm == "dsac" and cfg.constraint.name in ON_POLICY_ONLY:
+        raise ValueError(f"constraint={cfg.constraint.name} is an on-policy baseline: use ppo_hlag.py")
     if cfg.env.id not in available_envs():
         raise ValueError(f"unknown env id {cfg.env.id!r}; available: {', '.join(available_envs())}")
     _number(cfg, ("env", "num_envs"), low=1, integer=True)

@@ -40,6 +40,8 @@ def find_runs(paths) -> list[dict]:
 
 
 def method_name(run: dict, show_rho: bool) -> str:
+    if run["constraint"] in ("rcpo", "ipo", "cpo"):  # baselines with names of their own
+        return run["constraint"].upper()
     name = run["algorithm"].upper() + _SUFFIX[run["constraint"]]
     if show_rho and run["constraint"] == "hlag":
         name += f" (rho0={run['rho0']:g})"

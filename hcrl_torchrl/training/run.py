@@ -46,7 +46,7 @@ class Run:
     """
 
     def __init__(self, cfg: DictConfig, algorithm: str) -> None:
-        check_config(cfg)
+        check_config(cfg, algorithm)
         self.cfg, self.algorithm = cfg, algorithm
         self.device = resolve_device(cfg.device)
         self.resumed = cfg.resume is not None

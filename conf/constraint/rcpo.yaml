@@ -1,0 +1,10 @@
+# RCPO (Tessler, Mankowitz and Mannor, ICLR 2019): PPO on the penalised reward r - lambda c, whose critic
+# learns the penalised return; lambda by projected dual ascent on a slower timescale than the policy
+# (OmniSafe's RCPO config: lambda0 0.001).
+name: rcpo
+lambda0: 0.001
+lr: 1e-3
+lr_end: 1e-3
+activation: projection
+max_value: 100.0
+adaptive_rho: true
