@@ -272,6 +272,7 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
                   if (a is None) != (b is None)]
         new_grads: dict[int, Tensor] = {}
         finite_flags = []
+        self.last_stats = {}  # no stale diagnostics when no parameter is reached by both losses
         if shared:
             work = shared_dtype([params[i] for i in shared])
             rows = torch.cat(

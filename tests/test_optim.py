@@ -332,3 +332,14 @@ def test_bad_arguments():
     td["loss_actor"] = td["loss_actor"].detach()
     with pytest.raises(ValueError, match="reward loss 'loss_actor' does not require grad"):
         opt.step(td)
+
+
+def test_last_stats_cleared_when_nothing_is_shared():
+    model, x = make(12)
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1))
+    opt.step(model.losses(x))
+    assert opt.last_stats
+    z = model.trunk(x).detach()
+    opt.step({"loss_actor": model.reward_head(z).mean(), "loss_actor_cost": model.cost_head(z).mean(),
+              "lagrange": torch.tensor(0.5)})  # the heads are disjoint: no harmonised parameter
+    assert opt.last_stats == {}

@@ -65,6 +65,7 @@ class Run:
         self._seed(cfg.seed)
         self.logger = self._make_logger()
         self._start = time.perf_counter()
+        self._start_frames = 0  # frames of earlier sessions of a resumed run (set by restore)
         self._bar = None
 
     # --- setup ------------------------------------------------------------------------------------------
@@ -117,7 +118,7 @@ class Run:
             if bool(done.any()):
                 metrics["train/TAR"] = float(data["next", "episode_reward"].squeeze(-1)[done].mean())
                 metrics["train/cost"] = float(data["next", "episode_cost"].squeeze(-1)[done].mean())
-        metrics["frames_per_s"] = self.frames / max(time.perf_counter() - self._start, 1e-9)
+        metrics["frames_per_s"] = (self.frames - self._start_frames) / max(time.perf_counter() - self._start, 1e-9)
         if self.logger is not None:
             for key, value in metrics.items():
                 self.logger.log_scalar(key, float(value), step=self.frames)
@@ -171,6 +172,7 @@ class Run:
         state = torch.load(self.dir / CHECKPOINT, weights_only=False)
         agent.load_state_dict(state["agent"])
         self.frames, self.iterations = state["frames"], state["iterations"]
+        self._start_frames = self.frames
         self.next_eval, self.next_checkpoint = state["next_eval"], state["next_checkpoint"]
         self.history = state["history"]
         torch.set_rng_state(state["rng"]["torch"])
