@@ -89,8 +89,10 @@ def training_frames_per_s(frames: int = 3000) -> float:
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=11)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (1: less scheduling noise)")
     args = parser.parse_args()
+    torch.set_num_threads(args.threads)
     dsac = bench_dsac(args.repeats)
     print(f"DSAC update (3x256, batch 256): Lag {dsac['lag'] * 1e3:.2f} ms, HLag {dsac['hlag'] * 1e3:.2f} ms "
           f"-> {dsac['hlag'] / dsac['lag']:.3f}x", flush=True)
