@@ -2,6 +2,7 @@
 
 For each task, random actions:
 
+- ``noop``: a TorchRL EnvBase whose step does nothing (TorchRL's fixed per-step cost in ``rollout``);
 - ``raw``: ``gym.make("<Robot>-v4")`` stepped in a Python loop (with Gymnasium's default wrappers);
 - ``torchrl_gymenv``: TorchRL's plain ``GymEnv`` of the same robot, no cost, no transforms: the floor that
   any GymEnv-based task pays;
@@ -25,9 +26,37 @@ import warnings
 
 import gymnasium as gym
 import torch
-from torchrl.envs import GymEnv
+from tensordict import TensorDict
+from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.envs import EnvBase, GymEnv
 
 from hcrl_torchrl.envs import VELOCITY_TASKS, make_env
+
+
+class NoOpEnv(EnvBase):
+    """An env whose step does nothing but build its output tensordict: TorchRL's own per-step cost."""
+
+    def __init__(self, obs_dim: int = 17, act_dim: int = 6) -> None:
+        super().__init__(batch_size=torch.Size([]))
+        self.observation_spec = Composite(observation=Unbounded((obs_dim,)))
+        self.action_spec = Bounded(-1.0, 1.0, (act_dim,))
+        self.reward_spec = Composite(reward=Unbounded((1,)), cost=Unbounded((1,)))
+        self._obs, self._zero = torch.zeros(obs_dim), torch.zeros(1)
+        self._false = torch.zeros(1, dtype=torch.bool)
+
+    def _reset(self, tensordict=None, **kwargs):
+        return TensorDict._new_unsafe({"observation": self._obs.clone(), "done": self._false.clone(),
+                                       "terminated": self._false.clone(), "truncated": self._false.clone()},
+                                      torch.Size([]))
+
+    def _step(self, tensordict):
+        return TensorDict._new_unsafe({"observation": self._obs.clone(), "reward": self._zero.clone(),
+                                       "cost": self._zero.clone(), "done": self._false.clone(),
+                                       "terminated": self._false.clone(), "truncated": self._false.clone()},
+                                      torch.Size([]))
+
+    def _set_seed(self, seed):
+        pass
 
 
 def raw_steps_per_s(gym_id: str, steps: int) -> float:
@@ -58,7 +87,9 @@ def main():
     parser.add_argument("--ids", nargs="*", default=sorted(VELOCITY_TASKS))
     args = parser.parse_args()
     torch.set_num_threads(1)
-    results = {}
+    noop_us = 1e6 / rollout_steps_per_s(NoOpEnv(), args.steps)
+    print(f"no-op TorchRL EnvBase: {noop_us:.0f} us per rollout step (TorchRL's fixed per-step cost)", flush=True)
+    results = {"noop_envbase_us_per_step": round(noop_us, 1)}
     for env_id in args.ids:
         task = VELOCITY_TASKS[env_id]
         raw = raw_steps_per_s(task.gym_id, args.steps)
