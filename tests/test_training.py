@@ -78,6 +78,8 @@ def test_resume_continues_the_step_counter(tmp_path):
     assert again.returncode == 0, again.stderr[-3000:]
     result = check_run(run_dir, 400)
     assert [h["frames"] for h in result["history"]] == [200, 400]  # the first run's evaluation is kept
+    assert "total_frames: 200" in (run_dir / "config.yaml").read_text()  # the original config is not replaced
+    assert "total_frames: 400" in (run_dir / "config_resumed.yaml").read_text()
     steps = [int(line.split(",")[0]) for line in (run_dir / "logs" / "scalars" / "lagrange.csv").read_text().split()]
     assert steps == sorted(steps) and steps[-1] == 400
 

@@ -56,7 +56,8 @@ class Run:
         if not self.resumed and ((self.dir / CHECKPOINT).exists() or (self.dir / "eval.json").exists()):
             raise FileExistsError(f"{self.dir} already holds a run; pass resume={self.dir} or another hydra.run.dir")
         self.dir.mkdir(parents=True, exist_ok=True)
-        (self.dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
+        # a resumed run keeps its original config.yaml; the config it was resumed with is written beside it
+        (self.dir / ("config_resumed.yaml" if self.resumed else "config.yaml")).write_text(OmegaConf.to_yaml(cfg))
         self.frames = 0
         self.iterations = 0
         self.next_eval = cfg.eval_every
