@@ -308,3 +308,42 @@ def test_batched_solves_match_single_solves():
     for i in (0, *range(2, 32)):
         h_i = harmonic_gradient(g_r[i], g_c[i], float(lam[i]), 0.8, adaptive=True)
         torch.testing.assert_close(stats.w_r[i] * g_r[i] + stats.w_c[i] * g_c[i], h_i)
+
+
+def socp_value_normalized(g_r, g_c, lam, rho):
+    """Optimum of the scale-invariant variant: max min(<u_r, h>, <u_c, h>), same centre and radius."""
+    u_r, u_c = g_r / np.linalg.norm(g_r), g_c / np.linalg.norm(g_c)
+    g_hat = g_r + lam * g_c
+    h, t = cp.Variable(g_r.shape[0]), cp.Variable()
+    problem = cp.Problem(cp.Maximize(t), [u_r @ h >= t, u_c @ h >= t, cp.norm(h - g_hat) <= rho * np.linalg.norm(g_hat)])
+    problem.solve(solver=cp.CLARABEL)
+    assert problem.status == cp.OPTIMAL, problem.status
+    return problem.value
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(vectors, st.floats(0, 5), st.floats(0, 0.99), st.floats(-6, 6))
+def test_normalized_variant_matches_its_socp(pair, lam, rho, log_scale):
+    g_r, g_c = (np.asarray(v, dtype=np.float64) for v in pair)
+    g_c = g_c * 10.0**log_scale  # very different loss scales
+    if min(np.linalg.norm(g_r), np.linalg.norm(g_c)) < 1e-3 * max(np.linalg.norm(g_r), np.linalg.norm(g_c), 1e-300):
+        return  # near-zero gradient: the degenerate policy (h = g_hat) applies, covered elsewhere
+    h = harmonic_gradient(torch.from_numpy(g_r), torch.from_numpy(g_c), lam, rho, normalize=True).numpy()
+    g_hat = g_r + lam * g_c
+    assert np.linalg.norm(h - g_hat) <= rho * np.linalg.norm(g_hat) * (1 + 1e-9) + 1e-12
+    u_r, u_c = g_r / np.linalg.norm(g_r), g_c / np.linalg.norm(g_c)
+    scale = (1 + rho) * np.linalg.norm(g_hat)
+    assert min(u_r @ h, u_c @ h) == pytest.approx(socp_value_normalized(g_r, g_c, lam, rho), abs=2e-6 * scale + 1e-7)
+
+
+def test_normalized_variant_is_scale_invariant_and_the_paper_form_is_not():
+    gen = torch.Generator().manual_seed(7)
+    g_r, g_c = torch.randn(8, generator=gen, dtype=torch.float64), torch.randn(8, generator=gen, dtype=torch.float64)
+    lam = 0.5
+    for normalize in (True, False):
+        h1 = harmonic_gradient(g_r, g_c, lam, 0.8, normalize=normalize)
+        h2 = harmonic_gradient(g_r, 1000 * g_c, lam / 1000, 0.8, normalize=normalize)  # same g_hat, cost x1000
+        if normalize:
+            torch.testing.assert_close(h1, h2)
+        else:
+            assert not torch.allclose(h1, h2, atol=1e-3)
