@@ -4,7 +4,6 @@ Runs the training scripts (paper networks and defaults, shortened budgets) and a
 deterministic evaluations with the report module.
 
     python bench/learn.py [--out bench_runs/learn] [--dsac-frames 20000] [--ppo-frames 40000] [--seeds 0 1 2]
-                          [--algorithms dsac ppo] [--variants lag hlag hlag-normalized]
 
 The last line is a JSON object {method: {"TAR": mean, "cost": mean, "seeds": n}}.
 """
@@ -21,9 +20,6 @@ from pathlib import Path
 from hcrl_torchrl.training.report import write_report
 
 ROOT = Path(__file__).resolve().parents[1]
-# variant name -> config overrides
-VARIANTS = {"lag": ["constraint=lag"], "hlag": ["constraint=hlag"],
-            "hlag-normalized": ["constraint=hlag", "constraint.normalize=true"]}
 
 
 def main():
@@ -32,21 +28,21 @@ def main():
     parser.add_argument("--dsac-frames", type=int, default=20000)
     parser.add_argument("--ppo-frames", type=int, default=40000)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--algorithms", nargs="+", default=["dsac", "ppo"], choices=["dsac", "ppo"])
-    parser.add_argument("--variants", nargs="+", default=["lag", "hlag"], choices=list(VARIANTS))
     args = parser.parse_args()
     out = Path(args.out)
-    budget = {"dsac": [f"total_frames={args.dsac_frames}", "init_random_frames=2000", "frames_per_batch=1000",
-                       f"eval_every={args.dsac_frames}"],
-              "ppo": [f"total_frames={args.ppo_frames}", "frames_per_batch=4000", f"eval_every={args.ppo_frames}"]}
-    jobs = [(f"{algo}_hlag.py", variant, seed, [*VARIANTS[variant], *budget[algo]])
-            for seed in args.seeds for variant in args.variants for algo in args.algorithms]
+    jobs = []
+    for seed in args.seeds:
+        for constraint in ("lag", "hlag"):
+            jobs.append(("dsac_hlag.py", constraint, seed, [f"total_frames={args.dsac_frames}", "init_random_frames=2000",
+                                                            "frames_per_batch=1000", f"eval_every={args.dsac_frames}"]))
+            jobs.append(("ppo_hlag.py", constraint, seed, [f"total_frames={args.ppo_frames}", "frames_per_batch=4000",
+                                                           f"eval_every={args.ppo_frames}"]))
     start = time.perf_counter()
     for script, constraint, seed, extra in jobs:
         run_dir = out / script.split("_")[0] / f"{constraint}_seed{seed}"
         if (run_dir / "eval.json").exists():
             continue  # finished earlier: the bench resumes where it stopped
-        cmd = [sys.executable, str(ROOT / "sota-implementations" / script), f"seed={seed}",
+        cmd = [sys.executable, str(ROOT / "sota-implementations" / script), f"constraint={constraint}", f"seed={seed}",
                "env=hopper", "logger=csv", "progress_bar=false", "eval_episodes=5", "checkpoint_every=1000000",
                f"hydra.run.dir={run_dir}", *extra]
         proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)

@@ -196,14 +196,12 @@ class _FloatOps:
         return all(math.isfinite(x) for x in xs)
 
 
-def _solve(g_rr, g_rc, g_cc, lam, rho, rho0, ops, normalize=False):
+def _solve(g_rr, g_rc, g_cc, lam, rho, rho0, ops):
     """Closed-form minimiser of the dual F(a) = <d(a), g_hat> + R ||d(a)|| and the diagnostics.
 
     Written once for both op sets (0-d float64 tensors or Python floats). ``rho0`` not None means the
-    adaptive radius rho0 * sin(phi / 2) replaces ``rho``. With ``normalize`` the max-min is taken over the
-    unit gradients u_r = g_r / ||g_r||, u_c = g_c / ||g_c|| (the same centre g_hat and radius), which makes
-    the step invariant to the relative scale of the two losses. Every division has a guarded denominator,
-    as ``where`` evaluates both branches.
+    adaptive radius rho0 * sin(phi / 2) replaces ``rho``. Every division has a guarded denominator, as
+    ``where`` evaluates both branches.
     """
     finite = ops.all_finite(g_rr, g_rc, g_cc, lam, rho if rho0 is None else rho0)
     if ops is _FloatOps and not finite:
@@ -215,27 +213,15 @@ def _solve(g_rr, g_rc, g_cc, lam, rho, rho0, ops, normalize=False):
     if rho0 is not None:
         rho = rho0 * ops.sqrt(ops.clamp((1.0 - cos) * 0.5, 0.0))
 
-    # the objectives of the max-min, e_r and e_c, and the centre g_hat = c_r e_r + c_c e_c; the step comes out as
-    # h = w_r g_r + w_c g_c with w = (c + step * (alpha, 1 - alpha)) / scale
-    if normalize:
-        n_r, n_c = ops.sqrt(ops.clamp(g_rr, 0.0)), ops.sqrt(ops.clamp(g_cc, 0.0))
-        scale_r, scale_c = ops.where(n_r > 0, n_r, 1.0 + 0.0 * n_r), ops.where(n_c > 0, n_c, 1.0 + 0.0 * n_c)
-        e_rr, e_rc, e_cc = g_rr / (scale_r * scale_r), g_rc / (scale_r * scale_c), g_cc / (scale_c * scale_c)
-        c_r, c_c = n_r, lam * n_c
-    else:
-        scale_r = scale_c = 1.0
-        e_rr, e_rc, e_cc = g_rr, g_rc, g_cc
-        c_r, c_c = 1.0, lam
-
-    a = e_rr - 2.0 * e_rc + e_cc  # ||e_r - e_c||^2
-    b = e_rc - e_cc  # <e_r - e_c, e_c>
-    p1 = c_r * e_rr + (c_c - c_r) * e_rc - c_c * e_cc  # <e_r - e_c, g_hat>
-    delta = ops.clamp(e_rr * e_cc - e_rc * e_rc, 0.0)
-    ghat_sq = ops.clamp(c_r * c_r * e_rr + 2.0 * c_r * c_c * e_rc + c_c * c_c * e_cc, 0.0)
+    a = g_rr - 2.0 * g_rc + g_cc  # ||g_r - g_c||^2
+    b = g_rc - g_cc  # <g_r - g_c, g_c>
+    p1 = g_rr + (lam - 1.0) * g_rc - lam * g_cc  # <g_r - g_c, g_hat>
+    delta = ops.clamp(g_rr * g_cc - g_rc * g_rc, 0.0)
+    ghat_sq = ops.clamp(g_rr + 2.0 * lam * g_rc + lam * lam * g_cc, 0.0)
     radius = rho * ops.sqrt(ghat_sq)
 
     # Stationary point of F; F' keeps the sign of p1 everywhere when R^2 A <= p1^2 (F monotone).
-    equal = a <= _EQUAL_TOL * (e_rr + e_cc)
+    equal = a <= _EQUAL_TOL * (g_rr + g_cc)
     denom = radius * radius * a - p1 * p1
     monotone = denom <= 0
     interior = ops.clamp(
@@ -245,12 +231,12 @@ def _solve(g_rr, g_rc, g_cc, lam, rho, rho0, ops, normalize=False):
 
     # ||d(a*)|| from the convex-combination form: exact when d(a*) is g_r or g_c.
     beta = 1.0 - alpha
-    d_norm = ops.sqrt(ops.clamp(alpha * alpha * e_rr + 2.0 * alpha * beta * e_rc + beta * beta * e_cc, 0.0))
-    degenerate = d_norm <= DEGENERATE_TOL * (ops.sqrt(e_rr) + ops.sqrt(e_cc))
+    d_norm = ops.sqrt(ops.clamp(alpha * alpha * g_rr + 2.0 * alpha * beta * g_rc + beta * beta * g_cc, 0.0))
+    degenerate = d_norm <= DEGENERATE_TOL * (ops.sqrt(g_rr) + ops.sqrt(g_cc))
     step = ops.where(degenerate, 0.0 * d_norm, radius / ops.where(degenerate, 1.0, d_norm))
 
-    w_r = (c_r + step * alpha) / scale_r
-    w_c = (c_c + step * beta) / scale_c
+    w_r = 1.0 + step * alpha
+    w_c = lam + step * beta
     dot_r = w_r * g_rr + w_c * g_rc
     dot_c = w_r * g_rc + w_c * g_cc
     h_norm = ops.sqrt(ops.clamp(w_r * w_r * g_rr + 2.0 * w_r * w_c * g_rc + w_c * w_c * g_cc, 0.0))
@@ -274,22 +260,21 @@ def _host_scalars(g: Tensor, multiplier, rho) -> tuple[list[float], float, float
     return g.tolist(), scalars[0], scalars[1]
 
 
-def harmonic_weights(g: Tensor, multiplier, rho, *, adaptive: bool = False, normalize: bool = False) -> HarmonicStats:
+def harmonic_weights(g: Tensor, multiplier, rho, *, adaptive: bool = False) -> HarmonicStats:
     """Solve the dual of Eq. (1) in closed form from the Gram scalars ``g = (g_rr, g_rc, g_cc)``.
 
     Returns the weights ``(w_r, w_c)`` with ``h = w_r g_r + w_c g_c`` and the diagnostics as float64
     tensors on ``g``'s device. ``g`` may carry batch dimensions (shape ``[..., 3]``, e.g. from
     :func:`batched_gram`), with ``multiplier`` and ``rho`` broadcastable to ``g.shape[:-1]``: each batch
     entry is an independent solve. With ``adaptive=True``, ``rho`` is read as rho0 and the radius used is
-    ``rho0 * sin(phi / 2)`` (paper App. B.4). ``normalize=True`` takes the max-min over the unit gradients
-    (scale-invariant variant, not the paper's Eq. 1). On an accelerator (or under torch.compile) all arithmetic is
+    ``rho0 * sin(phi / 2)`` (paper App. B.4). On an accelerator (or under torch.compile) all arithmetic is
     device tensor arithmetic and nothing is read back to the host; for a single solve on the CPU the same
     formulas run on Python floats. Arguments are not validated here (see :func:`harmonic_gradient`).
     """
     host = _host_scalars(g, multiplier, rho)
     if host is not None:
         (g_rr, g_rc, g_cc), lam, rho_f = host
-        out = _solve(g_rr, g_rc, g_cc, lam, rho_f, rho_f if adaptive else None, _FloatOps, normalize)
+        out = _solve(g_rr, g_rc, g_cc, lam, rho_f, rho_f if adaptive else None, _FloatOps)
         values = torch.tensor(out[:-1], dtype=torch.float64).unbind()
         finite = torch.tensor(out[-1])
     else:
@@ -297,7 +282,7 @@ def harmonic_weights(g: Tensor, multiplier, rho, *, adaptive: bool = False, norm
         g_rr, g_rc, g_cc = g.unbind(-1)
         lam = torch.as_tensor(multiplier, dtype=torch.float64, device=g.device).expand_as(g_rr)
         rho_t = torch.as_tensor(rho, dtype=torch.float64, device=g.device).expand_as(g_rr)
-        *values, finite = _solve(g_rr, g_rc, g_cc, lam, rho_t, rho_t if adaptive else None, _TensorOps, normalize)
+        *values, finite = _solve(g_rr, g_rc, g_cc, lam, rho_t, rho_t if adaptive else None, _TensorOps)
         nan = torch.full_like(g_rr, math.nan)
         values = [torch.where(finite, v, nan) if i != 5 else v for i, v in enumerate(values)]
     w_r, w_c, alpha, cos, norm_ratio, rho_used, dot_r, dot_c, _ = values
@@ -330,7 +315,6 @@ def harmonic_gradient(
     rho,
     *,
     adaptive: bool = False,
-    normalize: bool = False,
     return_stats: bool = False,
 ) -> Tensor | tuple[Tensor, HarmonicStats]:
     """The harmonic gradient ``h`` of paper Eq. (1) for two flat gradients of equal shape.
@@ -341,9 +325,6 @@ def harmonic_gradient(
         multiplier: the Lagrange multiplier ``lambda >= 0`` (float or scalar tensor).
         rho: trust-region factor in ``[0, 1)`` (float or scalar tensor, e.g. from :func:`adaptive_rho`).
         adaptive: read ``rho`` as rho0 and use ``rho0 * sin(phi / 2)`` (paper App. B.4), from the same Gram.
-        normalize: maximise the worse of the two *unit-gradient* improvements <g_i, h> / ||g_i|| instead
-            (same centre and radius): invariant to the relative scale of the losses. Not the paper's Eq. (1);
-            see docs/harmonic_gradient.md.
         return_stats: also return the :class:`HarmonicStats` diagnostics.
 
     Returns:
@@ -361,10 +342,9 @@ def harmonic_gradient(
     """
     _check_pair(g_r, g_c)
     _check_multiplier(multiplier)
-    for name, flag in (("adaptive", adaptive), ("normalize", normalize)):
-        if not isinstance(flag, bool):
-            raise TypeError(f"{name} must be a bool, got {flag!r}")
+    if not isinstance(adaptive, bool):
+        raise TypeError(f"adaptive must be a bool, got {adaptive!r}")
     _check_rho(rho, "rho0" if adaptive else "rho")
-    stats = harmonic_weights(gram(g_r, g_c), multiplier, rho, adaptive=adaptive, normalize=normalize)
+    stats = harmonic_weights(gram(g_r, g_c), multiplier, rho, adaptive=adaptive)
     h = combine(stats.w_r, stats.w_c, g_r, g_c)
     return (h, stats) if return_stats else h

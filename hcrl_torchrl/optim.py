@@ -70,7 +70,6 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         reward_key, cost_key, multiplier_key: keys of the reward loss, cost loss and multiplier.
         rho0: trust-region factor in ``[0, 1)`` (paper default 0.9).
         adaptive_rho: use ``rho0 * sin(phi / 2)`` (bool; strings are rejected).
-        normalize: take the max-min over unit gradients (scale-invariant variant; default False = paper).
         nonfinite: ``"raise"`` (default) raises ``FloatingPointError`` naming the non-finite loss, before
             any ``.grad`` is written; ``"skip"`` leaves parameters and ``.grad`` untouched and counts the step
             in ``skipped_steps``. Either costs one host read of a flag per step. With a ``grad_scaler`` the
@@ -106,7 +105,6 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         multiplier_key: Any = "lagrange",
         rho0: float = 0.9,
         adaptive_rho: bool = True,
-        normalize: bool = False,
         nonfinite: str = "raise",
         backward: str = "auto",
     ) -> None:
@@ -115,9 +113,8 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         if isinstance(optimizer, HarmonicGradientOptimizerWrapper):
             raise TypeError("optimizer is already a HarmonicGradientOptimizerWrapper; wrap the inner optimizer once")
         _check_rho(rho0, "rho0")
-        for name, flag in (("adaptive_rho", adaptive_rho), ("normalize", normalize)):
-            if not isinstance(flag, bool):
-                raise TypeError(f"{name} must be a bool, got {flag!r} ({type(flag).__name__})")
+        if not isinstance(adaptive_rho, bool):
+            raise TypeError(f"adaptive_rho must be a bool, got {adaptive_rho!r} ({type(adaptive_rho).__name__})")
         if nonfinite not in _NONFINITE_POLICIES:
             raise ValueError(f"nonfinite must be one of {_NONFINITE_POLICIES}, got {nonfinite!r}")
         if backward not in _BACKWARD_MODES:
@@ -128,7 +125,6 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         self.multiplier_key = multiplier_key
         self.rho0 = float(rho0)
         self.adaptive_rho = adaptive_rho
-        self.normalize = normalize
         self.nonfinite = nonfinite
         self.backward = backward
         self.skipped_steps = 0
@@ -282,8 +278,7 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
             rows = torch.cat(
                 [torch.stack((grads_r[i].reshape(-1), grads_c[i].reshape(-1))).to(work) for i in shared], dim=1
             )
-            stats = harmonic_weights(gram_of_rows(rows), multiplier, self.rho0, adaptive=self.adaptive_rho,
-                                     normalize=self.normalize)
+            stats = harmonic_weights(gram_of_rows(rows), multiplier, self.rho0, adaptive=self.adaptive_rho)
             h = combine(stats.w_r, stats.w_c, rows[0], rows[1])
             for i, chunk in zip(shared, h.split([params[i].numel() for i in shared])):
                 new_grads[i] = chunk.view_as(params[i]).to(params[i].dtype)

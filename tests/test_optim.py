@@ -343,17 +343,3 @@ def test_last_stats_cleared_when_nothing_is_shared():
     opt.step({"loss_actor": model.reward_head(z).mean(), "loss_actor_cost": model.cost_head(z).mean(),
               "lagrange": torch.tensor(0.5)})  # the heads are disjoint: no harmonised parameter
     assert opt.last_stats == {}
-
-
-def test_normalized_wrapper_step_equals_hand_made():
-    model, x = make(13)
-    ref = copy.deepcopy(model)
-    td = ref.losses(x)
-    trunk = list(ref.trunk.parameters())
-    g_r = torch.cat([g.reshape(-1) for g in torch.autograd.grad(td["loss_actor"], trunk, retain_graph=True)])
-    g_c = torch.cat([g.reshape(-1) for g in torch.autograd.grad(td["loss_actor_cost"], trunk)])
-    h = harmonic_gradient(g_r, g_c, 0.7, 0.9, adaptive=True, normalize=True)
-    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.trunk.parameters(), lr=0.1), normalize=True)
-    opt.step(model.losses(x))
-    got = torch.cat([p.grad.reshape(-1) for p in model.trunk.parameters()])
-    torch.testing.assert_close(got, h.float(), rtol=1e-5, atol=1e-6)

@@ -7,6 +7,3 @@ lr_end: 1e-6
 activation: softplus
 max_value: 20.0
 adaptive_rho: true
-# normalize: true takes the max-min over unit gradients (scale-invariant variant, not the paper's Eq. 1;
-# see docs/harmonic_gradient.md and the DSAC-HLag diagnosis in docs/RESULTS.md)
-normalize: false

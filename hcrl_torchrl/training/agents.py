@@ -64,7 +64,7 @@ class _Agent:
         if self.constraint == "hlag":
             self.actor_optim = HarmonicGradientOptimizerWrapper(
                 inner, reward_key=self.reward_key, cost_key=self.cost_key, rho0=cfg.rho0,
-                adaptive_rho=cfg.constraint.adaptive_rho, normalize=cfg.constraint.get("normalize", False))
+                adaptive_rho=cfg.constraint.adaptive_rho)
         else:
             self.actor_optim = inner
 

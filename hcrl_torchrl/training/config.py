@@ -44,10 +44,8 @@ def check_config(cfg: DictConfig, algorithm: str | None = None) -> None:
     _number(cfg, ("env", "num_envs"), low=1, integer=True)
     _number(cfg, ("constraint", "lambda0"), low=0.0)
     _number(cfg, ("constraint", "lr"), low=0.0, low_open=True)
-    for flag in ("adaptive_rho", "normalize"):
-        value = cfg.constraint.get(flag, False)
-        if not isinstance(value, bool):
-            raise ValueError(f"constraint.{flag} must be true or false, got {value!r}")
+    if not isinstance(cfg.constraint.adaptive_rho, bool):
+        raise ValueError(f"constraint.adaptive_rho must be true or false, got {cfg.constraint.adaptive_rho!r}")
     if cfg.logger.backend not in ("csv", "wandb", "none"):
         raise ValueError(f"logger.backend must be csv, wandb or none, got {cfg.logger.backend!r}")
     if cfg.logger.backend == "wandb" and cfg.logger.mode not in ("offline", "online", "disabled"):

@@ -43,8 +43,6 @@ def method_name(run: dict, show_rho: bool) -> str:
     if run["constraint"] in ("rcpo", "ipo", "cpo"):  # baselines with names of their own
         return run["constraint"].upper()
     name = run["algorithm"].upper() + _SUFFIX[run["constraint"]]
-    if run["constraint"] == "hlag" and run.get("normalize"):
-        name += " (normalized)"
     if show_rho and run["constraint"] == "hlag":
         name += f" (rho0={run['rho0']:g})"
     return name

@@ -150,7 +150,6 @@ class Run:
             result = self.evaluate(policy, env)
         out = {**result, "algorithm": self.algorithm, "constraint": self.cfg.constraint.name,
                "env": self.cfg.env.id, "seed": self.cfg.seed, "rho0": self.cfg.rho0,
-               "normalize": bool(self.cfg.constraint.get("normalize", False)),
                "cost_limit": self.cfg.cost_limit, "history": self.history,
                "wall_time_s": time.perf_counter() - self._start}
         (self.dir / "eval.json").write_text(json.dumps(out, indent=2))
