@@ -242,11 +242,18 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
             self._target_entropy_set = True
         return action, log_prob
 
-    def _critic_outputs(self, vmap_fn, params, tensordict: TensorDictBase, action: Tensor, mean_key, std_key):
-        """(mean, std or None), each [num_qvalue_nets, *batch], for ``action`` at the states of ``tensordict``."""
-        in_keys = self.qvalue_network.in_keys if vmap_fn is self._vmap_q else self.cost_qvalue_network.in_keys
-        td = tensordict.select(*in_keys, strict=False)
-        td.set(self.tensor_keys.action, action)
+    def _critic_outputs(self, objective: str, params, tensordict: TensorDictBase, action: Tensor):
+        """(mean, std or None) of the ``"reward"`` or ``"cost"`` critic ensemble with ``params``, each
+        [num_qvalue_nets, *batch], for ``action`` at the states of ``tensordict``."""
+        keys = self.tensor_keys
+        if objective == "reward":
+            vmap_fn, network = self._vmap_q, self.qvalue_network
+            mean_key, std_key = keys.state_action_value, keys.state_action_value_std
+        else:
+            vmap_fn, network = self._vmap_qc, self.cost_qvalue_network
+            mean_key, std_key = keys.state_action_cost_value, keys.state_action_cost_value_std
+        td = tensordict.select(*network.in_keys, strict=False)
+        td.set(keys.action, action)
         out = vmap_fn(td, params)
         mean = out.get(mean_key).squeeze(-1)
         std = out.get(std_key).squeeze(-1) if self.critic == "dsac-t" else None
@@ -259,11 +266,8 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         """``loss_actor`` (reward objective, with entropy) and ``loss_actor_cost`` (unscaled cost objective)."""
         weights = self._maybe_get_priority_weight(tensordict)
         action, log_prob = self._sample(tensordict, self.actor_network_params)
-        keys = self.tensor_keys
-        q, _ = self._critic_outputs(self._vmap_q, self.qvalue_network_params.detach(), tensordict, action,
-                                    keys.state_action_value, keys.state_action_value_std)
-        qc, _ = self._critic_outputs(self._vmap_qc, self.cost_qvalue_network_params.detach(), tensordict, action,
-                                     keys.state_action_cost_value, keys.state_action_cost_value_std)
+        q, _ = self._critic_outputs("reward", self.qvalue_network_params.detach(), tensordict, action)
+        qc, _ = self._critic_outputs("cost", self.cost_qvalue_network_params.detach(), tensordict, action)
         loss_actor = self._reduce_loss(self._alpha * log_prob - q.min(0).values, tensordict, weights=weights)
         loss_cost = self._reduce_loss(self._reduce_cost(qc), tensordict, weights=weights)
         return loss_actor, loss_cost, {"log_prob": log_prob.detach()}
@@ -273,13 +277,10 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
 
     def _targets(self, next_td: TensorDictBase, reward: Tensor, cost: Tensor, not_terminal: Tensor):
         """TD targets (no grad): reward (y_q, y_z) and cost (y_q, y_z); y_z is None for critic="sac"."""
-        keys = self.tensor_keys
         actor_params = self.target_actor_network_params if self.delay_actor else self.actor_network_params
         next_action, next_log_prob = self._sample(next_td, actor_params)
-        q, std = self._critic_outputs(self._vmap_q, self.target_qvalue_network_params, next_td, next_action,
-                                      keys.state_action_value, keys.state_action_value_std)
-        qc, stdc = self._critic_outputs(self._vmap_qc, self.target_cost_qvalue_network_params, next_td,
-                                        next_action, keys.state_action_cost_value, keys.state_action_cost_value_std)
+        q, std = self._critic_outputs("reward", self.target_qvalue_network_params, next_td, next_action)
+        qc, stdc = self._critic_outputs("cost", self.target_cost_qvalue_network_params, next_td, next_action)
         entropy_term = self._alpha * next_log_prob
         if self.critic == "sac":
             y_q = reward + self.gamma * not_terminal * (q.min(0).values - entropy_term)
@@ -328,10 +329,8 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         with torch.no_grad():
             y_r, y_c = self._targets(nxt.copy(), reward, cost, not_terminal)
         action = tensordict.get(keys.action)
-        q, std = self._critic_outputs(self._vmap_q, self.qvalue_network_params, tensordict, action,
-                                      keys.state_action_value, keys.state_action_value_std)
-        qc, stdc = self._critic_outputs(self._vmap_qc, self.cost_qvalue_network_params, tensordict, action,
-                                        keys.state_action_cost_value, keys.state_action_cost_value_std)
+        q, std = self._critic_outputs("reward", self.qvalue_network_params, tensordict, action)
+        qc, stdc = self._critic_outputs("cost", self.cost_qvalue_network_params, tensordict, action)
         loss_q = self._reduce_loss(self._critic_loss(q, std, y_r, self.sigma_bar), tensordict, weights=weights)
         loss_qc = self._reduce_loss(self._critic_loss(qc, stdc, y_c, self.cost_sigma_bar), tensordict, weights=weights)
         td_error = (q.detach() - y_r[0].unsqueeze(0)).abs().max(0).values
