@@ -54,16 +54,14 @@ def _linear(start: float, end: float, fraction: float) -> float:
 class _Agent:
     """Actor-update rule, multiplier update and schedules shared by the SAC and PPO agents."""
 
-    reward_key: str
-    cost_key: str
-    loss: torch.nn.Module
+    loss: torch.nn.Module  # a Lagrangian loss: its reward_objective_key / cost_objective_key name g_r, g_c
 
     def _init_actor_update(self, cfg: DictConfig, actor_params: list, lr: float) -> None:
         self.constraint = cfg.constraint.name
         inner = torch.optim.Adam(actor_params, lr=lr)
         if self.constraint == "hlag":
             self.actor_optim = HarmonicGradientOptimizerWrapper(
-                inner, reward_key=self.reward_key, cost_key=self.cost_key, rho0=cfg.rho0,
+                inner, reward_key=self.loss.reward_objective_key, cost_key=self.loss.cost_objective_key, rho0=cfg.rho0,
                 adaptive_rho=cfg.constraint.adaptive_rho)
         else:
             self.actor_optim = inner
@@ -71,7 +69,8 @@ class _Agent:
     def _actor_step(self, loss_r: torch.Tensor, loss_c: torch.Tensor) -> dict[str, torch.Tensor]:
         lam = self.loss.multiplier.value.to(loss_r.device)
         if self.constraint == "hlag":
-            self.actor_optim.step(TensorDict({self.reward_key: loss_r, self.cost_key: loss_c, "lagrange": lam}))
+            self.actor_optim.step(TensorDict({self.loss.reward_objective_key: loss_r,
+                                              self.loss.cost_objective_key: loss_c, "lagrange": lam}))
             return {f"harmonic/{k}": v for k, v in self.actor_optim.last_stats.items() if k != "finite"}
         self.actor_optim.zero_grad()
         if self.constraint in ("none", "rcpo"):  # RCPO's penalty is inside the reward (see PPOAgent)
@@ -114,8 +113,6 @@ class _Agent:
 
 class SACAgent(_Agent):
     """DSAC-T (or SAC) with a Lagrangian cost critic: DSAC, DSAC-Lag, DSAC-PIDLag, DSAC-HLag by ``constraint``."""
-
-    reward_key, cost_key = "loss_actor", "loss_actor_cost"
 
     def __init__(self, cfg: DictConfig, env, device) -> None:
         a = cfg.agent
@@ -171,8 +168,6 @@ class SACAgent(_Agent):
 class PPOAgent(_Agent):
     """Clipped PPO with a cost critic: PPO, PPO-Lag, PPO-PIDLag, PPO-HLag by ``constraint``."""
 
-    reward_key, cost_key = "loss_objective", "loss_objective_cost"
-
     def __init__(self, cfg: DictConfig, env, device) -> None:
         a = cfg.agent
         obs_dim, act_dim = _dims(env)
@@ -193,27 +188,42 @@ class PPOAgent(_Agent):
         self._multiplier_lr = (cfg.constraint.lr, cfg.constraint.lr_end)
         self.epochs, self.minibatch = a.epochs, a.minibatch_size
 
-    def update(self, data: TensorDictBase) -> dict[str, float]:
+    def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
         """``epochs`` passes of minibatch updates over one on-policy batch (advantages computed once)."""
+        self._advantages(data)
+        return self._fit(data.reshape(-1), actor=True)
+
+    @torch.no_grad()
+    def _advantages(self, data: TensorDictBase) -> None:
+        """Reward and cost GAE written into ``data`` (RCPO: the reward is the penalised one)."""
         loss = self.loss
-        with torch.no_grad():
-            if self.constraint == "rcpo":
-                data.set(("next", PENALIZED_REWARD), penalized_reward(data, loss.multiplier.value))
-            loss.value_estimator(data, params=loss.critic_network_params, target_params=None)
-            loss.cost_value_estimator(data, params=loss.cost_critic_network_params)
-        flat = data.reshape(-1)
+        if self.constraint == "rcpo":
+            data.set(("next", PENALIZED_REWARD), penalized_reward(data, loss.multiplier.value))
+        loss.value_estimator(data, params=loss.critic_network_params, target_params=None)
+        loss.cost_value_estimator(data, params=loss.cost_critic_network_params)
+
+    def _fit(self, flat: TensorDictBase, *, actor: bool) -> dict[str, torch.Tensor]:
+        """Minibatch epochs: both critics, and the actor by the constraint rule when ``actor``."""
+        loss = self.loss
         sums: dict[str, torch.Tensor] = {}
         count = 0
         for _ in range(self.epochs):
             for idx in torch.randperm(flat.shape[0], device=flat.device).split(self.minibatch):
-                out = loss(flat[idx])
+                batch = flat[idx]
+                if actor:
+                    out = loss(batch)
+                else:  # the critics alone: no actor forward
+                    out = {"loss_critic": loss._reduce_loss(loss.loss_critic(batch)[0], batch),
+                           "loss_critic_cost": loss._reduce_loss(loss.loss_critic_cost(batch), batch)}
                 self.critic_optim.zero_grad()
                 (out["loss_critic"] + out["loss_critic_cost"]).backward()
-                # the entropy bonus is part of the reward objective (as the entropy term is for SAC)
-                stats = self._actor_step(out["loss_objective"] + out["loss_entropy"], out["loss_objective_cost"])
+                stats = {}
+                if actor:  # the entropy bonus is part of the reward objective (as the entropy term is for SAC)
+                    stats = self._actor_step(out["loss_objective"] + out["loss_entropy"], out["loss_objective_cost"])
                 self.critic_optim.step()
                 for key in ("loss_objective", "loss_objective_cost", "loss_critic", "loss_critic_cost", "kl_approx"):
-                    sums[key] = sums.get(key, 0.0) + out[key].detach()
+                    if key in out:
+                        sums[key] = sums.get(key, 0.0) + out[key].detach()
                 for key, value in stats.items():
                     sums[key] = sums.get(key, 0.0) + value
                 count += 1
@@ -240,14 +250,12 @@ class CPOAgent(PPOAgent):
         self.cost_limit = cfg.cost_limit
         self.episode_cost = 0.0  # J_c: mean cost of the episodes that ended in the last batch
 
-    def _actor_step(self, loss_r, loss_c):  # the minibatch loop only fits the critics
-        return {}
-
     def _flat_params(self) -> list:
         return _params(self.loss.actor_network_params)
 
     def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
-        metrics = super().update(data)  # GAE, then critics over epochs of minibatches
+        self._advantages(data)
+        metrics = self._fit(data.reshape(-1), actor=False)  # critics over epochs of minibatches
         done = data["next", "done"].squeeze(-1)
         if bool(done.any()):
             self.episode_cost = float(data["next", "episode_cost"].squeeze(-1)[done].mean())
