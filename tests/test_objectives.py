@@ -337,3 +337,23 @@ def test_ppo_bad_arguments():
         LagrangianPPOLoss(actor, critic, cost_critic, multiplier=LagrangeMultiplier(), normalize_cost_advantage="z")
     with pytest.raises(ValueError, match=r"cost_gamma must be in \[0, 1\], got 1.5"):
         LagrangianPPOLoss(actor, critic, cost_critic, multiplier=LagrangeMultiplier(), cost_gamma=1.5)
+
+
+def test_actor_loss_sees_in_place_critic_updates():
+    """The cached frozen critic views used by the actor loss follow optimizer steps on the critics."""
+    loss = sac_loss("sac")
+    td = transitions()
+    torch.manual_seed(1)
+    before, _, _ = loss.actor_loss(td.clone())
+    with torch.no_grad():
+        for p in loss.qvalue_network_params.values(True, True):
+            p.mul_(2.0)
+    torch.manual_seed(1)
+    after, _, _ = loss.actor_loss(td.clone())
+    fresh = LagrangianSACLoss(loss.actor_network, loss.qvalue_network, loss.cost_qvalue_network,
+                              multiplier=LagrangeMultiplier(0.3), critic="sac")
+    fresh.load_state_dict(loss.state_dict())
+    torch.manual_seed(1)
+    expected, _, _ = fresh.actor_loss(td.clone())
+    assert not torch.allclose(before, after)
+    torch.testing.assert_close(after, expected)

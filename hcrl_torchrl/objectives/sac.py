@@ -12,7 +12,7 @@ from tensordict.utils import NestedKey
 from torch import Tensor
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives.common import LossModule
-from torchrl.objectives.utils import _vmap_func, distance_loss
+from torchrl.objectives.utils import _cache_values, _vmap_func, distance_loss
 
 from .common import LagrangianMixin
 
@@ -259,6 +259,18 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         std = out.get(std_key).squeeze(-1) if self.critic == "dsac-t" else None
         return mean, std
 
+    @property
+    @_cache_values
+    def _detached_qvalue_params(self):
+        """Frozen views of the reward critics for the actor loss (cached as TorchRL's SACLoss does: the views
+        share storage, so they follow the critics' in-place updates)."""
+        return self.qvalue_network_params.detach()
+
+    @property
+    @_cache_values
+    def _detached_cost_qvalue_params(self):
+        return self.cost_qvalue_network_params.detach()
+
     def _reduce_cost(self, values: Tensor) -> Tensor:
         return values.max(0).values if self.cost_reduction == "max" else values.mean(0)
 
@@ -266,8 +278,8 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         """``loss_actor`` (reward objective, with entropy) and ``loss_actor_cost`` (unscaled cost objective)."""
         weights = self._maybe_get_priority_weight(tensordict)
         action, log_prob = self._sample(tensordict, self.actor_network_params)
-        q, _ = self._critic_outputs("reward", self.qvalue_network_params.detach(), tensordict, action)
-        qc, _ = self._critic_outputs("cost", self.cost_qvalue_network_params.detach(), tensordict, action)
+        q, _ = self._critic_outputs("reward", self._detached_qvalue_params, tensordict, action)
+        qc, _ = self._critic_outputs("cost", self._detached_cost_qvalue_params, tensordict, action)
         loss_actor = self._reduce_loss(self._alpha * log_prob - q.min(0).values, tensordict, weights=weights)
         loss_cost = self._reduce_loss(self._reduce_cost(qc), tensordict, weights=weights)
         return loss_actor, loss_cost, {"log_prob": log_prob.detach()}
