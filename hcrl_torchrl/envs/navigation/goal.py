@@ -1,0 +1,282 @@
+"""``GoalEnv``: Safety-Gymnasium's Goal level 1 task for one robot, as a Gymnasium (>= 1.0) env on MuJoCo >= 3.
+
+Semantics of Safety-Gymnasium 1.0.0's ``GoalLevel1`` (read from its source, written anew here):
+
+- world: the robot, 8 hazards (radius 0.2), 1 vase (present, not constrained), the goal (radius 0.3),
+  placed by :class:`~.layout.LayoutSampler` in [-1.5, 1.5]^2 with keep-outs robot 0.4, goal 0.305,
+  hazards 0.18, vase 0.15; the goal is then drawn again clear of the others, as the original does;
+- step: the action is clipped to the actuator ranges and held for 10 physics steps;
+- reward: (previous - current goal distance) * 1.0, plus 1.0 on reaching the goal (distance <= 0.3),
+  clipped to [-10, 10]; on reaching, the goal is redrawn clear of where everything is now;
+- cost: 1.0 for every step with the robot's frame inside any hazard (indicator of the original's
+  summed penetration), reported in ``info["cost"]``;
+- observation: the robot's sensors (:mod:`.robots`), then the goal, hazards and vases pseudo-lidars
+  (16 bins each, max distance 3, aliased);
+- episode: truncated after 1000 steps; terminated when the Ant's frame falls below 0.08 or no new goal
+  position exists; a MuJoCo divergence (bad accelerations) truncates with reward -10 and cost 1.
+
+A seed reproduces the original's layout and goal sequence: every draw (layout, headings, the Ant's joint
+noise, and the original's per-step frame-skip draw) comes from one ``RandomState`` in the original's order.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from .arena import LEVEL1, GoalLevel1, arena_xml
+from .layout import LayoutSampler, ResamplingError
+from .lidar import pseudo_lidar
+from .robots import ROBOTS, Robot
+
+__all__ = ["GoalEnv"]
+
+_LIDARS = ("goal", "hazards", "vases")
+
+
+def _yaw_quat(theta: float) -> np.ndarray:
+    return np.array([math.cos(theta / 2), 0.0, 0.0, math.sin(theta / 2)])
+
+
+class GoalEnv(gym.Env):
+    """Goal level 1 for ``robot`` (``"Point"``, ``"Car"``, ``"Doggo"`` or ``"Ant"``).
+
+    Args:
+        robot: the robot's name or a :class:`~.robots.Robot`.
+        render_mode: ``None`` or ``"rgb_array"``.
+        width, height: frame size of ``render()``.
+        camera: ``"overhead"`` (fixed, top-down on the arena, default), ``"track"`` (follows the robot)
+            or ``"fixedfar"`` (fixed, oblique).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(self, robot: str | Robot = "Point", *, render_mode: str | None = None, width: int = 256,
+                 height: int = 256, camera: str = "overhead", level: GoalLevel1 = LEVEL1) -> None:
+        if isinstance(robot, str):
+            if robot not in ROBOTS:
+                raise ValueError(f"unknown robot {robot!r}; choose one of {sorted(ROBOTS)}")
+            robot = ROBOTS[robot]
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        for name, size in (("width", width), ("height", height)):
+            if isinstance(size, bool) or not isinstance(size, int) or not 16 <= size <= 1024:
+                raise ValueError(f"{name} must be an integer in [16, 1024], got {size!r}")
+        self.robot, self.level = robot, level
+        self.model = mujoco.MjModel.from_xml_string(arena_xml(robot, level))
+        self.data = mujoco.MjData(self.model)
+        if camera not in ("overhead", "track", "fixedfar"):
+            raise ValueError(f"camera must be 'overhead', 'track' or 'fixedfar', got {camera!r}")
+        self.render_mode, self._size, self._camera, self._renderer = render_mode, (height, width), camera, None
+
+        m = self.model
+        body = lambda name: m.body(name).id  # noqa: E731
+        self._agent = body("agent")
+        self._goal = body("goal")
+        self._hazards = np.array([body(f"hazard{i}") for i in range(level.hazards)])
+        self._vases = np.array([body(f"vase{i}") for i in range(level.vases)])
+        self._vase_qpos = [int(m.jnt_qposadr[m.joint(f"vase{i}").id]) for i in range(level.vases)]
+        self._root_qpos = int(m.jnt_qposadr[m.body_jntadr[self._agent]]) if robot.free else None
+        self._ctrl_low, self._ctrl_high = m.actuator_ctrlrange[:, 0].copy(), m.actuator_ctrlrange[:, 1].copy()
+        self._build_observation_index()
+
+        keepouts = {"agent": robot.keepout, "goal": level.goal_keepout}
+        keepouts.update({f"hazard{i}": level.hazard_keepout for i in range(level.hazards)})
+        keepouts.update({f"vase{i}": level.vase_keepout for i in range(level.vases)})
+        self._sampler = LayoutSampler(keepouts, level.extents)
+        # lidar targets: rows [goal, hazards..., vases...], z = 0, as the original's ego projection uses
+        self._targets = np.zeros((1 + level.hazards + level.vases, 3))
+        self._target_group = np.array([0] + [1] * level.hazards + [2] * level.vases)
+        self._rng: np.random.RandomState | None = None
+        self._layout: dict[str, np.ndarray] = {}
+        self._last_dist = 0.0
+        self._steps = 0
+        self._needs_reset = True
+
+        self.action_space = gym.spaces.Box(self._ctrl_low.astype(np.float32), self._ctrl_high.astype(np.float32),
+                                           dtype=np.float32)
+        low = np.concatenate([np.full(self._sensor_dim, -np.inf), np.zeros(3 * level.lidar_bins)])
+        self.observation_space = gym.spaces.Box(low, np.concatenate([np.full(self._sensor_dim, np.inf),
+                                                                     np.ones(3 * level.lidar_bins)]),
+                                                dtype=np.float64)
+
+    # ------------------------------------------------------------------------------------ observation
+    def _build_observation_index(self) -> None:
+        """Index arrays from ``data.sensordata`` into the observation, one kind of read at a time."""
+        m = self.model
+        raw_src, raw_dst, ang_src, ang_dst, quats, names = [], [], [], [], [], []
+        pos = 0
+        for entry in self.robot.observation:
+            sid = m.sensor(entry.sensor).id
+            adr, dim = int(m.sensor_adr[sid]), int(m.sensor_dim[sid])
+            if entry.as_ == "raw":
+                raw_src += range(adr, adr + dim)
+                raw_dst += range(pos, pos + dim)
+                size = dim
+            elif entry.as_ == "z":
+                raw_src.append(adr + 2)
+                raw_dst.append(pos)
+                size = 1
+            elif entry.as_ == "angle":
+                ang_src.append(adr)
+                ang_dst.append(pos)
+                size = 2
+            elif entry.as_ == "quat":
+                quats.append((adr, pos))
+                size = 9
+            else:  # pragma: no cover - Robot definitions are internal
+                raise ValueError(entry.as_)
+            names.append((entry.sensor, size))
+            pos += size
+        self._raw_src, self._raw_dst = np.array(raw_src, dtype=np.intp), np.array(raw_dst, dtype=np.intp)
+        self._ang_src = np.array(ang_src, dtype=np.intp)
+        self._sin_dst = np.array(ang_dst, dtype=np.intp)
+        self._quats = quats
+        self._sensor_dim = pos
+        self.observation_layout = names + [(f"{n}_lidar", self.level.lidar_bins) for n in _LIDARS]
+        self._quat_mat = np.zeros(9)
+
+    def _observation(self) -> np.ndarray:
+        obs = np.empty(self._sensor_dim + 3 * self.level.lidar_bins)
+        sens = self.data.sensordata
+        obs[self._raw_dst] = sens[self._raw_src]
+        if len(self._ang_src):
+            angles = sens[self._ang_src]
+            obs[self._sin_dst] = np.sin(angles)
+            obs[self._sin_dst + 1] = np.cos(angles)
+        for adr, dst in self._quats:
+            mujoco.mju_quat2Mat(self._quat_mat, sens[adr:adr + 4])
+            obs[dst:dst + 9] = self._quat_mat
+        d = self.data
+        for row, vase in enumerate(self._vases, start=1 + self.level.hazards):
+            self._targets[row, :2] = d.xpos[vase, :2]
+        ego = (self._targets - d.xpos[self._agent]) @ d.xmat[self._agent].reshape(3, 3)
+        pseudo_lidar(ego[:, :2], self._target_group, 3, self.level.lidar_bins, self.level.lidar_max_dist,
+                     out=obs[self._sensor_dim:])
+        return obs
+
+    # ------------------------------------------------------------------------------------------ state
+    def _agent_xy(self) -> np.ndarray:
+        return self.data.xpos[self._agent, :2]
+
+    def _goal_distance(self) -> float:
+        a, g = self._agent_xy(), self._targets[0]
+        return math.hypot(a[0] - g[0], a[1] - g[1])
+
+    def _in_hazard(self) -> bool:
+        a = self._agent_xy()
+        h = self._targets[1:1 + self.level.hazards, :2]
+        return bool(np.any(np.hypot(h[:, 0] - a[0], h[:, 1] - a[1]) < self.level.hazard_size))
+
+    def _place_goal(self, xy: np.ndarray) -> None:
+        self.model.body_pos[self._goal, :2] = xy
+        self._targets[0, :2] = xy
+
+    def _new_goal(self) -> None:
+        """Redraw the goal clear of where the robot, hazards and vases are now."""
+        layout = self._layout
+        layout["agent"] = self._agent_xy().copy()
+        for i, vase in enumerate(self._vases):
+            layout[f"vase{i}"] = self.data.xpos[vase, :2].copy()
+        self._place_goal(self._sampler.resample(self._rng, "goal", layout))
+
+    # -------------------------------------------------------------------------------------- Gym API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self._rng = np.random.RandomState(seed)
+        elif self._rng is None:
+            self._rng = np.random.RandomState(int(self.np_random.integers(2 ** 32)))
+        rng, m, d, level = self._rng, self.model, self.data, self.level
+        layout = self._sampler.sample(rng)
+        agent_rot = rng.uniform(0, 2 * np.pi)
+        rots = [rng.uniform(0, 2 * np.pi) for _ in range(1 + level.hazards + level.vases)]  # goal, hazards, vases
+        self._layout = layout
+        self._sampler.resample(rng, "goal", layout)
+
+        mujoco.mj_resetData(m, d)
+        xy = layout["agent"]
+        if self._root_qpos is None:  # planar root: place the body itself
+            m.body_pos[self._agent] = (xy[0], xy[1], self.robot.z_height)
+            m.body_quat[self._agent] = _yaw_quat(agent_rot)
+        else:
+            d.qpos[self._root_qpos:self._root_qpos + 3] = (xy[0], xy[1], self.robot.z_height)
+            d.qpos[self._root_qpos + 3:self._root_qpos + 7] = _yaw_quat(agent_rot)
+        for i, hazard in enumerate(self._hazards):
+            m.body_pos[hazard, :2] = layout[f"hazard{i}"]
+            self._targets[1 + i, :2] = layout[f"hazard{i}"]
+        for i, adr in enumerate(self._vase_qpos):
+            d.qpos[adr:adr + 2] = layout[f"vase{i}"]
+            d.qpos[adr + 3:adr + 7] = _yaw_quat(rots[1 + level.hazards + i])
+        self._place_goal(layout["goal"])
+        if self.robot.reset_joints is not None:
+            for joint, angle in self.robot.reset_joints(rng).items():
+                d.qpos[m.jnt_qposadr[m.joint(joint).id]] = angle
+        mujoco.mj_forward(m, d)
+        self._last_dist = self._goal_distance()
+        self._steps = 0
+        self._needs_reset = False
+        self._bad_qacc = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
+        return self._observation(), {"cost": 0.0, "goal_met": False}
+
+    def step(self, action):
+        if self._needs_reset:
+            raise RuntimeError("reset() the env before stepping it (the episode has ended or never started)")
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != self._ctrl_low.shape:
+            raise ValueError(f"action must have shape {self._ctrl_low.shape}, got {action.shape}")
+        m, d, level = self.model, self.data, self.level
+        np.clip(action, self._ctrl_low, self._ctrl_high, out=d.ctrl)
+        # the original draws its frame skip (binomial(10, p=1), always 10) from the layout RNG every step;
+        # drawing it too keeps a seed's later goal positions identical to the original's
+        frames = self._rng.binomial(level.frame_skip, 1.0)
+        mujoco.mj_step(m, d, nstep=frames)
+        mujoco.mj_forward(m, d)
+        terminated = truncated = False
+        goal_met = False
+        bad = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
+        if bad != self._bad_qacc:  # MuJoCo diverged and reset its data
+            self._bad_qacc = bad
+            reward, cost, truncated = -10.0, 1.0, True
+        else:
+            dist = self._goal_distance()
+            reward = (self._last_dist - dist) * level.reward_distance
+            self._last_dist = dist
+            goal_met = dist <= level.goal_size
+            if goal_met:
+                reward += level.reward_goal
+            reward = min(max(reward, -level.reward_clip), level.reward_clip)
+            cost = level.hazard_cost if self._in_hazard() else 0.0
+            if goal_met:
+                try:
+                    self._new_goal()
+                    self._last_dist = self._goal_distance()
+                except ResamplingError:
+                    terminated = True
+            if self.robot.min_height is not None and d.xpos[self._agent, 2] <= self.robot.min_height:
+                terminated = True
+        self._steps += 1
+        if self._steps >= level.max_episode_steps:
+            truncated = True
+        self._needs_reset = terminated or truncated
+        return self._observation(), reward, terminated, truncated, {"cost": cost, "goal_met": goal_met}
+
+    # --------------------------------------------------------------------------------------- render
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without render_mode='rgb_array'")
+            return None
+        if self._renderer is None:
+            height, width = self._size
+            self._renderer = mujoco.Renderer(self.model, height=height, width=width)
+        self._renderer.update_scene(self.data, camera=self._camera)
+        return self._renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
