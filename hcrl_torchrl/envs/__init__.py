@@ -1,5 +1,6 @@
 """Cost-aware TorchRL environments: Safety-Gymnasium's tasks on current Gymnasium / MuJoCo."""
 
+from .navigation import NAVIGATION_TASKS, GoalEnv, NavigationTask, make_navigation_env
 from .registry import available_envs, make_env, register_env, resolve_device
 from .safety_gymnasium import safety_gymnasium_available, wrap_safety_gymnasium
 from .transforms import CostToReward, VelocityCost, episode_totals
@@ -7,12 +8,16 @@ from .velocity import VELOCITY_TASKS, VelocityTask, make_velocity_env
 
 __all__ = [
     "CostToReward",
+    "GoalEnv",
+    "NAVIGATION_TASKS",
+    "NavigationTask",
     "VELOCITY_TASKS",
     "VelocityCost",
     "VelocityTask",
     "available_envs",
     "episode_totals",
     "make_env",
+    "make_navigation_env",
     "make_velocity_env",
     "register_env",
     "resolve_device",

@@ -8,6 +8,7 @@ from typing import Callable
 import torch
 from torchrl.envs import EnvBase, ParallelEnv, SerialEnv
 
+from .navigation import NAVIGATION_TASKS, make_navigation_env
 from .safety_gymnasium import safety_gymnasium_available, wrap_safety_gymnasium
 from .velocity import VELOCITY_TASKS, make_velocity_env
 
@@ -27,6 +28,8 @@ def register_env(env_id: str, builder: Callable[..., EnvBase]) -> None:
 
 for _task in VELOCITY_TASKS.values():
     register_env(_task.env_id, functools.partial(make_velocity_env, _task))
+for _nav in NAVIGATION_TASKS.values():
+    register_env(_nav.env_id, functools.partial(make_navigation_env, _nav))
 
 
 def available_envs() -> list[str]:

@@ -15,10 +15,9 @@ import warnings
 import gymnasium as gym
 import mujoco
 import numpy as np
-import torch
-from torchrl.data import Unbounded
-from torchrl.envs import Compose, DoubleToFloat, GymWrapper, TransformedEnv, default_info_dict_reader
+from torchrl.envs import DoubleToFloat, TransformedEnv
 
+from .gym_backend import wrap_gym
 from .transforms import VelocityCost, episode_totals
 
 __all__ = ["VELOCITY_TASKS", "VelocityTask", "make_velocity_env"]
@@ -73,24 +72,6 @@ class _NormalizedQuaternionReset(gym.Wrapper):
         return sim._get_obs(), info
 
 
-class _SeededGymWrapper(GymWrapper):
-    """GymWrapper whose ``set_seed`` seeds the *next* reset (``reset(seed=s)``, as Safety-Gymnasium users do),
-    instead of resetting immediately and discarding that first episode start."""
-
-    _pending_seed: int | None = None
-
-    def _set_seed(self, seed: int | None) -> None:
-        self._pending_seed = seed
-        if seed is not None:
-            self._env.action_space.seed(seed)
-
-    def _reset(self, tensordict=None, **kwargs):
-        if self._pending_seed is not None and "seed" not in kwargs:
-            kwargs["seed"] = self._pending_seed
-        self._pending_seed = None
-        return super()._reset(tensordict, **kwargs)
-
-
 def _make_gym(task: VelocityTask, gym_kwargs: dict) -> gym.Env:
     with warnings.catch_warnings():  # Gymnasium 1.x deprecates the v4 MuJoCo envs Safety-Gymnasium builds on
         warnings.simplefilter("ignore", DeprecationWarning)
@@ -105,19 +86,8 @@ def make_velocity_env(task: VelocityTask, *, device="cpu", seed: int | None = No
     resets finished sub-envs), so TorchRL's per-step overhead is paid once per batch; sub-env i is seeded
     with ``seed + i``.
     """
-    if num_envs == 1:
-        gym_env = _make_gym(task, gym_kwargs)
-    else:
-        gym_env = gym.vector.SyncVectorEnv([functools.partial(_make_gym, task, gym_kwargs) for _ in range(num_envs)],
-                                           autoreset_mode=gym.vector.AutoresetMode.DISABLED)
-    base = _SeededGymWrapper(gym_env, device=device)
     keys = ["x_velocity"] + (["y_velocity"] if task.planar else [])
-    base.set_info_dict_reader(
-        default_info_dict_reader(keys, spec={k: Unbounded(base.batch_size, dtype=torch.float64, device=device)
-                                             for k in keys})
-    )
-    env = TransformedEnv(base, Compose(DoubleToFloat(in_keys=["observation"]),
-                                       VelocityCost(task.threshold, planar=task.planar), episode_totals()))
-    if seed is not None:
-        env.set_seed(seed)
-    return env
+    return wrap_gym(functools.partial(_make_gym, task, gym_kwargs), info_keys=keys,
+                    transforms=[DoubleToFloat(in_keys=["observation"]), VelocityCost(task.threshold, planar=task.planar),
+                                episode_totals()],
+                    device=device, seed=seed, num_envs=num_envs)

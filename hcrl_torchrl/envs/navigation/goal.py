@@ -90,7 +90,10 @@ class GoalEnv(gym.Env):
         self._sampler = LayoutSampler(keepouts, level.extents)
         # lidar targets: rows [goal, hazards..., vases...], z = 0, as the original's ego projection uses
         self._targets = np.zeros((1 + level.hazards + level.vases, 3))
-        self._target_group = np.array([0] + [1] * level.hazards + [2] * level.vases)
+        if level.hazards < 1 or level.vases < 1:
+            raise ValueError(f"a Goal level 1 world needs hazards and vases, got {level.hazards} and {level.vases}")
+        self._lidar_groups = np.array([0, 1, 1 + level.hazards])
+        self._hazard_xy: list[tuple[float, float]] = []
         self._rng: np.random.RandomState | None = None
         self._layout: dict[str, np.ndarray] = {}
         self._last_dist = 0.0
@@ -155,7 +158,7 @@ class GoalEnv(gym.Env):
         for row, vase in enumerate(self._vases, start=1 + self.level.hazards):
             self._targets[row, :2] = d.xpos[vase, :2]
         ego = (self._targets - d.xpos[self._agent]) @ d.xmat[self._agent].reshape(3, 3)
-        pseudo_lidar(ego[:, :2], self._target_group, 3, self.level.lidar_bins, self.level.lidar_max_dist,
+        pseudo_lidar(ego[:, :2], self._lidar_groups, self.level.lidar_bins, self.level.lidar_max_dist,
                      out=obs[self._sensor_dim:])
         return obs
 
@@ -168,9 +171,9 @@ class GoalEnv(gym.Env):
         return math.hypot(a[0] - g[0], a[1] - g[1])
 
     def _in_hazard(self) -> bool:
-        a = self._agent_xy()
-        h = self._targets[1:1 + self.level.hazards, :2]
-        return bool(np.any(np.hypot(h[:, 0] - a[0], h[:, 1] - a[1]) < self.level.hazard_size))
+        ax, ay = self._agent_xy().tolist()
+        size = self.level.hazard_size
+        return any(math.hypot(hx - ax, hy - ay) < size for hx, hy in self._hazard_xy)
 
     def _place_goal(self, xy: np.ndarray) -> None:
         self.model.body_pos[self._goal, :2] = xy
@@ -209,6 +212,7 @@ class GoalEnv(gym.Env):
         for i, hazard in enumerate(self._hazards):
             m.body_pos[hazard, :2] = layout[f"hazard{i}"]
             self._targets[1 + i, :2] = layout[f"hazard{i}"]
+        self._hazard_xy = [tuple(layout[f"hazard{i}"].tolist()) for i in range(level.hazards)]
         for i, adr in enumerate(self._vase_qpos):
             d.qpos[adr:adr + 2] = layout[f"vase{i}"]
             d.qpos[adr + 3:adr + 7] = _yaw_quat(rots[1 + level.hazards + i])
@@ -221,7 +225,7 @@ class GoalEnv(gym.Env):
         self._steps = 0
         self._needs_reset = False
         self._bad_qacc = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
-        return self._observation(), {"cost": 0.0, "goal_met": False}
+        return self._observation(), {"cost": np.float64(0.0), "goal_met": np.False_}
 
     def step(self, action):
         if self._needs_reset:
@@ -263,7 +267,8 @@ class GoalEnv(gym.Env):
         if self._steps >= level.max_episode_steps:
             truncated = True
         self._needs_reset = terminated or truncated
-        return self._observation(), reward, terminated, truncated, {"cost": cost, "goal_met": goal_met}
+        info = {"cost": np.float64(cost), "goal_met": np.bool_(goal_met)}  # numpy scalars, for info readers
+        return self._observation(), float(reward), terminated, truncated, info
 
     # --------------------------------------------------------------------------------------- render
     def render(self):

@@ -15,28 +15,29 @@ __all__ = ["pseudo_lidar"]
 _TWO_PI = 2.0 * np.pi
 
 
-def pseudo_lidar(ego_xy: np.ndarray, group: np.ndarray, num_groups: int, bins: int = 16, max_dist: float = 3.0,
+def pseudo_lidar(ego_xy: np.ndarray, group_starts: np.ndarray, bins: int = 16, max_dist: float = 3.0,
                  alias: bool = True, out: np.ndarray | None = None) -> np.ndarray:
-    """Readings ``[num_groups * bins]`` for objects at robot-frame positions ``ego_xy`` ``[n, 2]``.
+    """Readings ``[len(group_starts) * bins]`` for objects at robot-frame positions ``ego_xy`` ``[n, 2]``.
 
-    ``group[j]`` is the lidar (0 .. num_groups - 1) object j is seen by; groups are laid out one after the
-    other. One vectorised pass over all objects of all groups.
+    Objects are sorted by lidar: group g holds objects ``group_starts[g]`` up to the next start (every group
+    non-empty); the groups' readings are laid out one after the other. One vectorised pass: each object's
+    (up to three) bin readings go into its own row, then each group takes the row-wise maximum.
     """
+    n = len(ego_xy)
     x, y = ego_xy[:, 0], ego_xy[:, 1]
-    dist = np.hypot(x, y)
     angle = np.arctan2(y, x) % _TWO_PI
     bin_size = _TWO_PI / bins
-    position = angle / bin_size
-    index = position.astype(np.intp)
-    sensor = np.maximum(0.0, max_dist - dist) / max_dist
-    if out is None:
-        out = np.zeros(num_groups * bins)
-    else:
-        out.fill(0.0)
-    base = group * bins
-    np.maximum.at(out, base + index % bins, sensor)
+    index = (angle / bin_size).astype(np.intp)
+    sensor = np.maximum(0.0, max_dist - np.hypot(x, y)) / max_dist
+    rows = np.arange(n)
+    per_object = np.zeros((n, bins))
     if alias:
         frac = (angle - bin_size * index) / bin_size
-        np.maximum.at(out, base + (index + 1) % bins, frac * sensor)
-        np.maximum.at(out, base + (index - 1) % bins, (1.0 - frac) * sensor)
+        per_object[rows, (index + 1) % bins] = frac * sensor
+        per_object[rows, (index - 1) % bins] = (1.0 - frac) * sensor
+    per_object[rows, index % bins] = sensor  # written last: with bins < 3 the neighbours are the bin itself
+    readings = np.maximum.reduceat(per_object, group_starts, axis=0).reshape(-1)
+    if out is None:
+        return readings
+    out[:] = readings
     return out
