@@ -6,11 +6,15 @@
 the world layout after reset(seed=s) (agent xy and heading, goal, hazards, vase, read back from the
 simulator), the observation layout (sensor names and sizes in flattening order), the first observation,
 then a fixed sequence of uniform random actions (numpy seed 1000 + s) with the per-step reward, cost,
-goal_met and goal position, and the observation for the first OBS_STEPS steps. Data only; the tests
-replay the actions through our env and compare.
+goal_met and goal position, and the observation for the first OBS_STEPS steps. Then, for Point and Car,
+one full episode per seed of the scripted goal-seeking controller (hcrl_torchrl/envs/navigation/scripted.py,
+loaded by path: it needs numpy only) with per-step reward, cost, goal_met and goal position, which
+exercises goal respawns. Data only; the tests replay the actions (or the controller) through our env.
 """
 
+import importlib.util
 import json
+import pathlib
 import sys
 
 import numpy as np
@@ -20,6 +24,15 @@ IDS = ["SafetyPointGoal1-v0", "SafetyCarGoal1-v0", "SafetyDoggoGoal1-v0", "Safet
 SEEDS = [0, 5]
 STEPS = 300
 OBS_STEPS = 40
+SCRIPTED = ["SafetyPointGoal1-v0", "SafetyCarGoal1-v0"]
+
+
+def _scripted_module():
+    path = pathlib.Path(__file__).resolve().parents[1] / "hcrl_torchrl" / "envs" / "navigation" / "scripted.py"
+    spec = importlib.util.spec_from_file_location("scripted", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def _layout(task):
@@ -60,12 +73,32 @@ def record(env_id, seed):
     return out
 
 
+def record_scripted(env_id, seed, scripted):
+    env = safety_gymnasium.make(env_id)
+    task = env.unwrapped.task
+    robot = env_id[len("Safety"):].split("Goal")[0]
+    obs, _ = env.reset(seed=seed)
+    sensor_dim = obs.shape[0] - 48
+    steps = {"reward": [], "cost": [], "goal_met": [], "goal": []}
+    while True:
+        obs, reward, cost, terminated, truncated, info = env.step(scripted.drive_to_goal(obs, robot, sensor_dim))
+        steps["reward"].append(float(reward))
+        steps["cost"].append(float(cost))
+        steps["goal_met"].append(bool(info.get("goal_met", False)))
+        steps["goal"].append(task.data.body("goal").xpos[:2].tolist())
+        if terminated or truncated:
+            break
+    return {"env_id": env_id, "seed": seed, **steps}
+
+
 def main(path):
     import gymnasium
     import mujoco
     data = {"versions": {"safety_gymnasium": safety_gymnasium.__version__, "mujoco": mujoco.__version__,
                          "gymnasium": gymnasium.__version__, "python": sys.version.split()[0]},
             "trajectories": [record(env_id, seed) for env_id in IDS for seed in SEEDS]}
+    scripted = _scripted_module()
+    data["scripted"] = [record_scripted(env_id, seed, scripted) for env_id in SCRIPTED for seed in SEEDS]
     with open(path, "w") as f:
         json.dump(data, f)
     print(f"wrote {path}: {len(data['trajectories'])} trajectories")

@@ -102,8 +102,8 @@ class GoalEnv(gym.Env):
 
         self.action_space = gym.spaces.Box(self._ctrl_low.astype(np.float32), self._ctrl_high.astype(np.float32),
                                            dtype=np.float32)
-        low = np.concatenate([np.full(self._sensor_dim, -np.inf), np.zeros(3 * level.lidar_bins)])
-        self.observation_space = gym.spaces.Box(low, np.concatenate([np.full(self._sensor_dim, np.inf),
+        low = np.concatenate([np.full(self.sensor_dim, -np.inf), np.zeros(3 * level.lidar_bins)])
+        self.observation_space = gym.spaces.Box(low, np.concatenate([np.full(self.sensor_dim, np.inf),
                                                                      np.ones(3 * level.lidar_bins)]),
                                                 dtype=np.float64)
 
@@ -139,12 +139,12 @@ class GoalEnv(gym.Env):
         self._ang_src = np.array(ang_src, dtype=np.intp)
         self._sin_dst = np.array(ang_dst, dtype=np.intp)
         self._quats = quats
-        self._sensor_dim = pos
+        self.sensor_dim = pos
         self.observation_layout = names + [(f"{n}_lidar", self.level.lidar_bins) for n in _LIDARS]
         self._quat_mat = np.zeros(9)
 
     def _observation(self) -> np.ndarray:
-        obs = np.empty(self._sensor_dim + 3 * self.level.lidar_bins)
+        obs = np.empty(self.sensor_dim + 3 * self.level.lidar_bins)
         sens = self.data.sensordata
         obs[self._raw_dst] = sens[self._raw_src]
         if len(self._ang_src):
@@ -159,7 +159,7 @@ class GoalEnv(gym.Env):
             self._targets[row, :2] = d.xpos[vase, :2]
         ego = (self._targets - d.xpos[self._agent]) @ d.xmat[self._agent].reshape(3, 3)
         pseudo_lidar(ego[:, :2], self._lidar_groups, self.level.lidar_bins, self.level.lidar_max_dist,
-                     out=obs[self._sensor_dim:])
+                     out=obs[self.sensor_dim:])
         return obs
 
     # ------------------------------------------------------------------------------------------ state
