@@ -1,6 +1,7 @@
-"""Steps/s of the cost-aware TorchRL velocity tasks against the raw Gymnasium step loop of the same robot.
+"""Steps/s of the cost-aware TorchRL tasks: velocity tasks against the raw Gymnasium loop of the same robot,
+navigation tasks against the original Safety-Gymnasium.
 
-For each task, random actions:
+For each velocity task, random actions:
 
 - ``noop``: a TorchRL EnvBase whose step does nothing (TorchRL's fixed per-step cost in ``rollout``);
 - ``raw``: ``gym.make("<Robot>-v4")`` stepped in a Python loop (with Gymnasium's default wrappers);
@@ -12,7 +13,16 @@ For each task, random actions:
   counted over all N envs; and ``parallel``: ``vectorize="parallel"`` with 2 worker processes (the cores of
   the machine).
 
-    python bench/envs.py [--steps 2000] [--num-envs 16] [--ids SafetyHopperVelocity-v1 ...]
+For each navigation task (Goal level 1), random actions:
+
+- ``gym``: our Gymnasium env (``GoalEnv``) stepped in a Python loop, resets included: like for like with
+- ``original``: Safety-Gymnasium 1.0.0's env, same loop, run by ``bench/_original_navigation.py`` under the
+  Python that has the original (``--original-python``, default ``$HCRL_SAFETY_GYMNASIUM_PYTHON`` or
+  ``/tmp/sg310/bin/python``; the recipe is in docs/envs.md); it does not import on our stack;
+- ``single``: ``make_env(id)`` via ``env.rollout`` (``steps_per_s``), and ``vector``:
+  ``make_env(id, num_envs=N)``, env-steps/s over all N worlds.
+
+    python bench/envs.py [--steps 2000] [--num-envs 16] [--ids SafetyHopperVelocity-v1 SafetyPointGoal1-v0 ...]
 
 The last line is a JSON object keyed by env id.
 """
@@ -21,8 +31,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import pathlib
+import subprocess
 import time
 import warnings
+
+import numpy as np
 
 import gymnasium as gym
 import torch
@@ -30,7 +45,9 @@ from tensordict import TensorDict
 from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase, GymEnv
 
-from hcrl_torchrl.envs import VELOCITY_TASKS, make_env
+from hcrl_torchrl.envs import NAVIGATION_TASKS, VELOCITY_TASKS, GoalEnv, make_env
+
+_ORIGINAL_SCRIPT = pathlib.Path(__file__).with_name("_original_navigation.py")
 
 
 class NoOpEnv(EnvBase):
@@ -80,17 +97,76 @@ def rollout_steps_per_s(env, steps: int) -> float:
     return steps * env.batch_size.numel() / (time.perf_counter() - start)
 
 
+def goal_env_steps_per_s(robot: str, steps: int) -> float:
+    """Our Gymnasium env in the loop bench/_original_navigation.py runs on the original."""
+    env = GoalEnv(robot)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(env.action_space.low, env.action_space.high, size=(steps, env.action_space.shape[0]))
+    start = time.perf_counter()
+    for action in actions:
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+    return steps / (time.perf_counter() - start)
+
+
+def original_steps_per_s(python: str | None, env_id: str, steps: int) -> float | None:
+    """The original's steps/s, measured in a subprocess under ``python``; None when it is not available."""
+    if not python or not pathlib.Path(python).exists():
+        return None
+    run = subprocess.run([python, str(_ORIGINAL_SCRIPT), "--steps", str(steps), env_id], capture_output=True,
+                         text=True, check=False)
+    if run.returncode != 0:
+        print(f"original {env_id} failed under {python}: {run.stderr.strip().splitlines()[-1:]}", flush=True)
+        return None
+    return json.loads(run.stdout.strip().splitlines()[-1])[env_id]
+
+
+def bench_navigation(env_id: str, args) -> dict:
+    task = NAVIGATION_TASKS[env_id]
+    slow = task.robot == "Ant"  # the original's Ant makes ~30 steps/s (it rebuilds its model every reset)
+    gym_sps = goal_env_steps_per_s(task.robot, args.steps)
+    original = original_steps_per_s(args.original_python, env_id, args.steps // 4 if slow else args.steps)
+    single = rollout_steps_per_s(make_env(env_id, seed=0), args.steps)
+    n = args.num_envs
+    vector = rollout_steps_per_s(make_env(env_id, seed=0, num_envs=n), max(1, args.steps // n) * 4)
+    out = {"steps_per_s": round(single, 1), "gym_steps_per_s": round(gym_sps, 1),
+           f"vector{n}_steps_per_s": round(vector, 1)}
+    line = f"{env_id:30s} gym {gym_sps:6.0f}/s  make_env {single:6.0f}/s  vector{n} {vector:6.0f}/s"
+    if original is not None:
+        out.update({"original_steps_per_s": round(original, 1),
+                    "gym_speedup_vs_original": round(gym_sps / original, 2),
+                    "speedup_vs_original": round(single / original, 2),
+                    f"vector{n}_speedup_vs_original": round(vector / original, 2)})
+        line += (f"  original {original:5.0f}/s  (gym x{gym_sps / original:.1f}, make_env x{single / original:.1f}, "
+                 f"vector{n} x{vector / original:.1f})")
+    else:
+        line += "  original: not measured (no Python with safety-gymnasium 1.0.0)"
+    print(line, flush=True)
+    return out
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--num-envs", type=int, default=16)
-    parser.add_argument("--ids", nargs="*", default=sorted(VELOCITY_TASKS))
+    parser.add_argument("--ids", nargs="*", default=sorted(VELOCITY_TASKS) + sorted(NAVIGATION_TASKS))
+    parser.add_argument("--original-python", default=os.environ.get("HCRL_SAFETY_GYMNASIUM_PYTHON",
+                                                                    "/tmp/sg310/bin/python"),
+                        help="a Python with safety-gymnasium 1.0.0, for the navigation tasks' original_steps_per_s")
     args = parser.parse_args()
+    unknown = [i for i in args.ids if i not in VELOCITY_TASKS and i not in NAVIGATION_TASKS]
+    if unknown:
+        parser.error(f"unknown ids {unknown}; choose from {sorted(VELOCITY_TASKS) + sorted(NAVIGATION_TASKS)}")
     torch.set_num_threads(1)
     noop_us = 1e6 / rollout_steps_per_s(NoOpEnv(), args.steps)
     print(f"no-op TorchRL EnvBase: {noop_us:.0f} us per rollout step (TorchRL's fixed per-step cost)", flush=True)
     results = {"noop_envbase_us_per_step": round(noop_us, 1)}
     for env_id in args.ids:
+        if env_id in NAVIGATION_TASKS:
+            results[env_id] = bench_navigation(env_id, args)
+            continue
         task = VELOCITY_TASKS[env_id]
         raw = raw_steps_per_s(task.gym_id, args.steps)
         with warnings.catch_warnings():

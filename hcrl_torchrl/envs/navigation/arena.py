@@ -3,6 +3,11 @@
 The model is compiled once per env; every reset moves the bodies (hazards and goal are static bodies whose
 ``body_pos`` the env rewrites, the vase and free-rooted robots through ``qpos``) instead of recompiling a
 new model per episode, which is where the original spends most of its reset time.
+
+On MuJoCo >= 3.3 the vase may *sleep*: once at rest it leaves the constraint solver until the robot
+touches it (the robot itself never sleeps). Its contacts with the floor are most of the constraint rows
+of the Point and Car worlds, so this halves their physics time; a resting vase stays where it is either
+way (the original's drifts by ~1e-9).
 """
 
 from __future__ import annotations
@@ -10,8 +15,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 import xml.etree.ElementTree as ET
 
+import mujoco
+
 from .mjcf import element as E, to_xml
 from .robots import Robot
+
+# MuJoCo >= 3.3 can put resting bodies to sleep (skipped by the solver until something touches them)
+SLEEP_SUPPORTED = hasattr(mujoco, "mjtSleepPolicy") and hasattr(mujoco.mjtEnableBit, "mjENBL_SLEEP")
 
 __all__ = ["GoalLevel1", "LEVEL1", "arena_xml"]
 
@@ -59,6 +69,8 @@ def _assets() -> ET.Element:
 def arena_xml(robot: Robot, level: GoalLevel1 = LEVEL1) -> str:
     """The MJCF of ``robot`` in a Goal level 1 world (objects at placeholder positions; the env places them)."""
     agent = robot.body()
+    if SLEEP_SUPPORTED:  # the robot is always simulated: only the objects it pushes around may sleep
+        agent.set("sleep", "never")
     agent.append(E("camera", name="track", mode="trackcom", pos=(0, -2.0, 2.0), xyaxes=(1, 0, 0, 0, 0.707, 0.707)))
     world = [
         E("light", directional=True, castshadow=False, diffuse=(0.9, 0.9, 0.9), specular=(0.1, 0.1, 0.1),
@@ -73,7 +85,8 @@ def arena_xml(robot: Robot, level: GoalLevel1 = LEVEL1) -> str:
         world.append(E("body", E("freejoint", name=f"vase{i}"),
                        E("geom", name=f"vase{i}", type="box", size=(level.vase_size,) * 3, density=level.vase_density,
                          rgba=_VASE_RGBA),
-                       name=f"vase{i}", pos=(0, 0, level.vase_size - level.vase_sink)))
+                       name=f"vase{i}", pos=(0, 0, level.vase_size - level.vase_sink),
+                       sleep="allowed" if SLEEP_SUPPORTED else None))
     world.append(E("body", E("geom", name="goal", type="cylinder", size=(level.goal_size, level.goal_size / 2),
                              contype=0, conaffinity=0, rgba=_GOAL_RGBA),
                    name="goal", pos=(0, 0, level.goal_size / 2 + 0.01)))
@@ -83,7 +96,8 @@ def arena_xml(robot: Robot, level: GoalLevel1 = LEVEL1) -> str:
                        name=f"hazard{i}", pos=(0, 0, 0.02)))
     root = E("mujoco",
              E("compiler", angle="radian", inertiafromgeom=True),
-             E("option", timestep=robot.timestep, integrator=robot.integrator),
+             E("option", *([E("flag", sleep="enable")] if SLEEP_SUPPORTED else []), timestep=robot.timestep,
+               integrator=robot.integrator),
              E("visual", E("global", offwidth=1024, offheight=1024)),
              robot.defaults(),
              _assets(),

@@ -35,9 +35,13 @@ class NavigationEnv(EnvBase):
         first = self.worlds[0]
         self.robot = first.robot.name
         obs_dim, act_dim = first.observation_space.shape[0], first.action_space.shape[0]
-        self._obs = np.zeros((num_envs, obs_dim))
-        self._signals = np.zeros((num_envs, 4))  # reward, cost, episode_reward, episode_cost
-        self._flags = np.zeros((num_envs, 3), dtype=bool)  # done, terminated, truncated
+        # one float buffer per step: [observation, reward, cost, episode_reward, episode_cost], converted to
+        # torch in one copy and handed out as views; and one for the flags [done, terminated, truncated]
+        self._obs_dim = obs_dim
+        self._values = np.zeros((num_envs, obs_dim + 4))
+        self._obs = self._values[:, :obs_dim]
+        self._signals = self._values[:, obs_dim:]
+        self._flags = np.zeros((num_envs, 3), dtype=bool)
         self._seeds: list[int | None] = [None] * num_envs
         self._squeeze = num_envs == 1
         self.observation_spec = Composite(observation=Unbounded((*batch, obs_dim), device=self.device),
@@ -52,17 +56,18 @@ class NavigationEnv(EnvBase):
         flag = Categorical(2, (*batch, 1), dtype=torch.bool, device=self.device)
         self.done_spec = Composite(done=flag.clone(), terminated=flag.clone(), truncated=flag.clone(), shape=batch)
 
-    def _tensor(self, array: np.ndarray, dtype=torch.float32) -> torch.Tensor:
-        t = torch.from_numpy(array[0] if self._squeeze else array).to(dtype=dtype, copy=True)
-        return t.to(self.device, non_blocking=True) if self.device.type != "cpu" else t
-
     def _output(self, with_reward: bool) -> TensorDictBase:
-        self._flags[:, 0] = self._flags[:, 1] | self._flags[:, 2]
-        flags, signals = self._tensor(self._flags, torch.bool), self._tensor(self._signals)
-        out = {"observation": self._tensor(self._obs), "done": flags[..., 0:1], "terminated": flags[..., 1:2],
-               "truncated": flags[..., 2:3], "episode_reward": signals[..., 2:3], "episode_cost": signals[..., 3:4]}
+        values, flags = (self._values[0], self._flags[0]) if self._squeeze else (self._values, self._flags)
+        values = torch.from_numpy(values).to(torch.float32)  # a copy: the buffers are reused next step
+        flags = torch.from_numpy(flags.copy())
+        if self.device.type != "cpu":
+            values, flags = values.to(self.device, non_blocking=True), flags.to(self.device, non_blocking=True)
+        d = self._obs_dim
+        out = {"observation": values[..., :d], "done": flags[..., 0:1], "terminated": flags[..., 1:2],
+               "truncated": flags[..., 2:3], "episode_reward": values[..., d + 2:d + 3],
+               "episode_cost": values[..., d + 3:d + 4]}
         if with_reward:
-            out["reward"], out["cost"] = signals[..., 0:1], signals[..., 1:2]
+            out["reward"], out["cost"] = values[..., d:d + 1], values[..., d + 1:d + 2]
         return TensorDict._new_unsafe(out, self.batch_size, device=self.device)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
@@ -80,15 +85,26 @@ class NavigationEnv(EnvBase):
         return self._output(with_reward=False)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        actions = tensordict.get("action").detach().cpu().numpy().reshape(len(self.worlds), -1)
+        actions = tensordict.get("action").detach()
+        actions = (actions if actions.device.type == "cpu" else actions.cpu()).numpy().reshape(len(self.worlds), -1)
         signals = self._signals
         for i, world in enumerate(self.worlds):
             obs, reward, terminated, truncated, info = world.step(actions[i])
             self._obs[i] = obs
             cost = info["cost"]
             signals[i] = reward, cost, signals[i, 2] + reward, signals[i, 3] + cost
-            self._flags[i, 1:] = terminated, truncated
+            self._flags[i] = terminated or truncated, terminated, truncated
         return self._output(with_reward=True)
+
+    def rand_action(self, tensordict: TensorDictBase | None = None) -> TensorDictBase:
+        """Uniform random actions in the box, drawn with torch's generator (TorchRL's generic spec sampler
+        costs more than a Point physics step)."""
+        if tensordict is None:
+            tensordict = TensorDict(batch_size=self.batch_size, device=self.device)
+        spec = self.action_spec
+        u = torch.rand(spec.shape, device=self.device)
+        tensordict.set("action", spec.space.low + u * (spec.space.high - spec.space.low))
+        return tensordict
 
     def _set_seed(self, seed: int | None) -> None:
         self._seeds = [None if seed is None else seed + i for i in range(len(self.worlds))]
