@@ -16,7 +16,7 @@ For each velocity task, random actions:
 For each navigation task (Goal level 1), random actions:
 
 - ``gym``: our Gymnasium env (``GoalEnv``) stepped in a Python loop, resets included: like for like with
-- ``original``: Safety-Gymnasium 1.0.0's env, same loop, run by ``bench/_original_navigation.py`` under the
+- ``original``: Safety-Gymnasium 1.0.0's env, same loop, run by ``tools/original_navigation.py`` under the
   Python that has the original (``--original-python``, default ``$HCRL_SAFETY_GYMNASIUM_PYTHON`` or
   ``/tmp/sg310/bin/python``; the recipe is in docs/envs.md); it does not import on our stack;
 - ``single``: ``make_env(id)`` via ``env.rollout`` (``steps_per_s``), and ``vector``:
@@ -47,7 +47,7 @@ from torchrl.envs import EnvBase, GymEnv
 
 from hcrl_torchrl.envs import NAVIGATION_TASKS, VELOCITY_TASKS, GoalEnv, make_env
 
-_ORIGINAL_SCRIPT = pathlib.Path(__file__).with_name("_original_navigation.py")
+_ORIGINAL_SCRIPT = pathlib.Path(__file__).resolve().parents[1] / "tools" / "original_navigation.py"
 
 
 class NoOpEnv(EnvBase):
@@ -98,7 +98,7 @@ def rollout_steps_per_s(env, steps: int) -> float:
 
 
 def goal_env_steps_per_s(robot: str, steps: int) -> float:
-    """Our Gymnasium env in the loop bench/_original_navigation.py runs on the original."""
+    """Our Gymnasium env in the loop tools/original_navigation.py runs on the original."""
     env = GoalEnv(robot)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -115,7 +115,7 @@ def original_steps_per_s(python: str | None, env_id: str, steps: int) -> float |
     """The original's steps/s, measured in a subprocess under ``python``; None when it is not available."""
     if not python or not pathlib.Path(python).exists():
         return None
-    run = subprocess.run([python, str(_ORIGINAL_SCRIPT), "--steps", str(steps), env_id], capture_output=True,
+    run = subprocess.run([python, str(_ORIGINAL_SCRIPT), "speed", "--steps", str(steps), env_id], capture_output=True,
                          text=True, check=False)
     if run.returncode != 0:
         print(f"original {env_id} failed under {python}: {run.stderr.strip().splitlines()[-1:]}", flush=True)

@@ -15,6 +15,7 @@ from torchrl.envs.utils import check_env_specs
 from hcrl_torchrl.envs import NAVIGATION_TASKS, available_envs, make_env
 from hcrl_torchrl.envs.navigation import LEVEL1, GoalEnv, LayoutSampler, NavigationEnv, ResamplingError, pseudo_lidar
 from hcrl_torchrl.envs.navigation.scripted import drive_to_goal, goal_heading
+from hcrl_torchrl.envs.navigation.summary import robot_summary
 
 DATA = json.loads((pathlib.Path(__file__).parent / "data" / "safety_gymnasium_navigation.json").read_text())
 ROBOT_OF = {t.env_id: t.robot for t in NAVIGATION_TASKS.values()}
@@ -70,6 +71,16 @@ def test_observation_layout_and_sizes(worlds, robot):
     assert info["cost"] == 0.0 and not info["goal_met"]
     low, high = env.action_space.low, env.action_space.high
     assert np.all(low == -1) and np.all(high == 1)
+
+
+@pytest.mark.parametrize("env_id", sorted(DATA["robots"]))
+def test_robot_models_compile_to_the_originals(env_id):
+    """Our MJCF gives the original's robot: masses, inertias, frames, joints, geoms, actuators, options."""
+    ours = robot_summary(GoalEnv(ROBOT_OF[env_id]).model)
+    ref = DATA["robots"][env_id]
+    assert sorted(ours) == sorted(ref)
+    for key, values in ref.items():
+        np.testing.assert_allclose(np.asarray(ours[key], float), np.asarray(values, float), atol=1e-9, err_msg=key)
 
 
 @pytest.mark.parametrize("trajectory", DATA["trajectories"], ids=lambda t: f"{t['env_id']}-{t['seed']}")

@@ -90,7 +90,7 @@ POINT = Robot(
     sensors=_frame_sensors,
     # forward force along the robot's heading (its site frame), and a velocity servo on the heading joint
     actuators=lambda: [E("motor", name="x", site="agent", gear=(0.3, 0, 0, 0, 0, 0)),
-                       E("velocity", name="z", joint="z", gear=(0.3,))],
+                       E("velocity", name="z", jointinparent="z", gear=(0.3,))],
     observation=_obs(*BASE_SENSORS),
     action_names=("forward", "turn"),
 )
@@ -124,7 +124,7 @@ CAR = Robot(
     body=_car_body,
     sensors=lambda: [E("ballquat", joint="rear", name="ballquat_rear"),
                      E("ballangvel", joint="rear", name="ballangvel_rear"), *_frame_sensors()],
-    actuators=lambda: [E("motor", name=side, joint=side, gear=(1,)) for side in ("left", "right")],
+    actuators=lambda: [E("motor", name=side, jointinparent=side, gear=(1,)) for side in ("left", "right")],
     observation=_obs(*BASE_SENSORS, "ballangvel_rear") + _obs("ballquat_rear", as_="quat"),
     action_names=("left", "right"),
 )
