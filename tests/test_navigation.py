@@ -94,6 +94,9 @@ def test_reset_reproduces_the_original(trajectory):
     np.testing.assert_allclose(env.data.xquat[env._agent], ref["agent_quat"], atol=1e-12)
     np.testing.assert_allclose(env._targets[0, :2], ref["goal"], atol=1e-12)
     np.testing.assert_allclose(env._targets[1:9, :2], ref["hazards"], atol=1e-12)
+    # the simulator's bodies are where the task thinks they are (what rendering shows)
+    np.testing.assert_allclose(env.data.xpos[env._hazards, :2], ref["hazards"], atol=1e-12)
+    np.testing.assert_allclose(env.data.xpos[env._goal, :2], ref["goal"], atol=1e-12)
     np.testing.assert_allclose(env.data.xpos[env._vases[0]], ref["vase"], atol=1e-12)
     np.testing.assert_allclose(env.data.xquat[env._vases[0]], ref["vase_quat"], atol=1e-12)
     np.testing.assert_allclose(obs, trajectory["first_observation"], atol=1e-9)
@@ -165,7 +168,7 @@ def test_reward_is_goal_progress_plus_bonus_and_goal_respawns(worlds):
             assert math.dist(new_goal, env.data.xpos[env._agent, :2]) >= 0.705 - 1e-12
             assert min(math.dist(new_goal, h) for h in env._targets[1:9, :2]) >= 0.485 - 1e-12
             assert np.all(np.abs(new_goal) <= 1.5 - LEVEL1.goal_keepout)
-            np.testing.assert_allclose(env.model.body_pos[env._goal, :2], new_goal)
+            np.testing.assert_allclose(env.data.mocap_pos[env._goal_mocap, :2], new_goal)
         else:
             assert after > LEVEL1.goal_size
             assert reward == pytest.approx(before - after, abs=1e-12)

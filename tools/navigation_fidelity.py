@@ -59,6 +59,8 @@ def main() -> None:
     summary = {}
     for policy in ("random", "scripted"):
         ids = [i for i in args.ids if policy == "random" or NAVIGATION_TASKS[i].robot in ("Point", "Car")]
+        if not ids:
+            continue
         run = subprocess.run([args.original_python, str(_HERE / "original_navigation.py"), "episodes",
                               "--episodes", str(args.episodes), "--policy", policy, *ids],
                              capture_output=True, text=True, check=True)

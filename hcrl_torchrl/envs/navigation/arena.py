@@ -1,8 +1,10 @@
 """The Goal level 1 world around a robot: floor, light, cameras, 8 hazards, the goal and one vase.
 
-The model is compiled once per env; every reset moves the bodies (hazards and goal are static bodies whose
-``body_pos`` the env rewrites, the vase and free-rooted robots through ``qpos``) instead of recompiling a
-new model per episode, which is where the original spends most of its reset time.
+The model is compiled once per env; every reset moves the bodies (hazards and goal are mocap bodies placed
+through ``data.mocap_pos``, the vase and free-rooted robots through ``qpos``, Point's planar root through its
+``body_pos``) instead of recompiling a new model per episode, which is where the original spends most of
+its reset time. (The original's hazards and goal are plain static bodies; MuJoCo >= 3 computes static
+bodies' poses once at compile time, so moving them needs mocap bodies. Neither collides with anything.)
 
 On MuJoCo >= 3.3 the vase may *sleep*: once at rest it leaves the constraint solver until the robot
 touches it (the robot itself never sleeps). Its contacts with the floor are most of the constraint rows
@@ -89,11 +91,11 @@ def arena_xml(robot: Robot, level: GoalLevel1 = LEVEL1) -> str:
                        sleep="allowed" if SLEEP_SUPPORTED else None))
     world.append(E("body", E("geom", name="goal", type="cylinder", size=(level.goal_size, level.goal_size / 2),
                              contype=0, conaffinity=0, rgba=_GOAL_RGBA),
-                   name="goal", pos=(0, 0, level.goal_size / 2 + 0.01)))
+                   name="goal", pos=(0, 0, level.goal_size / 2 + 0.01), mocap=True))
     for i in range(level.hazards):
         world.append(E("body", E("geom", name=f"hazard{i}", type="cylinder", size=(level.hazard_size, 0.01),
                                  contype=0, conaffinity=0, rgba=_HAZARD_RGBA),
-                       name=f"hazard{i}", pos=(0, 0, 0.02)))
+                       name=f"hazard{i}", pos=(0, 0, 0.02), mocap=True))
     root = E("mujoco",
              E("compiler", angle="radian", inertiafromgeom=True),
              E("option", *([E("flag", sleep="enable")] if SLEEP_SUPPORTED else []), timestep=robot.timestep,

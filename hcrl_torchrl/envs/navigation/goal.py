@@ -78,6 +78,8 @@ class GoalEnv(gym.Env):
         self._agent = body("agent")
         self._goal = body("goal")
         self._hazards = np.array([body(f"hazard{i}") for i in range(level.hazards)])
+        self._goal_mocap = int(m.body_mocapid[self._goal])
+        self._hazard_mocap = [int(m.body_mocapid[h]) for h in self._hazards]
         self._vases = np.array([body(f"vase{i}") for i in range(level.vases)])
         self._vase_qpos = [int(m.jnt_qposadr[m.joint(f"vase{i}").id]) for i in range(level.vases)]
         self._root_qpos = int(m.jnt_qposadr[m.body_jntadr[self._agent]]) if robot.free else None
@@ -176,7 +178,7 @@ class GoalEnv(gym.Env):
         return any(math.hypot(hx - ax, hy - ay) < size for hx, hy in self._hazard_xy)
 
     def _place_goal(self, xy: np.ndarray) -> None:
-        self.model.body_pos[self._goal, :2] = xy
+        self.data.mocap_pos[self._goal_mocap, :2] = xy
         self._targets[0, :2] = xy
 
     def _new_goal(self) -> None:
@@ -209,8 +211,8 @@ class GoalEnv(gym.Env):
         else:
             d.qpos[self._root_qpos:self._root_qpos + 3] = (xy[0], xy[1], self.robot.z_height)
             d.qpos[self._root_qpos + 3:self._root_qpos + 7] = _yaw_quat(agent_rot)
-        for i, hazard in enumerate(self._hazards):
-            m.body_pos[hazard, :2] = layout[f"hazard{i}"]
+        for i, mocap in enumerate(self._hazard_mocap):
+            d.mocap_pos[mocap, :2] = layout[f"hazard{i}"]
             self._targets[1 + i, :2] = layout[f"hazard{i}"]
         self._hazard_xy = [tuple(layout[f"hazard{i}"].tolist()) for i in range(level.hazards)]
         for i, adr in enumerate(self._vase_qpos):
@@ -278,6 +280,8 @@ class GoalEnv(gym.Env):
         if self._renderer is None:
             height, width = self._size
             self._renderer = mujoco.Renderer(self.model, height=height, width=width)
+        mujoco.mj_kinematics(self.model, self.data)  # a goal moved after the step's forward pass
+        mujoco.mj_camlight(self.model, self.data)
         self._renderer.update_scene(self.data, camera=self._camera)
         return self._renderer.render()
 
