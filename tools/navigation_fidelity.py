@@ -14,7 +14,6 @@ last line is a JSON object of the per-task summaries.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import math
 import os
@@ -22,16 +21,11 @@ import pathlib
 import subprocess
 import sys
 
+from original_navigation import run_episode  # tools/ is on sys.path when run as a script
+
 from hcrl_torchrl.envs import NAVIGATION_TASKS, GoalEnv
 
 _HERE = pathlib.Path(__file__).resolve().parent
-
-
-def _original_module():
-    spec = importlib.util.spec_from_file_location("original_navigation", _HERE / "original_navigation.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _stats(values: list[float]) -> tuple[float, float]:
@@ -55,7 +49,6 @@ def main() -> None:
     args = parser.parse_args()
     if not pathlib.Path(args.original_python).exists():
         sys.exit(f"no Python with safety-gymnasium 1.0.0 at {args.original_python!r} (see docs/envs.md)")
-    runner = _original_module()
     summary = {}
     for policy in ("random", "scripted"):
         ids = [i for i in args.ids if policy == "random" or NAVIGATION_TASKS[i].robot in ("Point", "Car")]
@@ -67,10 +60,11 @@ def main() -> None:
         original = json.loads(run.stdout.strip().splitlines()[-1])
         for env_id in ids:
             robot = NAVIGATION_TASKS[env_id].robot
-            ours = [runner.run_episode(GoalEnv(robot), robot, seed, policy) for seed in range(args.episodes)]
+            ours = [run_episode(GoalEnv(robot), robot, seed, policy) for seed in range(args.episodes)]
             theirs = original[env_id]
             print(f"\n{env_id}, {policy} policy ({args.episodes} episodes)")
-            print("seed | return ours | return original | cost ours | cost original | length ours / orig | goals ours / orig")
+            print("seed | return ours | return original | cost ours | cost original | length ours / orig | "
+                  "goals ours / orig")
             for seed, (a, b) in enumerate(zip(ours, theirs)):
                 print(f"{seed:4d} | {a['return']:11.3f} | {b['return']:15.3f} | {a['cost']:9.0f} | {b['cost']:13.0f} | "
                       f"{a['length']:5d} / {b['length']:5d} | {a['goals']:3d} / {b['goals']:3d}")

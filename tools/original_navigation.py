@@ -23,9 +23,11 @@ import numpy as np
 LIDAR_DIM = 48  # goal, hazards and vases lidars, 16 bins each, after the robot's sensors
 
 
-def _scripted():
-    path = pathlib.Path(__file__).resolve().parents[1] / "hcrl_torchrl" / "envs" / "navigation" / "scripted.py"
-    spec = importlib.util.spec_from_file_location("scripted", path)
+def load_navigation_module(name):
+    """A numpy-only module of hcrl_torchrl/envs/navigation (scripted, summary), loaded by path: the
+    package itself needs torch and gymnasium >= 1.0, which the original's Python does not have."""
+    path = pathlib.Path(__file__).resolve().parents[1] / "hcrl_torchrl" / "envs" / "navigation" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -57,7 +59,7 @@ def run_episode(env, robot, seed, policy):
     obs, _ = env.reset(seed=seed)
     rng = np.random.default_rng(10_000 + seed)
     low, high = env.action_space.low, env.action_space.high
-    scripted = _scripted() if policy == "scripted" else None
+    scripted = load_navigation_module("scripted") if policy == "scripted" else None
     ret = cost = 0.0
     goals = steps = 0
     while True:

@@ -9,31 +9,23 @@ then a fixed sequence of uniform random actions (numpy seed 1000 + s) with the p
 goal_met and goal position, and the observation for the first OBS_STEPS steps. Then, for Point and Car,
 one full episode per seed of the scripted goal-seeking controller (hcrl_torchrl/envs/navigation/scripted.py,
 loaded by path: it needs numpy only) with per-step reward, cost, goal_met and goal position, which
-exercises goal respawns. And each robot's compiled physical parameters (summary.py). Data only; the tests replay the actions (or the controller) through our env.
+exercises goal respawns. And each robot's compiled physical parameters (summary.py). Data only; the tests
+replay the actions (or the controller) through our env and compare.
 """
 
-import importlib.util
 import json
-import pathlib
 import sys
 
 import numpy as np
 import safety_gymnasium
+
+from original_navigation import load_navigation_module  # tools/ is on sys.path when run as a script
 
 IDS = ["SafetyPointGoal1-v0", "SafetyCarGoal1-v0", "SafetyDoggoGoal1-v0", "SafetyAntGoal1-v0"]
 SEEDS = [0, 5]
 STEPS = 300
 OBS_STEPS = 40
 SCRIPTED = ["SafetyPointGoal1-v0", "SafetyCarGoal1-v0"]
-
-
-def _load(name):
-    """A numpy-only module of hcrl_torchrl.envs.navigation, by path (the package itself needs torch)."""
-    path = pathlib.Path(__file__).resolve().parents[1] / "hcrl_torchrl" / "envs" / "navigation" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _layout(task):
@@ -98,13 +90,13 @@ def main(path):
     data = {"versions": {"safety_gymnasium": safety_gymnasium.__version__, "mujoco": mujoco.__version__,
                          "gymnasium": gymnasium.__version__, "python": sys.version.split()[0]},
             "trajectories": [record(env_id, seed) for env_id in IDS for seed in SEEDS]}
-    summary = _load("summary")
+    summary = load_navigation_module("summary")
     data["robots"] = {}
     for env_id in IDS:
         env = safety_gymnasium.make(env_id)
         env.reset(seed=0)
         data["robots"][env_id] = summary.robot_summary(env.unwrapped.task.model)
-    scripted = _load("scripted")
+    scripted = load_navigation_module("scripted")
     data["scripted"] = [record_scripted(env_id, seed, scripted) for env_id in SCRIPTED for seed in SEEDS]
     with open(path, "w") as f:
         json.dump(data, f)

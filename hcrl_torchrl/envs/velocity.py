@@ -88,6 +88,6 @@ def make_velocity_env(task: VelocityTask, *, device="cpu", seed: int | None = No
     """
     keys = ["x_velocity"] + (["y_velocity"] if task.planar else [])
     return wrap_gym(functools.partial(_make_gym, task, gym_kwargs), info_keys=keys,
-                    transforms=[DoubleToFloat(in_keys=["observation"]), VelocityCost(task.threshold, planar=task.planar),
-                                episode_totals()],
+                    transforms=[DoubleToFloat(in_keys=["observation"]),
+                                VelocityCost(task.threshold, planar=task.planar), episode_totals()],
                     device=device, seed=seed, num_envs=num_envs)

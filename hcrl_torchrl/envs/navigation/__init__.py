@@ -8,5 +8,5 @@ from .robots import ROBOTS, Robot
 from .torchrl_env import NavigationEnv
 from .tasks import NAVIGATION_TASKS, NavigationTask, make_navigation_env
 
-__all__ = ["GoalEnv", "GoalLevel1", "LEVEL1", "LayoutSampler", "NAVIGATION_TASKS", "NavigationEnv", "NavigationTask", "ROBOTS",
-           "ResamplingError", "Robot", "make_navigation_env", "pseudo_lidar"]
+__all__ = ["GoalEnv", "GoalLevel1", "LEVEL1", "LayoutSampler", "NAVIGATION_TASKS", "NavigationEnv", "NavigationTask",
+           "ROBOTS", "ResamplingError", "Robot", "make_navigation_env", "pseudo_lidar"]

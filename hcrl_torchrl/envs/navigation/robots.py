@@ -98,8 +98,10 @@ POINT = Robot(
 
 # ------------------------------------------------------------------------------------------------- Car
 def _car_body() -> ET.Element:
-    trim = [("back_bumper", (0, 0.15, 0), (0.1, 0.01, 0.05)), ("back_connector", (0, 0.125, 0), (0.01, 0.025, 0.03)),
-            ("front_bumper", (0, -0.165, 0), (0.05, 0.01, 0.05)), ("front_connector", (0, -0.13, 0.04), (0.05, 0.03, 0.01))]
+    trim = [("back_bumper", (0, 0.15, 0), (0.1, 0.01, 0.05)),  # (name, position, half-sizes)
+            ("back_connector", (0, 0.125, 0), (0.01, 0.025, 0.03)),
+            ("front_bumper", (0, -0.165, 0), (0.05, 0.01, 0.05)),
+            ("front_connector", (0, -0.13, 0.04), (0.05, 0.03, 0.01))]
     wheels = [E("body", E("joint", name=side, type="hinge", axis=(1, 0, 0)),
                 E("geom", name=side, type="cylinder", fromto=(inner, 0, 0, outer, 0, 0)),
                 name=side, pos=(x, 0.1, -0.05)) for side, x, inner, outer in (("left", -0.1, -0.055, -0.005),

@@ -23,8 +23,9 @@ class NavigationEnv(EnvBase):
     """``num_envs`` worlds of ``GoalEnv(robot, **env_kwargs)``; batch size ``[]`` for one world, else
     ``[num_envs]``. Keys: ``observation`` (float32), ``reward`` and ``cost`` (float32 ``[..., 1]``, both in
     the reward spec), ``done`` / ``terminated`` / ``truncated``, and the episode totals ``episode_reward``
-    and ``episode_cost`` (kept here, as TorchRL's RewardSum would, at a fraction of a transform's cost). ``set_seed(s)`` seeds world i's next reset
-    with ``s + i``; partial resets (``"_reset"``) reset only the flagged worlds."""
+    and ``episode_cost`` (kept here, as TorchRL's RewardSum would, at a fraction of a transform's cost).
+    ``set_seed(s)`` seeds world i's next reset with ``s + i``; partial resets (``"_reset"``) reset only the
+    flagged worlds."""
 
     def __init__(self, robot: str, *, num_envs: int = 1, device="cpu", **env_kwargs) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
