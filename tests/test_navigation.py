@@ -6,6 +6,7 @@ import json
 import math
 import pathlib
 
+import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
@@ -280,6 +281,17 @@ def test_determinism_under_a_seed(robot):
     assert not np.array_equal(GoalEnv(robot).reset(seed=12)[0], obs_a)
 
 
+@pytest.mark.parametrize("robot", ["Point", "Ant"])
+def test_passes_gymnasiums_env_checker_and_is_registered(robot):
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(GoalEnv(robot), skip_render_check=True)
+    env = gym.make(f"hcrl_torchrl/Safety{robot}Goal1-v0")
+    obs, _ = env.reset(seed=5)
+    np.testing.assert_array_equal(obs, GoalEnv(robot).reset(seed=5)[0])
+    assert env.spec.max_episode_steps == 1000
+
+
 def test_bad_arguments():
     with pytest.raises(ValueError, match="unknown robot 'Racecar'"):
         GoalEnv("Racecar")
@@ -319,6 +331,18 @@ def test_rgb_array_rendering(camera):
     env.step(np.ones(2))
     assert env.render().shape == (64, 96, 3)
     env.close()
+
+
+@pytest.mark.skipif(not _renderer_available(), reason="no OpenGL backend for MuJoCo rendering (set MUJOCO_GL=egl)")
+def test_torchrl_pixels_for_videos():
+    from torchrl.envs import TransformedEnv
+    from torchrl.record import PixelRenderTransform
+
+    env = TransformedEnv(make_env("SafetyPointGoal1-v0", seed=0, render_mode="rgb_array", width=48, height=32),
+                         PixelRenderTransform())
+    td = env.rollout(20)
+    assert td["pixels"].shape == (20, 32, 48, 3) and td["pixels"].dtype == torch.uint8
+    assert not torch.equal(td["pixels"][0], td["next", "pixels"][-1])  # the robot moved on screen
 
 
 # ------------------------------------------------------------------------------------- TorchRL side

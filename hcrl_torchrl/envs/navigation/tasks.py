@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import gymnasium as gym
+
 from .torchrl_env import NavigationEnv
 
 __all__ = ["NAVIGATION_TASKS", "NavigationTask", "make_navigation_env"]
@@ -26,6 +28,13 @@ NAVIGATION_TASKS = {
         NavigationTask("SafetyAntGoal1-v0", "Ant", 88, 8),
     )
 }
+
+
+GYM_NAMESPACE = "hcrl_torchrl"
+for _task in NAVIGATION_TASKS.values():  # gym.make("hcrl_torchrl/SafetyPointGoal1-v0") for Gymnasium pipelines
+    if f"{GYM_NAMESPACE}/{_task.env_id}" not in gym.registry:
+        gym.register(f"{GYM_NAMESPACE}/{_task.env_id}", entry_point="hcrl_torchrl.envs.navigation.goal:GoalEnv",
+                     kwargs={"robot": _task.robot}, max_episode_steps=1000)
 
 
 def make_navigation_env(task: NavigationTask, *, device="cpu", seed: int | None = None, num_envs: int = 1,
