@@ -22,8 +22,9 @@ For each navigation task (Goal level 1), random actions:
 - ``single``: ``make_env(id)`` via ``env.rollout`` (``steps_per_s``), and ``vector``:
   ``make_env(id, num_envs=N)``, env-steps/s over all N worlds.
 
-    python bench/envs.py [--steps 2000] [--num-envs 16] [--ids SafetyHopperVelocity-v1 SafetyPointGoal1-v0 ...]
+    python bench/envs.py [--steps 2000] [--num-envs 16] [--repeats 3] [--ids SafetyHopperVelocity-v1 ...]
 
+Every rate is the median of ``--repeats`` timed runs (this machine's timings scatter by ~30% run to run).
 The last line is a JSON object keyed by env id.
 """
 
@@ -33,6 +34,7 @@ import argparse
 import json
 import os
 import pathlib
+import statistics
 import subprocess
 import time
 import warnings
@@ -111,11 +113,13 @@ def goal_env_steps_per_s(robot: str, steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def original_steps_per_s(python: str | None, env_id: str, steps: int) -> float | None:
-    """The original's steps/s, measured in a subprocess under ``python``; None when it is not available."""
+def original_steps_per_s(python: str | None, env_id: str, steps: int, repeats: int) -> float | None:
+    """The original's steps/s (median of ``repeats``), measured in a subprocess under ``python``; None when
+    it is not available."""
     if not python or not pathlib.Path(python).exists():
         return None
-    run = subprocess.run([python, str(_ORIGINAL_SCRIPT), "speed", "--steps", str(steps), env_id], capture_output=True,
+    run = subprocess.run([python, str(_ORIGINAL_SCRIPT), "speed", "--steps", str(steps), "--repeats", str(repeats),
+                          env_id], capture_output=True,
                          text=True, check=False)
     if run.returncode != 0:
         print(f"original {env_id} failed under {python}: {run.stderr.strip().splitlines()[-1:]}", flush=True)
@@ -126,11 +130,14 @@ def original_steps_per_s(python: str | None, env_id: str, steps: int) -> float |
 def bench_navigation(env_id: str, args) -> dict:
     task = NAVIGATION_TASKS[env_id]
     slow = task.robot == "Ant"  # the original's Ant makes ~30 steps/s (it rebuilds its model every reset)
-    gym_sps = goal_env_steps_per_s(task.robot, args.steps)
-    original = original_steps_per_s(args.original_python, env_id, args.steps // 4 if slow else args.steps)
-    single = rollout_steps_per_s(make_env(env_id, seed=0), args.steps)
+    r = args.repeats
+    gym_sps = median_rate(lambda: goal_env_steps_per_s(task.robot, args.steps), r)
+    original = original_steps_per_s(args.original_python, env_id, args.steps // 8 if slow else args.steps, r)
+    single_env = make_env(env_id, seed=0)
+    single = median_rate(lambda: rollout_steps_per_s(single_env, args.steps), r)
     n = args.num_envs
-    vector = rollout_steps_per_s(make_env(env_id, seed=0, num_envs=n), max(1, args.steps // n) * 4)
+    vector_env = make_env(env_id, seed=0, num_envs=n)
+    vector = median_rate(lambda: rollout_steps_per_s(vector_env, max(1, args.steps // n) * 4), r)
     out = {"steps_per_s": round(single, 1), "gym_steps_per_s": round(gym_sps, 1),
            f"vector{n}_steps_per_s": round(vector, 1)}
     line = f"{env_id:30s} gym {gym_sps:6.0f}/s  make_env {single:6.0f}/s  vector{n} {vector:6.0f}/s"
@@ -147,10 +154,15 @@ def bench_navigation(env_id: str, args) -> dict:
     return out
 
 
+def median_rate(measure, repeats: int) -> float:
+    return statistics.median(measure() for _ in range(repeats))
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--num-envs", type=int, default=16)
+    parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--ids", nargs="*", default=sorted(VELOCITY_TASKS) + sorted(NAVIGATION_TASKS))
     parser.add_argument("--original-python", default=os.environ.get("HCRL_SAFETY_GYMNASIUM_PYTHON",
                                                                     "/tmp/sg310/bin/python"),
@@ -160,7 +172,8 @@ def main():
     if unknown:
         parser.error(f"unknown ids {unknown}; choose from {sorted(VELOCITY_TASKS) + sorted(NAVIGATION_TASKS)}")
     torch.set_num_threads(1)
-    noop_us = 1e6 / rollout_steps_per_s(NoOpEnv(), args.steps)
+    noop = NoOpEnv()
+    noop_us = 1e6 / median_rate(lambda: rollout_steps_per_s(noop, args.steps), args.repeats)
     print(f"no-op TorchRL EnvBase: {noop_us:.0f} us per rollout step (TorchRL's fixed per-step cost)", flush=True)
     results = {"noop_envbase_us_per_step": round(noop_us, 1)}
     for env_id in args.ids:
@@ -168,13 +181,17 @@ def main():
             results[env_id] = bench_navigation(env_id, args)
             continue
         task = VELOCITY_TASKS[env_id]
-        raw = raw_steps_per_s(task.gym_id, args.steps)
+        r = args.repeats
+        raw = median_rate(lambda: raw_steps_per_s(task.gym_id, args.steps), r)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            plain = rollout_steps_per_s(GymEnv(task.gym_id), args.steps)
-        single = rollout_steps_per_s(make_env(env_id, seed=0), args.steps)
+            plain_env = GymEnv(task.gym_id)
+        plain = median_rate(lambda: rollout_steps_per_s(plain_env, args.steps), r)
+        single_env = make_env(env_id, seed=0)
+        single = median_rate(lambda: rollout_steps_per_s(single_env, args.steps), r)
         n = args.num_envs
-        vector = rollout_steps_per_s(make_env(env_id, seed=0, num_envs=n), max(1, args.steps // n) * 4)
+        vector_env = make_env(env_id, seed=0, num_envs=n)
+        vector = median_rate(lambda: rollout_steps_per_s(vector_env, max(1, args.steps // n) * 4), r)
         par_env = make_env(env_id, seed=0, num_envs=2, vectorize="parallel")
         try:
             parallel = rollout_steps_per_s(par_env, args.steps // 2)

@@ -67,7 +67,7 @@ def test_specs_keys_and_cost_rule(env_id):
     rollout = env.rollout(30)
     nxt = rollout["next"]
     speed = nxt["x_velocity"] if not task.planar else torch.hypot(nxt["x_velocity"], nxt["y_velocity"])
-    torch.testing.assert_close(nxt["cost"].squeeze(-1), (speed > task.threshold).float())
+    torch.testing.assert_close(nxt["cost"], (speed > task.threshold).float())
     torch.testing.assert_close(nxt["episode_cost"][-1, 0], nxt["cost"].sum())
     torch.testing.assert_close(nxt["episode_reward"][-1, 0], nxt["reward"].sum())
 
@@ -76,7 +76,7 @@ def test_cost_fires_above_the_threshold():
     """Drive HalfCheetah's x-velocity above 3.2096 by setting the state: the cost must switch on."""
     env = make_env("SafetyHalfCheetahVelocity-v1", seed=0)
     td = env.reset()
-    sim = env.base_env._env.unwrapped
+    sim = env.worlds[0].unwrapped
     qpos, qvel = sim.data.qpos.copy(), sim.data.qvel.copy()
     qvel[0] = 8.0  # root x-velocity
     sim.set_state(qpos, qvel)
@@ -171,3 +171,19 @@ def test_real_safety_gymnasium_backend_matches_native():
     native = make_env("SafetyHalfCheetahVelocity-v1", seed=0, backend="native")
     torch.testing.assert_close(real.reset()["observation"], native.reset()["observation"], atol=1e-6, rtol=0)
     assert math.isfinite(float(real.rollout(3)["next", "cost"].sum()))
+
+
+def test_worlds_env_rejects_non_box_worlds_and_bad_sizes():
+    import gymnasium as gym
+
+    from hcrl_torchrl.envs import WorldsEnv
+
+    with pytest.raises(ValueError, match="flat Box observation and action spaces"):
+        WorldsEnv(lambda: gym.make("CartPole-v1"), cost=lambda info: 0.0)  # Discrete actions
+    with pytest.raises(ValueError, match="num_envs must be an integer >= 1, got 2.5"):
+        WorldsEnv(lambda: gym.make("Pendulum-v1"), cost=lambda info: 0.0, num_envs=2.5)
+    env = WorldsEnv(lambda: gym.make("Pendulum-v1"), cost=lambda info: 0.5, num_envs=2)
+    env.set_seed(0)
+    td = env.rollout(4)
+    torch.testing.assert_close(td["next", "cost"], torch.full((2, 4, 1), 0.5))
+    torch.testing.assert_close(td["next", "episode_cost"][:, -1], torch.full((2, 1), 2.0))

@@ -16,6 +16,7 @@ import argparse
 import importlib.util
 import json
 import pathlib
+import statistics
 import time
 
 import numpy as np
@@ -89,6 +90,7 @@ if __name__ == "__main__":
     sub = parser.add_subparsers(dest="command", required=True)
     p_speed = sub.add_parser("speed")
     p_speed.add_argument("--steps", type=int, default=2000)
+    p_speed.add_argument("--repeats", type=int, default=1, help="report the median of this many timed runs")
     p_speed.add_argument("ids", nargs="+")
     p_ep = sub.add_parser("episodes")
     p_ep.add_argument("--episodes", type=int, default=10)
@@ -96,6 +98,7 @@ if __name__ == "__main__":
     p_ep.add_argument("ids", nargs="+")
     args = parser.parse_args()
     if args.command == "speed":
-        print(json.dumps({env_id: speed(env_id, args.steps) for env_id in args.ids}))
+        print(json.dumps({env_id: statistics.median(speed(env_id, args.steps) for _ in range(args.repeats))
+                          for env_id in args.ids}))
     else:
         print(json.dumps({env_id: episodes(env_id, args.episodes, args.policy) for env_id in args.ids}))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
@@ -34,6 +36,12 @@ class VelocityCost(Transform):
         super().__init__(in_keys=[x_key] + ([y_key] if planar else []), out_keys=[out_key])
         self.threshold = float(threshold)
         self.planar = planar
+
+    def cost_from_info(self, info: dict) -> float:
+        """The same rule on one step's info dict (floats), for envs that compute the cost themselves."""
+        vx = float(info[self.in_keys[0]])
+        speed = math.hypot(vx, float(info[self.in_keys[1]])) if self.planar else vx
+        return float(speed > self.threshold)
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         vx = next_tensordict.get(self.in_keys[0])

@@ -7,18 +7,16 @@ Hopper, Walker2d) or the planar speed (Ant, Humanoid) exceeds the task's thresho
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import functools
 import warnings
+from dataclasses import dataclass
 
 import gymnasium as gym
 import mujoco
 import numpy as np
-from torchrl.envs import DoubleToFloat, TransformedEnv
 
-from .gym_backend import wrap_gym
-from .transforms import VelocityCost, episode_totals
+from .transforms import VelocityCost
+from .worlds import WorldsEnv
 
 __all__ = ["VELOCITY_TASKS", "VelocityTask", "make_velocity_env"]
 
@@ -79,15 +77,15 @@ def _make_gym(task: VelocityTask, gym_kwargs: dict) -> gym.Env:
 
 
 def make_velocity_env(task: VelocityTask, *, device="cpu", seed: int | None = None, num_envs: int = 1,
-                      **gym_kwargs) -> TransformedEnv:
-    """A cost-aware TorchRL env for ``task`` (observation float32, ``cost`` in the reward spec).
-
-    ``num_envs > 1`` steps that many copies in one Gymnasium ``SyncVectorEnv`` (auto-reset off, TorchRL
-    resets finished sub-envs), so TorchRL's per-step overhead is paid once per batch; sub-env i is seeded
-    with ``seed + i``.
-    """
-    keys = ["x_velocity"] + (["y_velocity"] if task.planar else [])
-    return wrap_gym(functools.partial(_make_gym, task, gym_kwargs), info_keys=keys,
-                    transforms=[DoubleToFloat(in_keys=["observation"]),
-                                VelocityCost(task.threshold, planar=task.planar), episode_totals()],
-                    device=device, seed=seed, num_envs=num_envs)
+                      **gym_kwargs) -> WorldsEnv:
+    """A cost-aware TorchRL env for ``task``: a :class:`~hcrl_torchrl.envs.worlds.WorldsEnv` over
+    ``num_envs`` copies of the Gymnasium env (batch ``[num_envs]`` when > 1, copy i seeded ``seed + i``),
+    observation float32, ``cost`` from :class:`VelocityCost`'s rule in the reward spec, the velocities that
+    define it (``x_velocity``, and ``y_velocity`` for the planar tasks) as observation entries, and episode
+    totals."""
+    rule = VelocityCost(task.threshold, planar=task.planar)
+    env = WorldsEnv(functools.partial(_make_gym, task, gym_kwargs), cost=rule.cost_from_info,
+                    info_keys=rule.in_keys, num_envs=num_envs, device=device)
+    if seed is not None:
+        env.set_seed(seed)
+    return env

@@ -39,7 +39,7 @@ for _task in NAVIGATION_TASKS.values():  # gym.make("hcrl_torchrl/SafetyPointGoa
 
 def make_navigation_env(task: NavigationTask, *, device="cpu", seed: int | None = None, num_envs: int = 1,
                         **env_kwargs) -> NavigationEnv:
-    """A cost-aware TorchRL env for ``task``: :class:`~.torchrl_env.NavigationEnv` (``num_envs`` worlds in one
+    """A cost-aware TorchRL env for ``task``: a :class:`~.torchrl_env.NavigationEnv` (``num_envs`` worlds in one
     env, batch ``[num_envs]`` when > 1, world i seeded ``seed + i``), episode totals included. ``env_kwargs``
     go to every :class:`~.goal.GoalEnv` (e.g. ``render_mode="rgb_array"``, ``camera="track"``)."""
     env = NavigationEnv(task.robot, num_envs=num_envs, device=device, **env_kwargs)

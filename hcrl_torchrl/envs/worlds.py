@@ -1,0 +1,137 @@
+"""``WorldsEnv``: a TorchRL env that steps one or many Gymnasium envs ("worlds") itself.
+
+TorchRL's GymWrapper with an info reader and a RewardSum transform costs several hundred microseconds per
+step in conversions, spec checks and transforms: more than the physics of most of our robots. This env
+writes every world's observation, reward, cost, selected info entries and flags, and the episode totals,
+into preallocated numpy buffers, and hands them to TorchRL as views of one tensor per step, so the TorchRL
+overhead is paid once per batch and is small even for one world. Both task families use it: the
+navigation tasks (cost from ``info["cost"]``) and the velocity tasks (cost from the info velocities).
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import gymnasium as gym
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+__all__ = ["WorldsEnv"]
+
+
+class WorldsEnv(EnvBase):
+    """``num_envs`` worlds ``make_world()`` (Gymnasium envs with a flat Box observation and a Box action);
+    batch size ``[]`` for one world, else ``[num_envs]``.
+
+    Keys: ``observation`` (float32), ``reward`` and ``cost`` (float32 ``[..., 1]``, both in the reward spec;
+    the cost is ``cost(info)`` of each step), ``done`` / ``terminated`` / ``truncated``, the episode totals
+    ``episode_reward`` and ``episode_cost`` (kept here, as TorchRL's RewardSum would, at a fraction of a
+    transform's cost), and each of ``info_keys`` as a float32 ``[..., 1]`` observation entry (0 after a
+    reset). ``set_seed(s)`` seeds world i's next reset with ``s + i`` (the first episode is not lost to an
+    immediate reset); partial resets (``"_reset"``) reset only the flagged worlds.
+    """
+
+    def __init__(self, make_world: Callable[[], gym.Env], *, cost: Callable[[dict], float],
+                 info_keys: Sequence[str] = (), num_envs: int = 1, device="cpu") -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        batch = torch.Size([]) if num_envs == 1 else torch.Size([num_envs])
+        super().__init__(device=device, batch_size=batch)
+        self.worlds = [make_world() for _ in range(num_envs)]
+        first = self.worlds[0]
+        if len(first.observation_space.shape) != 1 or len(first.action_space.shape) != 1:
+            raise ValueError(f"worlds need flat Box observation and action spaces, got {first.observation_space} "
+                             f"and {first.action_space}")
+        self._cost_of, self._info_keys = cost, tuple(info_keys)
+        obs_dim, act_dim = first.observation_space.shape[0], first.action_space.shape[0]
+        # one float buffer per step: [observation, reward, cost, episode_reward, episode_cost, info...],
+        # converted to torch in one copy and handed out as views; one for the flags [done, terminated, truncated]
+        self._obs_dim = obs_dim
+        self._values = np.zeros((num_envs, obs_dim + 4 + len(self._info_keys)))
+        self._obs = self._values[:, :obs_dim]
+        self._signals = self._values[:, obs_dim:obs_dim + 4]
+        self._info = self._values[:, obs_dim + 4:]
+        self._flags = np.zeros((num_envs, 3), dtype=bool)
+        self._seeds: list[int | None] = [None] * num_envs
+        self._squeeze = num_envs == 1
+        column = lambda: Unbounded((*batch, 1), device=self.device)  # noqa: E731
+        self.observation_spec = Composite(observation=Unbounded((*batch, obs_dim), device=self.device),
+                                          episode_reward=column(), episode_cost=column(),
+                                          **{k: column() for k in self._info_keys}, shape=batch)
+        low = torch.as_tensor(first.action_space.low, dtype=torch.float32, device=self.device)
+        high = torch.as_tensor(first.action_space.high, dtype=torch.float32, device=self.device)
+        self.action_spec = Bounded(low.expand(*batch, act_dim), high.expand(*batch, act_dim), (*batch, act_dim),
+                                   device=self.device)
+        self.reward_spec = Composite(reward=column(), cost=column(), shape=batch)
+        flag = Categorical(2, (*batch, 1), dtype=torch.bool, device=self.device)
+        self.done_spec = Composite(done=flag.clone(), terminated=flag.clone(), truncated=flag.clone(), shape=batch)
+
+    def _output(self, with_reward: bool) -> TensorDictBase:
+        values, flags = (self._values[0], self._flags[0]) if self._squeeze else (self._values, self._flags)
+        values = torch.from_numpy(values).to(torch.float32)  # a copy: the buffers are reused next step
+        flags = torch.from_numpy(flags.copy())
+        if self.device.type != "cpu":
+            values, flags = values.to(self.device, non_blocking=True), flags.to(self.device, non_blocking=True)
+        d = self._obs_dim
+        out = {"observation": values[..., :d], "done": flags[..., 0:1], "terminated": flags[..., 1:2],
+               "truncated": flags[..., 2:3], "episode_reward": values[..., d + 2:d + 3],
+               "episode_cost": values[..., d + 3:d + 4]}
+        for j, key in enumerate(self._info_keys, start=d + 4):
+            out[key] = values[..., j:j + 1]
+        if with_reward:
+            out["reward"], out["cost"] = values[..., d:d + 1], values[..., d + 1:d + 2]
+        return TensorDict._new_unsafe(out, self.batch_size, device=self.device)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = None
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(-1).cpu().numpy()
+        for i, world in enumerate(self.worlds):
+            if mask is not None and not mask[i]:
+                continue
+            obs, _ = world.reset(seed=self._seeds[i])
+            self._seeds[i] = None
+            self._obs[i] = obs
+            self._flags[i] = False
+            self._signals[i] = 0.0
+            self._info[i] = 0.0
+        return self._output(with_reward=False)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        actions = tensordict.get("action").detach()
+        actions = (actions if actions.device.type == "cpu" else actions.cpu()).numpy().reshape(len(self.worlds), -1)
+        signals, cost_of, info_keys = self._signals, self._cost_of, self._info_keys
+        for i, world in enumerate(self.worlds):
+            obs, reward, terminated, truncated, info = world.step(actions[i])
+            self._obs[i] = obs
+            cost = cost_of(info)
+            signals[i] = reward, cost, signals[i, 2] + reward, signals[i, 3] + cost
+            if info_keys:
+                self._info[i] = [info[k] for k in info_keys]
+            self._flags[i] = terminated or truncated, terminated, truncated
+        return self._output(with_reward=True)
+
+    def rand_action(self, tensordict: TensorDictBase | None = None) -> TensorDictBase:
+        """Uniform random actions in the box, drawn with torch's generator (TorchRL's generic spec sampler
+        costs more than a Point physics step)."""
+        if tensordict is None:
+            tensordict = TensorDict(batch_size=self.batch_size, device=self.device)
+        spec = self.action_spec
+        u = torch.rand(spec.shape, device=self.device)
+        tensordict.set("action", spec.space.low + u * (spec.space.high - spec.space.low))
+        return tensordict
+
+    def _set_seed(self, seed: int | None) -> None:
+        self._seeds = [None if seed is None else seed + i for i in range(len(self.worlds))]
+
+    def render(self, index: int = 0) -> np.ndarray | None:
+        """The frame of world ``index`` (needs ``render_mode="rgb_array"``)."""
+        return self.worlds[index].render()
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        for world in self.worlds:
+            world.close()
+        super().close(raise_if_closed=raise_if_closed)
