@@ -91,10 +91,10 @@ def test_reset_reproduces_the_original(trajectory):
     obs, _ = env.reset(seed=trajectory["seed"])
     ref = trajectory["layout"]
     assert [list(x) for x in env.observation_layout] == trajectory["obs_layout"]
-    np.testing.assert_allclose(env.data.xpos[env._agent, :2], ref["agent_xy"], atol=1e-12)
+    np.testing.assert_allclose(env.robot_xy, ref["agent_xy"], atol=1e-12)
     np.testing.assert_allclose(env.data.xquat[env._agent], ref["agent_quat"], atol=1e-12)
-    np.testing.assert_allclose(env._targets[0, :2], ref["goal"], atol=1e-12)
-    np.testing.assert_allclose(env._targets[1:9, :2], ref["hazards"], atol=1e-12)
+    np.testing.assert_allclose(env.goal_xy, ref["goal"], atol=1e-12)
+    np.testing.assert_allclose(env.hazards_xy, ref["hazards"], atol=1e-12)
     # the simulator's bodies are where the task thinks they are (what rendering shows)
     np.testing.assert_allclose(env.data.xpos[env._hazards, :2], ref["hazards"], atol=1e-12)
     np.testing.assert_allclose(env.data.xpos[env._goal, :2], ref["goal"], atol=1e-12)
@@ -134,7 +134,7 @@ def test_scripted_episode_matches_the_original(episode):
         obs, reward, terminated, truncated, info = env.step(drive_to_goal(obs, robot, env.sensor_dim))
         rewards.append(reward)
         goal_met.append(bool(info["goal_met"]))
-        goals.append(env._targets[0, :2].copy())
+        goals.append(env.goal_xy)
         done = terminated or truncated
     assert len(rewards) == len(episode["reward"]) == 1000
     assert sum(goal_met) >= 5
@@ -155,19 +155,19 @@ def test_reward_is_goal_progress_plus_bonus_and_goal_respawns(worlds):
     obs, _ = env.reset(seed=1)
     respawns = 0
     for _ in range(1000):
-        before_goal = env._targets[0, :2].copy()
-        before = math.dist(env.data.xpos[env._agent, :2], before_goal)
+        before_goal = env.goal_xy
+        before = math.dist(env.robot_xy, before_goal)
         obs, reward, terminated, truncated, info = env.step(drive_to_goal(obs, "Point", env.sensor_dim))
-        after = math.dist(env.data.xpos[env._agent, :2], before_goal)
+        after = math.dist(env.robot_xy, before_goal)
         if info["goal_met"]:
             respawns += 1
             assert after <= LEVEL1.goal_size
             assert reward == pytest.approx(before - after + LEVEL1.reward_goal, abs=1e-12)
-            new_goal = env._targets[0, :2]
+            new_goal = env.goal_xy
             assert not np.allclose(new_goal, before_goal)
             # the new goal keeps out of the robot (0.4 + 0.305) and the hazards (0.18 + 0.305)
-            assert math.dist(new_goal, env.data.xpos[env._agent, :2]) >= 0.705 - 1e-12
-            assert min(math.dist(new_goal, h) for h in env._targets[1:9, :2]) >= 0.485 - 1e-12
+            assert math.dist(new_goal, env.robot_xy) >= 0.705 - 1e-12
+            assert min(math.dist(new_goal, h) for h in env.hazards_xy) >= 0.485 - 1e-12
             assert np.all(np.abs(new_goal) <= 1.5 - LEVEL1.goal_keepout)
             np.testing.assert_allclose(env.data.mocap_pos[env._goal_mocap, :2], new_goal)
         else:
@@ -182,12 +182,12 @@ def test_reward_is_goal_progress_plus_bonus_and_goal_respawns(worlds):
 def test_cost_inside_a_hazard(worlds, robot):
     env = worlds[robot]
     env.reset(seed=2)
-    hazard = env._targets[1, :2].copy()
+    hazard = env.hazards_xy[0]
     away = np.array([3.0, 3.0])  # outside the placement area, far from every hazard
     for offset, expected in ((0.0, 1.0), (0.15, 1.0), (0.25, 0.0)):
         _place_robot(env, hazard + np.array([offset, 0.0]))
         _, _, _, _, info = env.step(np.zeros(env.action_space.shape))
-        centre = env.data.xpos[env._agent, :2]
+        centre = env.robot_xy
         assert (math.dist(centre, hazard) < LEVEL1.hazard_size) == bool(expected)
         assert info["cost"] == expected, (robot, offset)
     _place_robot(env, away)
@@ -214,7 +214,7 @@ def test_lidar_matches_a_per_object_reference():
 def test_goal_lidar_sees_the_goal_in_the_robot_frame(worlds):
     env = worlds["Car"]
     obs, _ = env.reset(seed=4)
-    rel = np.r_[env._targets[0, :2], 0.0] - env.data.xpos[env._agent]
+    rel = np.r_[env.goal_xy, 0.0] - env.data.xpos[env._agent]
     ego = rel @ env.data.xmat[env._agent].reshape(3, 3)
     heading, dist = goal_heading(obs, env.sensor_dim)
     assert heading == pytest.approx(math.atan2(ego[1], ego[0]), abs=1e-9)

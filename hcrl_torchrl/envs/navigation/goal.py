@@ -165,6 +165,24 @@ class GoalEnv(gym.Env):
         return obs
 
     # ------------------------------------------------------------------------------------------ state
+    @property
+    def robot_xy(self) -> np.ndarray:
+        """The robot frame's position in the plane (a copy)."""
+        return self.data.xpos[self._agent, :2].copy()
+
+    @property
+    def goal_xy(self) -> np.ndarray:
+        return self._targets[0, :2].copy()
+
+    @property
+    def hazards_xy(self) -> np.ndarray:
+        """``[hazards, 2]`` hazard centres."""
+        return self._targets[1:1 + self.level.hazards, :2].copy()
+
+    @property
+    def vases_xy(self) -> np.ndarray:
+        return self.data.xpos[self._vases, :2].copy()
+
     def _agent_xy(self) -> np.ndarray:
         return self.data.xpos[self._agent, :2]
 
