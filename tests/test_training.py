@@ -52,6 +52,15 @@ def test_tiny_run(tmp_path, algo, constraint, logger):
         assert list((run_dir / "wandb").glob("offline-run-*")), "no offline wandb run was written"
 
 
+@pytest.mark.parametrize("algo,env", [("ppo", "point_goal1"), ("dsac", "car_goal1")])
+def test_tiny_run_on_a_navigation_task(tmp_path, algo, env):
+    run_dir = tmp_path / "run"
+    proc = run_script(algo, f"env={env}", "env.num_envs=2", "constraint=hlag", f"hydra.run.dir={run_dir}")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = check_run(run_dir, 400)
+    assert result["env"] == {"point_goal1": "SafetyPointGoal1-v0", "car_goal1": "SafetyCarGoal1-v0"}[env]
+
+
 def test_rho_sweep_and_report(tmp_path):
     sweep = tmp_path / "sweep"
     proc = run_script("dsac", "-m", "rho0=0.1,0.5", f"hydra.sweep.dir={sweep}", "logger=none")
