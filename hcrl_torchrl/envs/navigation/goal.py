@@ -66,11 +66,11 @@ class GoalEnv(gym.Env):
         for name, size in (("width", width), ("height", height)):
             if isinstance(size, bool) or not isinstance(size, int) or not 16 <= size <= 1024:
                 raise ValueError(f"{name} must be an integer in [16, 1024], got {size!r}")
+        if camera not in ("overhead", "track", "fixedfar"):
+            raise ValueError(f"camera must be 'overhead', 'track' or 'fixedfar', got {camera!r}")
         self.robot, self.level = robot, level
         self.model = mujoco.MjModel.from_xml_string(arena_xml(robot, level))
         self.data = mujoco.MjData(self.model)
-        if camera not in ("overhead", "track", "fixedfar"):
-            raise ValueError(f"camera must be 'overhead', 'track' or 'fixedfar', got {camera!r}")
         self.render_mode, self._size, self._camera, self._renderer = render_mode, (height, width), camera, None
 
         m = self.model
