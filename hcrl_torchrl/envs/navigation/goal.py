@@ -68,6 +68,8 @@ class GoalEnv(gym.Env):
                 raise ValueError(f"{name} must be an integer in [16, 1024], got {size!r}")
         if camera not in ("overhead", "track", "fixedfar"):
             raise ValueError(f"camera must be 'overhead', 'track' or 'fixedfar', got {camera!r}")
+        if level.hazards < 1 or level.vases < 1:
+            raise ValueError(f"a Goal level 1 world needs hazards and vases, got {level.hazards} and {level.vases}")
         self.robot, self.level = robot, level
         self.model = mujoco.MjModel.from_xml_string(arena_xml(robot, level))
         self.data = mujoco.MjData(self.model)
@@ -92,14 +94,13 @@ class GoalEnv(gym.Env):
         self._sampler = LayoutSampler(keepouts, level.extents)
         # lidar targets: rows [goal, hazards..., vases...], z = 0, as the original's ego projection uses
         self._targets = np.zeros((1 + level.hazards + level.vases, 3))
-        if level.hazards < 1 or level.vases < 1:
-            raise ValueError(f"a Goal level 1 world needs hazards and vases, got {level.hazards} and {level.vases}")
         self._lidar_groups = np.array([0, 1, 1 + level.hazards])
         self._hazard_xy: list[tuple[float, float]] = []
         self._rng: np.random.RandomState | None = None
         self._layout: dict[str, np.ndarray] = {}
         self._last_dist = 0.0
         self._steps = 0
+        self._bad_qacc = 0  # MuJoCo's count of diverged steps, seen so far
         self._needs_reset = True
 
         self.action_space = gym.spaces.Box(self._ctrl_low.astype(np.float32), self._ctrl_high.astype(np.float32),
