@@ -187,3 +187,25 @@ def test_worlds_env_rejects_non_box_worlds_and_bad_sizes():
     td = env.rollout(4)
     torch.testing.assert_close(td["next", "cost"], torch.full((2, 4, 1), 0.5))
     torch.testing.assert_close(td["next", "episode_cost"][:, -1], torch.full((2, 1), 2.0))
+
+
+@pytest.mark.parametrize("planar", [False, True])
+def test_velocity_cost_transform_and_info_rule_agree(planar):
+    """VelocityCost as a TorchRL transform (for users' own GymEnv pipelines) and its info-dict rule used by
+    the native envs give the same cost, including right at and around the threshold."""
+    from tensordict import TensorDict
+
+    from hcrl_torchrl.envs import VelocityCost
+
+    rule = VelocityCost(2.0, planar=planar)
+    vx = torch.tensor([0.0, 1.9, 2.0, 2.1, -3.0, 1.5], dtype=torch.float64)
+    vy = torch.tensor([0.0, 0.0, 0.0, 0.0, 0.0, 1.5], dtype=torch.float64)
+    nxt = TensorDict({"x_velocity": vx, "y_velocity": vy}, batch_size=[6])
+    out = rule._step(TensorDict({}, batch_size=[6]), nxt)["cost"]
+    expected = [rule.cost_from_info({"x_velocity": a, "y_velocity": b}) for a, b in zip(vx.tolist(), vy.tolist())]
+    assert out.shape == (6, 1) and out.dtype == torch.float32
+    assert out.squeeze(-1).tolist() == expected
+    assert expected[:4] == [0.0, 0.0, 0.0, 1.0]  # strictly above the threshold
+    assert expected[5] == (1.0 if planar else 0.0)  # planar speed 2.12 > 2, x-velocity 1.5 < 2
+    with pytest.raises(ValueError, match="threshold must be > 0, got 0"):
+        VelocityCost(0)
