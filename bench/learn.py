@@ -4,6 +4,9 @@ Runs the training scripts (paper networks and defaults, shortened budgets) and a
 deterministic evaluations with the report module.
 
     python bench/learn.py [--out bench_runs/learn] [--dsac-frames 20000] [--ppo-frames 40000] [--seeds 0 1 2]
+                          [--env hopper] [--algos dsac ppo]
+
+``--env`` takes any env config name (conf/env/, e.g. ``point_goal1``); ``--algos`` picks the agents.
 
 The last line is a JSON object {method: {"TAR": mean, "cost": mean, "seeds": n}}.
 """
@@ -28,22 +31,29 @@ def main():
     parser.add_argument("--dsac-frames", type=int, default=20000)
     parser.add_argument("--ppo-frames", type=int, default=40000)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--env", default="hopper", help="an env config of conf/env/")
+    parser.add_argument("--algos", nargs="+", choices=["dsac", "ppo"], default=["dsac", "ppo"])
     args = parser.parse_args()
+    if not (ROOT / "conf" / "env" / f"{args.env}.yaml").exists():
+        parser.error(f"no env config {args.env!r} in conf/env/")
     out = Path(args.out)
     jobs = []
     for seed in args.seeds:
         for constraint in ("lag", "hlag"):
-            jobs.append(("dsac_hlag.py", constraint, seed, [f"total_frames={args.dsac_frames}", "init_random_frames=2000",
-                                                            "frames_per_batch=1000", f"eval_every={args.dsac_frames}"]))
-            jobs.append(("ppo_hlag.py", constraint, seed, [f"total_frames={args.ppo_frames}", "frames_per_batch=4000",
-                                                           f"eval_every={args.ppo_frames}"]))
+            if "dsac" in args.algos:
+                jobs.append(("dsac_hlag.py", constraint, seed, [f"total_frames={args.dsac_frames}",
+                                                                "init_random_frames=2000", "frames_per_batch=1000",
+                                                                f"eval_every={args.dsac_frames}"]))
+            if "ppo" in args.algos:
+                jobs.append(("ppo_hlag.py", constraint, seed, [f"total_frames={args.ppo_frames}",
+                                                               "frames_per_batch=4000", f"eval_every={args.ppo_frames}"]))
     start = time.perf_counter()
     for script, constraint, seed, extra in jobs:
         run_dir = out / script.split("_")[0] / f"{constraint}_seed{seed}"
         if (run_dir / "eval.json").exists():
             continue  # finished earlier: the bench resumes where it stopped
         cmd = [sys.executable, str(ROOT / "sota-implementations" / script), f"constraint={constraint}", f"seed={seed}",
-               "env=hopper", "logger=csv", "progress_bar=false", "eval_episodes=5", "checkpoint_every=1000000",
+               f"env={args.env}", "logger=csv", "progress_bar=false", "eval_episodes=5", "checkpoint_every=1000000",
                f"hydra.run.dir={run_dir}", *extra]
         proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
         if proc.returncode != 0:

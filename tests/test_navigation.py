@@ -310,6 +310,9 @@ def test_bad_arguments():
     env.reset(seed=0)
     with pytest.raises(ValueError, match=r"action must have shape \(2,\), got \(3,\)"):
         env.step(np.zeros(3))
+    with pytest.raises(ValueError, match=r"action must be finite, got \[0.5, nan\]"):
+        env.step(np.array([0.5, np.nan]))
+    env.step(np.zeros(2))  # the env is still usable after refusing bad actions
     with pytest.raises(ValueError, match="drive_to_goal supports"):
         drive_to_goal(np.zeros(60), "Doggo", 12)
 

@@ -254,6 +254,8 @@ class GoalEnv(gym.Env):
         action = np.asarray(action, dtype=np.float64)
         if action.shape != self._ctrl_low.shape:
             raise ValueError(f"action must have shape {self._ctrl_low.shape}, got {action.shape}")
+        if not math.isfinite(action.sum()):
+            raise ValueError(f"action must be finite, got {action.tolist()}")
         m, d, level = self.model, self.data, self.level
         np.clip(action, self._ctrl_low, self._ctrl_high, out=d.ctrl)
         # the original draws its frame skip (binomial(10, p=1), always 10) from the layout RNG every step;
