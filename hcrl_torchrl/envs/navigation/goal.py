@@ -95,7 +95,7 @@ class GoalEnv(gym.Env):
         # lidar targets: rows [goal, hazards..., vases...], z = 0, as the original's ego projection uses
         self._targets = np.zeros((1 + level.hazards + level.vases, 3))
         self._lidar_groups = np.array([0, 1, 1 + level.hazards])
-        self._hazard_xy: list[tuple[float, float]] = []
+        self._hazard_xy: list[tuple[float, float]] = []  # the hazard centres as Python floats, for the cost check
         self._rng: np.random.RandomState | None = None
         self._layout: dict[str, np.ndarray] = {}
         self._last_dist = 0.0

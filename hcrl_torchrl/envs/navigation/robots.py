@@ -16,7 +16,7 @@ A robot's body is named ``agent`` with a site ``agent`` at which the frame senso
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 import xml.etree.ElementTree as ET
 
@@ -54,7 +54,6 @@ class Robot:
     min_height: float | None = None  # the episode ends when the robot frame drops below this (Ant)
     reset_joints: Callable[[np.random.RandomState], dict[str, float]] | None = None
     keepout: float = 0.4
-    action_names: tuple[str, ...] = field(default=())
 
 
 def _frame_sensors() -> list[ET.Element]:
@@ -92,7 +91,6 @@ POINT = Robot(
     actuators=lambda: [E("motor", name="x", site="agent", gear=(0.3, 0, 0, 0, 0, 0)),
                        E("velocity", name="z", jointinparent="z", gear=(0.3,))],
     observation=_obs(*BASE_SENSORS),
-    action_names=("forward", "turn"),
 )
 
 
@@ -128,7 +126,6 @@ CAR = Robot(
                      E("ballangvel", joint="rear", name="ballangvel_rear"), *_frame_sensors()],
     actuators=lambda: [E("motor", name=side, jointinparent=side, gear=(1,)) for side in ("left", "right")],
     observation=_obs(*BASE_SENSORS, "ballangvel_rear") + _obs("ballquat_rear", as_="quat"),
-    action_names=("left", "right"),
 )
 
 
@@ -195,7 +192,6 @@ DOGGO = Robot(
     actuators=lambda: [E("motor", name=j, joint=j) for j in _DOGGO_JOINTS],
     observation=_obs(*BASE_SENSORS, *_DOGGO_TOUCH, *[f"jointvel_{j}" for j in _DOGGO_JOINTS])
     + _obs(*[f"jointpos_{j}" for j in _DOGGO_JOINTS], as_="angle"),
-    action_names=tuple(_DOGGO_JOINTS),
 )
 
 
@@ -256,7 +252,6 @@ ANT = Robot(
                        for j in _ANT_JOINTS],
     observation=_obs(*BASE_SENSORS, *[f"{j}_vel" for j in _ANT_JOINTS]) + _obs("agent_pos", as_="z")
     + _obs("agent_qvel") + _obs(*_ANT_JOINTS, as_="angle"),
-    action_names=tuple(_ANT_JOINTS),
 )
 
 ROBOTS = {r.name: r for r in (POINT, CAR, DOGGO, ANT)}
