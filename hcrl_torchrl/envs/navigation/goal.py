@@ -300,7 +300,11 @@ class GoalEnv(gym.Env):
             return None
         if self._renderer is None:
             height, width = self._size
-            self._renderer = mujoco.Renderer(self.model, height=height, width=width)
+            try:
+                self._renderer = mujoco.Renderer(self.model, height=height, width=width)
+            except Exception as err:  # MuJoCo raises several kinds when no OpenGL context can be made
+                raise RuntimeError("MuJoCo could not create an OpenGL context for rendering; on a headless "
+                                   "machine set MUJOCO_GL=egl (or osmesa) before importing mujoco") from err
         mujoco.mj_kinematics(self.model, self.data)  # a goal moved after the step's forward pass
         mujoco.mj_camlight(self.model, self.data)
         self._renderer.update_scene(self.data, camera=self._camera)
