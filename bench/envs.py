@@ -15,8 +15,10 @@ For each velocity task, random actions:
 
 For each navigation task (Goal level 1), random actions:
 
-- ``gym``: our Gymnasium env (``GoalEnv``) stepped in a Python loop, resets included: like for like with
-- ``original``: Safety-Gymnasium 1.0.0's env, same loop, run by ``tools/original_navigation.py`` under the
+- ``gym``: our Gymnasium env (``GoalEnv``) stepped in a Python loop, resets included (and, separately,
+  the steps alone and the mean reset time): like for like with
+- ``original``: Safety-Gymnasium 1.0.0's env in the same loop (one function, ``steps_per_s`` of
+  ``tools/original_navigation.py``, times both), run by that script under the
   Python that has the original (``--original-python``, default ``$HCRL_SAFETY_GYMNASIUM_PYTHON`` or
   ``/tmp/sg310/bin/python``; the recipe is in docs/envs.md); it does not import on our stack;
 - ``single``: ``make_env(id)`` via ``env.rollout`` (``steps_per_s``), and ``vector``:
@@ -36,10 +38,9 @@ import os
 import pathlib
 import statistics
 import subprocess
+import sys
 import time
 import warnings
-
-import numpy as np
 
 import gymnasium as gym
 import torch
@@ -50,6 +51,8 @@ from torchrl.envs import EnvBase, GymEnv
 from hcrl_torchrl.envs import NAVIGATION_TASKS, VELOCITY_TASKS, GoalEnv, make_env
 
 _ORIGINAL_SCRIPT = pathlib.Path(__file__).resolve().parents[1] / "tools" / "original_navigation.py"
+sys.path.insert(0, str(_ORIGINAL_SCRIPT.parent))
+import original_navigation  # noqa: E402  (the loop that times the original times ours too)
 
 
 class NoOpEnv(EnvBase):
@@ -99,28 +102,13 @@ def rollout_steps_per_s(env, steps: int) -> float:
     return steps * env.batch_size.numel() / (time.perf_counter() - start)
 
 
-def goal_env_steps_per_s(robot: str, steps: int) -> float:
-    """Our Gymnasium env in the loop tools/original_navigation.py runs on the original."""
-    env = GoalEnv(robot)
-    env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    actions = rng.uniform(env.action_space.low, env.action_space.high, size=(steps, env.action_space.shape[0]))
-    start = time.perf_counter()
-    for action in actions:
-        _, _, terminated, truncated, _ = env.step(action)
-        if terminated or truncated:
-            env.reset()
-    return steps / (time.perf_counter() - start)
-
-
-def original_steps_per_s(python: str | None, env_id: str, steps: int, repeats: int) -> float | None:
-    """The original's steps/s (median of ``repeats``), measured in a subprocess under ``python``; None when
-    it is not available."""
+def original_speed(python: str | None, env_id: str, steps: int, repeats: int) -> dict | None:
+    """The original's speed (``tools/original_navigation.py``'s ``steps_per_s`` result, medians of
+    ``repeats``), measured in a subprocess under ``python``; None when it is not available."""
     if not python or not pathlib.Path(python).exists():
         return None
     run = subprocess.run([python, str(_ORIGINAL_SCRIPT), "speed", "--steps", str(steps), "--repeats", str(repeats),
-                          env_id], capture_output=True,
-                         text=True, check=False)
+                          env_id], capture_output=True, text=True, check=False)
     if run.returncode != 0:
         print(f"original {env_id} failed under {python}: {run.stderr.strip().splitlines()[-1:]}", flush=True)
         return None
@@ -129,25 +117,35 @@ def original_steps_per_s(python: str | None, env_id: str, steps: int, repeats: i
 
 def bench_navigation(env_id: str, args) -> dict:
     task = NAVIGATION_TASKS[env_id]
-    slow = task.robot == "Ant"  # the original's Ant makes ~30 steps/s (it rebuilds its model every reset)
+    slow = task.robot == "Ant"  # the original's Ant falls every ~40 steps and each reset rebuilds its model
     r = args.repeats
-    gym_sps = median_rate(lambda: goal_env_steps_per_s(task.robot, args.steps), r)
-    original = original_steps_per_s(args.original_python, env_id, args.steps // 8 if slow else args.steps, r)
+    gym_speed = original_navigation.median_speed(
+        lambda: original_navigation.steps_per_s(GoalEnv(task.robot), args.steps), r)
+    original = original_speed(args.original_python, env_id, args.steps // 8 if slow else args.steps, r)
     single_env = make_env(env_id, seed=0)
     single = median_rate(lambda: rollout_steps_per_s(single_env, args.steps), r)
     n = args.num_envs
     vector_env = make_env(env_id, seed=0, num_envs=n)
     vector = median_rate(lambda: rollout_steps_per_s(vector_env, max(1, args.steps // n) * 4), r)
+    gym_sps = gym_speed["steps_per_s"]
     out = {"steps_per_s": round(single, 1), "gym_steps_per_s": round(gym_sps, 1),
+           "gym_step_only_steps_per_s": round(gym_speed["step_only_steps_per_s"], 1),
+           "gym_reset_ms": gym_speed["reset_ms"] and round(gym_speed["reset_ms"], 2),
            f"vector{n}_steps_per_s": round(vector, 1)}
     line = f"{env_id:30s} gym {gym_sps:6.0f}/s  make_env {single:6.0f}/s  vector{n} {vector:6.0f}/s"
     if original is not None:
-        out.update({"original_steps_per_s": round(original, 1),
-                    "gym_speedup_vs_original": round(gym_sps / original, 2),
-                    "speedup_vs_original": round(single / original, 2),
-                    f"vector{n}_speedup_vs_original": round(vector / original, 2)})
-        line += (f"  original {original:5.0f}/s  (gym x{gym_sps / original:.1f}, make_env x{single / original:.1f}, "
-                 f"vector{n} x{vector / original:.1f})")
+        orig = original["steps_per_s"]
+        step_only = gym_speed["step_only_steps_per_s"] / original["step_only_steps_per_s"]
+        out.update({"original_steps_per_s": round(orig, 1),
+                    "original_step_only_steps_per_s": round(original["step_only_steps_per_s"], 1),
+                    "original_reset_ms": original["reset_ms"] and round(original["reset_ms"], 1),
+                    "gym_speedup_vs_original": round(gym_sps / orig, 2),
+                    "gym_step_only_speedup_vs_original": round(step_only, 2),
+                    "speedup_vs_original": round(single / orig, 2),
+                    f"vector{n}_speedup_vs_original": round(vector / orig, 2)})
+        line += (f"  original {orig:5.0f}/s  (gym x{gym_sps / orig:.1f}, steps alone x{step_only:.1f}; "
+                 f"make_env x{single / orig:.1f}, vector{n} x{vector / orig:.1f}; original reset "
+                 f"{original['reset_ms'] or float('nan'):.0f} ms)")
     else:
         line += "  original: not measured (no Python with safety-gymnasium 1.0.0)"
     print(line, flush=True)

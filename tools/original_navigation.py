@@ -3,8 +3,8 @@
     <python with safety-gymnasium 1.0.0> tools/original_navigation.py speed --steps 2000 SafetyPointGoal1-v0 ...
     <python with safety-gymnasium 1.0.0> tools/original_navigation.py episodes --episodes 10 SafetyPointGoal1-v0
 
-``speed``: steps/s with uniform random actions (numpy seed 0), resetting when an episode ends, resets
-included in the time (bench/envs.py runs the same loop on our env). ``episodes``: per-episode return, cost,
+``speed``: steps/s with uniform random actions (numpy seed 0), resetting when an episode ends, with and
+without the resets' time, and the mean reset time (bench/envs.py runs the same loop on our env). ``episodes``: per-episode return, cost,
 length and goals reached for seeds 0 .. episodes - 1, with the random policy (reset(seed=s), actions from
 numpy.random.default_rng(10_000 + s)) or, with ``--policy scripted``, the goal-seeking controller of
 hcrl_torchrl/envs/navigation/scripted.py (loaded by path; it needs numpy only). Each command prints one
@@ -40,23 +40,46 @@ def _make(env_id):
     return safety_gymnasium.make(env_id)
 
 
-def speed(env_id, steps):
-    env = _make(env_id)
+def step_env(env, action):
+    """(obs, reward, cost, terminated, truncated, info) from the original (6-tuple steps with the cost) or
+    from ours (Gymnasium 5-tuple, cost in ``info``)."""
+    out = env.step(action)
+    if len(out) == 6:
+        return out
+    obs, reward, terminated, truncated, info = out
+    return obs, reward, info["cost"], terminated, truncated, info
+
+
+def steps_per_s(env, steps):
+    """Speed of ``env`` (either kind) under uniform random actions: ``{"steps_per_s": with the resets that
+    ended episodes need, "step_only_steps_per_s": steps alone, "reset_ms": mean time of one reset}``.
+    bench/envs.py times our env with this same function."""
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     low, high = env.action_space.low, env.action_space.high
     actions = rng.uniform(low, high, size=(steps, low.shape[0]))
+    reset_s, resets = 0.0, 0
     start = time.perf_counter()
     for action in actions:
-        _, _, _, terminated, truncated, _ = env.step(action)
+        _, _, _, terminated, truncated, _ = step_env(env, action)
         if terminated or truncated:
+            t = time.perf_counter()
             env.reset()
-    return steps / (time.perf_counter() - start)
+            reset_s, resets = reset_s + time.perf_counter() - t, resets + 1
+    total = time.perf_counter() - start
+    return {"steps_per_s": steps / total, "step_only_steps_per_s": steps / (total - reset_s),
+            "reset_ms": 1e3 * reset_s / resets if resets else None}
 
 
-def run_episode(env, robot, seed, policy):
-    """One episode of ``policy`` ("random" or "scripted") from ``env.reset(seed=seed)``; ``env`` is the
-    original (6-tuple steps with the cost) or ours (Gymnasium 5-tuple, cost in ``info``)."""
+def median_speed(measure, repeats):
+    """Key-wise median of ``repeats`` calls of ``measure()`` (a :func:`steps_per_s` result)."""
+    runs = [measure() for _ in range(repeats)]
+    return {k: None if runs[0][k] is None else statistics.median(r[k] for r in runs) for k in runs[0]}
+
+
+def run_episode(env, robot, seed, policy, on_step=None):
+    """One episode of ``policy`` ("random" or "scripted") from ``env.reset(seed=seed)`` on ``env`` (either
+    kind); ``on_step(reward, cost, info)`` is called after every step."""
     obs, _ = env.reset(seed=seed)
     rng = np.random.default_rng(10_000 + seed)
     low, high = env.action_space.low, env.action_space.high
@@ -68,12 +91,9 @@ def run_episode(env, robot, seed, policy):
             action = rng.uniform(low, high)
         else:
             action = scripted.drive_to_goal(obs, robot, obs.shape[0] - LIDAR_DIM)
-        out = env.step(action)
-        if len(out) == 6:
-            obs, reward, c, terminated, truncated, info = out
-        else:
-            obs, reward, terminated, truncated, info = out
-            c = info["cost"]
+        obs, reward, c, terminated, truncated, info = step_env(env, action)
+        if on_step is not None:
+            on_step(reward, c, info)
         ret, cost, steps = ret + float(reward), cost + float(c), steps + 1
         goals += bool(info.get("goal_met", False))
         if terminated or truncated:
@@ -98,7 +118,7 @@ if __name__ == "__main__":
     p_ep.add_argument("ids", nargs="+")
     args = parser.parse_args()
     if args.command == "speed":
-        print(json.dumps({env_id: statistics.median(speed(env_id, args.steps) for _ in range(args.repeats))
+        print(json.dumps({env_id: median_speed(lambda: steps_per_s(_make(env_id), args.steps), args.repeats)
                           for env_id in args.ids}))
     else:
         print(json.dumps({env_id: episodes(env_id, args.episodes, args.policy) for env_id in args.ids}))

@@ -19,7 +19,7 @@ import sys
 import numpy as np
 import safety_gymnasium
 
-from original_navigation import load_navigation_module  # tools/ is on sys.path when run as a script
+from original_navigation import load_navigation_module, run_episode  # tools/ is on sys.path as a script
 
 IDS = ["SafetyPointGoal1-v0", "SafetyCarGoal1-v0", "SafetyDoggoGoal1-v0", "SafetyAntGoal1-v0"]
 SEEDS = [0, 5]
@@ -66,21 +66,19 @@ def record(env_id, seed):
     return out
 
 
-def record_scripted(env_id, seed, scripted):
+def record_scripted(env_id, seed):
     env = safety_gymnasium.make(env_id)
     task = env.unwrapped.task
-    robot = env_id[len("Safety"):].split("Goal")[0]
-    obs, _ = env.reset(seed=seed)
-    sensor_dim = obs.shape[0] - 48
     steps = {"reward": [], "cost": [], "goal_met": [], "goal": []}
-    while True:
-        obs, reward, cost, terminated, truncated, info = env.step(scripted.drive_to_goal(obs, robot, sensor_dim))
+
+    def on_step(reward, cost, info):
         steps["reward"].append(float(reward))
         steps["cost"].append(float(cost))
         steps["goal_met"].append(bool(info.get("goal_met", False)))
         steps["goal"].append(task.data.body("goal").xpos[:2].tolist())
-        if terminated or truncated:
-            break
+
+    # run_episode resets with the seed itself; its random-action stream is unused by the scripted policy
+    run_episode(env, env_id[len("Safety"):].split("Goal")[0], seed, "scripted", on_step=on_step)
     return {"env_id": env_id, "seed": seed, **steps}
 
 
@@ -96,8 +94,7 @@ def main(path):
         env = safety_gymnasium.make(env_id)
         env.reset(seed=0)
         data["robots"][env_id] = summary.robot_summary(env.unwrapped.task.model)
-    scripted = load_navigation_module("scripted")
-    data["scripted"] = [record_scripted(env_id, seed, scripted) for env_id in SCRIPTED for seed in SEEDS]
+    data["scripted"] = [record_scripted(env_id, seed) for env_id in SCRIPTED for seed in SEEDS]
     with open(path, "w") as f:
         json.dump(data, f)
     print(f"wrote {path}: {len(data['trajectories'])} trajectories")
