@@ -117,7 +117,8 @@ def test_random_actions_replay_the_original(trajectory):
         if t < _OBS_AGREE[robot]:
             np.testing.assert_allclose(obs, trajectory["observation"][t], atol=1e-4, err_msg=f"step {t}")
         if robot in ("Point", "Car"):  # contact-light robots: the whole recorded trajectory agrees
-            assert reward == pytest.approx(trajectory["reward"][t], abs=1e-3), t
+            # Point brushes the vase in one recorded trajectory (rewards drift to ~2e-4); Car's stay at ~3e-8
+            assert reward == pytest.approx(trajectory["reward"][t], abs=1e-3 if robot == "Point" else 1e-6), t
             assert info["cost"] == trajectory["cost"][t]
 
 
