@@ -2,7 +2,7 @@
 
 from .harmonic import HarmonicStats, adaptive_rho, harmonic_gradient, harmonic_weights
 from .multipliers import LagrangeMultiplier, PIDLagrangeMultiplier
-from .objectives import LagrangianPPOLoss, LagrangianSACLoss
+from .objectives import LagrangianPPOLoss, LagrangianSACLoss, finished_episode_cost
 from .optim import HarmonicGradientOptimizerWrapper
 
 __version__ = "0.1.0"
@@ -15,6 +15,7 @@ __all__ = [
     "LagrangianSACLoss",
     "PIDLagrangeMultiplier",
     "adaptive_rho",
+    "finished_episode_cost",
     "harmonic_gradient",
     "harmonic_weights",
 ]

@@ -2,8 +2,10 @@
 
 The wrapper separates the two jobs of a multi-objective step: computing the per-objective gradients
 (one batched backward when autograd supports it, two plain backward passes otherwise) and combining them
-(:func:`hcrl_torchrl.harmonic.harmonic_weights`, one closed-form solve over all parameters at once). It
-then writes the combined gradient into ``.grad`` and steps the wrapped optimizer.
+(:func:`hcrl_torchrl.harmonic.harmonic_weights`, one closed-form solve over all parameters at once).
+``backward(loss_td)`` adds the combined gradient to ``.grad`` (autograd's accumulate semantics, like
+``torchjd.backward``), so it joins any training loop, TorchRL's ``group_optimizers`` included;
+``step(loss_td)`` is ``backward(loss_td)`` followed by the wrapped optimizer's step.
 """
 
 from __future__ import annotations
@@ -20,6 +22,12 @@ from torch.optim import Optimizer
 from .harmonic import _check_rho, combine, gram_of_rows, harmonic_weights
 
 __all__ = ["HarmonicGradientOptimizerWrapper"]
+
+_ORDER_HINT = (
+    "compute every backward before stepping any optimizer: loss_td = loss(batch); "
+    "(critic and temperature losses).backward(); harmonic.backward(loss_td); optimizer.step() "
+    "(the losses' graphs read the critics' weights, which an earlier critic step modified in place)"
+)
 
 _BACKWARD_MODES = ("auto", "batched", "sequential")
 _NONFINITE_POLICIES = ("raise", "skip")
@@ -45,17 +53,24 @@ def _reached_leaves(loss: Tensor) -> set[int]:
 class HarmonicGradientOptimizerWrapper(Optimizer):
     """Wrap a torch optimizer so that each step follows HCRL's harmonic gradient (paper Eq. 1, Alg. 1).
 
-    ``step(loss_td)`` reads the reward loss ``loss_td[reward_key]``, the unscaled cost loss
-    ``loss_td[cost_key]`` and the multiplier ``loss_td[multiplier_key]`` (a TensorDict or any mapping),
-    computes both gradients with respect to the wrapped optimizer's parameters, and
+    ``backward(loss_td)`` reads the reward loss ``loss_td[reward_key]``, the unscaled cost loss
+    ``loss_td[cost_key]`` and the multiplier ``loss_td[multiplier_key]`` (a TensorDict or any mapping; a
+    *list* of keys for ``reward_key`` or ``cost_key`` sums those losses, e.g.
+    ``reward_key=["loss_objective", "loss_entropy"]`` puts PPO's entropy bonus into g_r; a tuple is one
+    nested key), computes both gradients with respect to the wrapped optimizer's parameters, and
 
     * harmonises them globally over the parameters that both losses reach (the paper's ``h`` lives in the
       whole policy-parameter space): one Gram matrix, one closed-form solve, ``h = w_r g_r + w_c g_c``;
     * gives a parameter reached by one loss only its nominal gradient (``g_r`` or ``lambda g_c``);
-    * **replaces** ``.grad`` of every parameter either loss reaches (previous contents are discarded) and
-      leaves the ``.grad`` of the other parameters untouched, so they still step with whatever another
-      loss put there;
-    * steps the wrapped optimizer.
+    * **adds** the result to ``.grad`` (autograd's accumulate semantics: a gradient another loss already
+      put there survives; the caller zeroes, as with any optimizer).
+
+    ``step(loss_td)`` is ``backward(loss_td)`` then the wrapped optimizer's step; ``step()`` alone steps the
+    wrapped optimizer on the current ``.grad``. In a TorchRL script the wrapper's ``optimizer`` (the inner
+    one) can join ``torchrl.objectives.group_optimizers`` with the critics' optimizers: all losses backward
+    (the actor through ``harmonic.backward(loss_td)``), then one ``optimizer.step()``. Every backward must
+    come before any step: stepping the critics first modifies weights that the actor's graph saved, which
+    raises a ``RuntimeError`` saying so.
 
     ``rho`` is ``rho0 * sin(phi / 2)`` (paper App. B.4) when ``adaptive_rho`` else ``rho0``. After the step no
     autograd graph is kept alive by the wrapper: the losses' graphs are freed by the last backward.
@@ -67,12 +82,13 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
 
     Args:
         optimizer: any ``torch.optim.Optimizer``.
-        reward_key, cost_key, multiplier_key: keys of the reward loss, cost loss and multiplier.
+        reward_key, cost_key: key of the reward loss / cost loss, or a list of keys whose losses are summed.
+        multiplier_key: key of the multiplier lambda (a scalar >= 0).
         rho0: trust-region factor in ``[0, 1)`` (paper default 0.9).
         adaptive_rho: use ``rho0 * sin(phi / 2)`` (bool; strings are rejected).
         nonfinite: ``"raise"`` (default) raises ``FloatingPointError`` naming the non-finite loss, before
-            any ``.grad`` is written; ``"skip"`` leaves parameters and ``.grad`` untouched and counts the step
-            in ``skipped_steps``. Either costs one host read of a flag per step. With a ``grad_scaler`` the
+            any ``.grad`` is written; ``"skip"`` leaves ``.grad`` untouched (and, in ``step``, the parameters:
+            no step is taken) and counts the step in ``skipped_steps``. Either costs one host read of a flag per step. With a ``grad_scaler`` the
             scaler's own inf check decides instead and no flag is read.
         backward: how the two gradients are computed. ``"batched"``: one backward over both losses with
             ``is_grads_batched`` (vmap), falling back to sequential with a warning on the first step if vmap
@@ -91,7 +107,7 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         >>> x = torch.randn(8, 3)
         >>> losses = {"loss_actor": net(x).mean(), "loss_actor_cost": (net(x) ** 2).mean(),
         ...           "lagrange": torch.tensor(0.5)}
-        >>> opt.step(losses)
+        >>> opt.zero_grad(); opt.backward(losses); opt.step()   # or, in one call, opt.step(losses)
         >>> sorted(opt.last_stats)[:3]
         ['alpha', 'cos', 'dot_c']
     """
@@ -119,6 +135,9 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
             raise ValueError(f"nonfinite must be one of {_NONFINITE_POLICIES}, got {nonfinite!r}")
         if backward not in _BACKWARD_MODES:
             raise ValueError(f"backward must be one of {_BACKWARD_MODES}, got {backward!r}")
+        for name, key in (("reward_key", reward_key), ("cost_key", cost_key)):
+            if isinstance(key, list) and not key:
+                raise ValueError(f"{name} must be a key or a non-empty list of keys, got []")
         self.optimizer = optimizer
         self.reward_key = reward_key
         self.cost_key = cost_key
@@ -126,7 +145,7 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         self.rho0 = float(rho0)
         self.adaptive_rho = adaptive_rho
         self.nonfinite = nonfinite
-        self.backward = backward
+        self.backward_mode = backward
         self.skipped_steps = 0
         self.last_stats: dict[str, Tensor] = {}
         self._batched_ok: bool | None = None if backward != "sequential" else False  # None: not yet probed
@@ -178,13 +197,39 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         )
 
     # --- the step ------------------------------------------------------------------------------------
-    def step(self, loss_td: Mapping | None = None, *, grad_scaler=None, closure=None):
-        """Harmonise the two losses' gradients, write them to ``.grad`` and step the inner optimizer.
+    def backward(self, loss_td: Mapping, *, grad_scaler=None) -> bool:
+        """Harmonise the two losses' gradients and **add** the result to ``.grad``; no optimizer step.
 
-        ``step()`` with no mapping steps the inner optimizer on the current ``.grad``. With a
-        ``torch.amp.GradScaler`` the losses are scaled before the backward and ``grad_scaler.step`` unscales,
-        checks for infs and steps (the caller still calls ``grad_scaler.update()``); a joint scaling of
-        ``(g_r, g_c)`` leaves the harmonic direction unchanged, so this is exact.
+        Returns ``False`` when the step was skipped (``nonfinite="skip"`` and something non-finite), else
+        ``True``. With a ``torch.amp.GradScaler`` the losses are scaled before the backward, like the caller's
+        other ``scaler.scale(loss).backward()`` calls, and ``scaler.step(optimizer)`` unscales the sum; a joint
+        scaling of ``(g_r, g_c)`` leaves the harmonic direction unchanged, so this is exact.
+        """
+        if callable(loss_td) or not isinstance(loss_td, Mapping) and not hasattr(loss_td, "keys"):
+            raise TypeError(
+                "HarmonicGradientOptimizerWrapper.backward takes the loss TensorDict (or a mapping) holding the "
+                f"reward loss, the cost loss and the multiplier, got {type(loss_td).__name__}"
+            )
+        loss_r, loss_c, multiplier = self._read(loss_td)
+        if grad_scaler is not None:
+            loss_r, loss_c = grad_scaler.scale(loss_r), grad_scaler.scale(loss_c)
+        params = [p for group in self.param_groups for p in group["params"] if p.requires_grad]
+        try:
+            grads_r, grads_c = self._gradients(loss_r, loss_c, params)
+        except RuntimeError as err:
+            if "modified by an inplace operation" not in str(err):
+                raise
+            raise RuntimeError(f"cannot differentiate the losses: {_ORDER_HINT}. Autograd said: {err}") from err
+        with torch.no_grad():
+            return self._write_grads(params, loss_r, loss_c, grads_r, grads_c, multiplier, check=grad_scaler is None)
+
+    def step(self, loss_td: Mapping | None = None, *, grad_scaler=None, closure=None):
+        """``backward(loss_td)`` then the wrapped optimizer's step (skipped when ``backward`` skipped).
+
+        ``step()`` with no mapping steps the inner optimizer on the current ``.grad``. The gradient is *added*
+        to ``.grad``: zero it before (``zero_grad()``) unless another loss's gradient should be part of the
+        step. With a ``grad_scaler``, ``grad_scaler.step`` unscales, checks for infs and steps (the caller
+        still calls ``grad_scaler.update()``).
         """
         if closure is not None or callable(loss_td):
             raise TypeError(
@@ -193,45 +238,48 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
             )
         if loss_td is None:
             return self.optimizer.step()
-        loss_r, loss_c, multiplier = self._read(loss_td)
-        if grad_scaler is not None:
-            loss_r, loss_c = grad_scaler.scale(loss_r), grad_scaler.scale(loss_c)
-        params = [p for group in self.param_groups for p in group["params"] if p.requires_grad]
-        grads_r, grads_c = self._gradients(loss_r, loss_c, params)
-        with torch.no_grad():
-            if not self._write_grads(params, loss_r, loss_c, grads_r, grads_c, multiplier, check=grad_scaler is None):
-                return None
+        if not self.backward(loss_td, grad_scaler=grad_scaler):
+            return None
         if grad_scaler is not None:
             return grad_scaler.step(self.optimizer)
         return self.optimizer.step()
 
     def _read(self, loss_td: Mapping) -> tuple[Tensor, Tensor, Tensor]:
-        values = []
-        for role, key in (("reward loss", self.reward_key), ("cost loss", self.cost_key),
-                          ("multiplier", self.multiplier_key)):
-            try:
-                value = loss_td[key]
-            except KeyError:
-                keys = list(loss_td.keys())
-                raise KeyError(f"the {role} key {key!r} is not in the loss mapping; its keys are {keys}") from None
-            if not isinstance(value, Tensor) or value.numel() != 1:
-                shape = tuple(value.shape) if isinstance(value, Tensor) else type(value).__name__
-                raise ValueError(f"the {role} {key!r} must be a scalar tensor, got {shape}")
-            values.append(value.reshape(()))
-        loss_r, loss_c, multiplier = values
-        for role, key, loss in (("reward", self.reward_key, loss_r), ("cost", self.cost_key, loss_c)):
-            if loss.grad_fn is None:
-                raise ValueError(
-                    f"the {role} loss {key!r} does not require grad: compute it with autograd enabled "
-                    "from the wrapped optimizer's parameters"
-                )
+        loss_r = self._loss(loss_td, "reward", self.reward_key)
+        loss_c = self._loss(loss_td, "cost", self.cost_key)
+        multiplier = self._scalar(loss_td, "multiplier", self.multiplier_key)
         if _cpu_value_negative(multiplier):
             raise ValueError(f"the multiplier {self.multiplier_key!r} must be >= 0, got {float(multiplier)!r}")
         return loss_r, loss_c, multiplier.detach()
 
+    def _loss(self, loss_td: Mapping, role: str, key) -> Tensor:
+        """The ``role`` loss: the entry ``key``, or the sum of the entries of a list of keys."""
+        total = None
+        for k in key if isinstance(key, list) else [key]:
+            value = self._scalar(loss_td, f"{role} loss", k)
+            if value.grad_fn is None:
+                raise ValueError(
+                    f"the {role} loss {k!r} does not require grad: compute it with autograd enabled "
+                    "from the wrapped optimizer's parameters"
+                )
+            total = value if total is None else total + value
+        return total
+
+    @staticmethod
+    def _scalar(loss_td: Mapping, role: str, key) -> Tensor:
+        try:
+            value = loss_td[key]
+        except KeyError:
+            keys = list(loss_td.keys())
+            raise KeyError(f"the {role} key {key!r} is not in the loss mapping; its keys are {keys}") from None
+        if not isinstance(value, Tensor) or value.numel() != 1:
+            shape = tuple(value.shape) if isinstance(value, Tensor) else type(value).__name__
+            raise ValueError(f"the {role} {key!r} must be a scalar tensor, got {shape}")
+        return value.reshape(())
+
     def _gradients(self, loss_r: Tensor, loss_c: Tensor, params: list[Tensor]):
         """Per-parameter gradients of both losses; ``None`` where a loss does not reach a parameter."""
-        if self._batched_ok is None and self.backward == "auto" and loss_r.device.type == "cpu":
+        if self._batched_ok is None and self.backward_mode == "auto" and loss_r.device.type == "cpu":
             self._batched_ok = False  # on the CPU, two passes beat vmap's batched backward (bench/harmonic.py)
         if self._batched_ok is not False:
             probing = self._batched_ok is None
@@ -299,8 +347,12 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
                 )
             self.skipped_steps += 1
             return False
-        for i, grad in new_grads.items():
-            params[i].grad = grad
+        for i, grad in new_grads.items():  # accumulate, as autograd's backward does
+            p = params[i]
+            if p.grad is None:
+                p.grad = grad if grad.is_contiguous() else grad.contiguous()
+            else:
+                p.grad.add_(grad)
         return True
 
     def _nonfinite_source(self, loss_r, loss_c, grads_r, grads_c, multiplier: Tensor) -> str:

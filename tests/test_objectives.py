@@ -139,7 +139,7 @@ def test_sac_out_keys_shapes_and_lagrangian(critic):
     assert all(out[k].shape == () for k in out.keys())
     assert td["td_error"].shape == (16,)
     assert float(out["lagrange"]) == pytest.approx(0.3, rel=1e-5)
-    assert float(out["cost_estimate"]) == pytest.approx(float(out["loss_actor_cost"].detach()))
+    assert float(out["discounted_cost_estimate"]) == pytest.approx(float(out["loss_actor_cost"].detach()))
     expected = (out["loss_actor"] + out["lagrange"] * out["loss_actor_cost"] + out["loss_qvalue"]
                 + out["loss_qvalue_cost"] + out["loss_alpha"])
     torch.testing.assert_close(loss.lagrangian(out), expected)
@@ -254,7 +254,8 @@ def test_sac_with_the_harmonic_wrapper():
     opt.step(out)
     assert all(not torch.equal(p, b) for p, b in zip(actor_params, before))
     assert 0.0 <= float(opt.last_stats["alpha"]) <= 1.0
-    loss.update_multiplier(out["cost_estimate"])
+    lam = float(loss.multiplier.value)
+    assert float(loss.update_multiplier(torch.tensor(3.0))) > lam  # J_c = 3 > d = 0: lambda grows
 
 
 def test_sac_bad_arguments():
@@ -285,7 +286,7 @@ def test_ppo_out_keys_and_lagrangian():
     loss = ppo_loss()
     out = loss(transitions())
     for key in ("loss_objective", "loss_objective_cost", "loss_critic", "loss_critic_cost", "loss_entropy",
-                "lagrange", "cost_estimate", "clip_fraction", "kl_approx", "ESS", "entropy"):
+                "lagrange", "discounted_cost_estimate", "clip_fraction", "kl_approx", "ESS", "entropy"):
         assert key in out.keys() and out[key].shape == (), key
     expected = (out["loss_objective"] + out["lagrange"] * out["loss_objective_cost"] + out["loss_critic"]
                 + out["loss_critic_cost"] + out["loss_entropy"])
@@ -312,12 +313,12 @@ def test_ppo_cost_surrogate_matches_a_hand_computation(norm):
     ratio = (dist.log_prob(td["action"]) - td["action_log_prob"]).exp().unsqueeze(-1)
     expected = torch.maximum(ratio * adv, ratio.clamp(0.9, 1.1) * adv).mean()
     torch.testing.assert_close(out["loss_objective_cost"], expected, rtol=1e-4, atol=1e-6)
-    torch.testing.assert_close(out["cost_estimate"], ref["cost_value_target"].mean())
+    torch.testing.assert_close(out["discounted_cost_estimate"], ref["cost_value_target"].mean())
 
 
-def test_ppo_with_the_harmonic_wrapper_and_a_precomputed_cost_advantage():
+def test_ppo_with_the_harmonic_wrapper_and_precomputed_advantages():
     loss = ppo_loss()
-    td = transitions()
+    td = loss.compute_advantages(transitions())
     td["cost_advantage"] = torch.randn(16, 1)
     td["cost_value_target"] = torch.randn(16, 1)
     actor_params = list(loss.actor_network_params.values(True, True))

@@ -86,6 +86,7 @@ def test_adam_steps_equal_hand_made():
         for p in ref.parameters():
             p.grad = grads.get(p)
         ref_opt.step()
+        opt.zero_grad()  # the harmonic gradient is added to .grad: the caller zeroes, as with any optimizer
         opt.step(model.losses(x))
     for p, p_ref in zip(model.parameters(), ref.parameters()):
         torch.testing.assert_close(p, p_ref, rtol=1e-5, atol=1e-6)
@@ -115,16 +116,84 @@ def test_mixed_param_groups_and_untouched_grads():
             torch.testing.assert_close(p, p_ref - lr * grads[p_ref], rtol=1e-5, atol=1e-6)
 
 
-def test_replaces_existing_grads():
+@pytest.mark.parametrize("call", ["backward", "step"])
+def test_existing_grads_survive_additively(call):
+    """h is added to .grad (autograd's semantics): a gradient put there before, e.g. by another loss's
+    backward, is part of the step."""
     model, x = make(3)
     ref = copy.deepcopy(model)
     grads = expected_grads(ref, x)
+    before = {p: torch.randn_like(p) for p in model.trunk.parameters()}
     for p in model.trunk.parameters():
-        p.grad = torch.full_like(p, 100.0)
+        p.grad = before[p].clone()
     opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.trunk.parameters(), lr=0.1))
-    opt.step(model.losses(x))
-    for p, p_ref in zip(model.trunk.parameters(), ref.trunk.parameters()):
-        torch.testing.assert_close(p.grad, grads[p_ref], rtol=1e-5, atol=1e-6)
+    start = [p.detach().clone() for p in model.trunk.parameters()]
+    assert getattr(opt, call)(model.losses(x)) is not False
+    for p, p0, p_ref in zip(model.trunk.parameters(), start, ref.trunk.parameters()):
+        torch.testing.assert_close(p.grad, before[p] + grads[p_ref], rtol=1e-5, atol=1e-6)
+        moved = p0 - 0.1 * (before[p] + grads[p_ref]) if call == "step" else p0
+        torch.testing.assert_close(p.detach(), moved, rtol=1e-5, atol=1e-6)
+
+
+def test_backward_then_step_equals_step():
+    model, x = make(3)
+    twin = copy.deepcopy(model)
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.Adam(model.parameters(), lr=1e-2))
+    opt_twin = HarmonicGradientOptimizerWrapper(torch.optim.Adam(twin.parameters(), lr=1e-2))
+    for _ in range(3):
+        opt.zero_grad()
+        opt.backward(model.losses(x))
+        opt.step()
+        opt_twin.zero_grad()
+        opt_twin.step(twin.losses(x))
+    for p, q in zip(model.parameters(), twin.parameters()):
+        assert torch.equal(p, q)
+
+
+def test_list_keys_are_summed():
+    """reward_key=[a, b] harmonises the gradient of a + b (e.g. PPO's objective plus its entropy bonus)."""
+    model, x = make(6)
+    ref = copy.deepcopy(model)
+    td = model.losses(x)
+    extra = model.trunk(x).pow(2).mean()  # a second reward-side term reaching the trunk
+    td["loss_extra"] = extra
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1),
+                                           reward_key=["loss_actor", "loss_extra"])
+    opt.backward(td)
+    td_ref = ref.losses(x)
+    summed = TensorDict(loss_actor=td_ref["loss_actor"] + ref.trunk(x).pow(2).mean(),
+                        loss_actor_cost=td_ref["loss_actor_cost"], lagrange=td_ref["lagrange"])
+    opt_ref = HarmonicGradientOptimizerWrapper(torch.optim.SGD(ref.parameters(), lr=0.1))
+    opt_ref.backward(summed)
+    for p, q in zip(model.parameters(), ref.parameters()):
+        if q.grad is None:
+            assert p.grad is None
+        else:
+            torch.testing.assert_close(p.grad, q.grad, rtol=1e-6, atol=1e-7)
+    with pytest.raises(KeyError, match="loss_missing"):
+        HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1),
+                                         cost_key=["loss_actor_cost", "loss_missing"]).backward(model.losses(x))
+    with pytest.raises(ValueError, match="non-empty list"):
+        HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1), reward_key=[])
+
+
+def test_stepping_another_optimizer_first_says_which_order_to_use():
+    """The documented trap: a critic step between the loss and the harmonic backward modifies, in place,
+    weights the actor's graph saved. The error names the order that works."""
+    torch.manual_seed(0)
+    critic, actor = nn.Linear(3, 1), nn.Linear(4, 3)
+    x = torch.randn(8, 4)
+    a = torch.tanh(actor(x))
+    q = critic(a)
+    td = TensorDict(loss_actor=-q.mean(), loss_actor_cost=a.pow(2).mean(), lagrange=torch.tensor(0.5),
+                    loss_qvalue=(critic(a.detach()) - 1).pow(2).mean())
+    critic_opt = torch.optim.SGD(critic.parameters(), lr=0.1)
+    harmonic = HarmonicGradientOptimizerWrapper(torch.optim.SGD(actor.parameters(), lr=0.1))
+    td["loss_qvalue"].backward(retain_graph=True)
+    critic_opt.step()
+    with pytest.raises(RuntimeError, match="before stepping any optimizer"):
+        harmonic.backward(td)
+    assert all(p.grad is None for p in actor.parameters())
 
 
 def test_frozen_parameters_are_skipped():
@@ -155,6 +224,7 @@ def test_optimizer_protocol_state_dict_and_scheduler():
     opt2.load_state_dict(torch.load(buffer))
     assert opt2.param_groups[0]["lr"] == pytest.approx(5e-3)
     assert opt.state_dict()["state"].keys() == inner.state_dict()["state"].keys()
+    opt.zero_grad()  # the clone starts without .grad; the step adds to .grad
     opt.step(model.losses(x))
     opt2.step(clone.losses(x))
     for p, q in zip(model.parameters(), clone.parameters()):

@@ -9,7 +9,26 @@ from torch import Tensor, nn
 
 from ..multipliers import LagrangeMultiplier, PIDLagrangeMultiplier
 
-__all__ = ["LagrangianMixin", "check_cost_limit"]
+__all__ = ["LagrangianMixin", "check_cost_limit", "finished_episode_cost"]
+
+
+def finished_episode_cost(data: TensorDictBase, episode_cost_key=("next", "episode_cost"),
+                          done_key=("next", "done")) -> Tensor | None:
+    """J_c of a collected batch: the mean undiscounted cost of the episodes that ended in ``data``.
+
+    ``episode_cost`` is the running episode total (``make_env`` writes it; elsewhere a
+    ``RewardSum(in_keys=["cost"], out_keys=["episode_cost"])`` transform does), read where ``done`` is set.
+    Returns ``None`` when no episode ended in ``data`` (skip the multiplier update then: the mean of nothing
+    is not a cost).
+    """
+    for key in (episode_cost_key, done_key):
+        if data.get(key, None) is None:
+            raise KeyError(f"{key!r} is not in the batch: J_c is read from the running episode cost at the end of "
+                           "each episode (add RewardSum(in_keys=['cost'], out_keys=['episode_cost']) to the env)")
+    done = data.get(done_key).reshape(-1)
+    if not bool(done.any()):
+        return None
+    return data.get(episode_cost_key).reshape(-1)[done].mean()
 
 
 def check_cost_limit(cost_limit) -> float:
@@ -46,9 +65,14 @@ class LagrangianMixin:
     def _lagrange(self, like: Tensor) -> Tensor:
         return self.multiplier.value.reshape(()).to(device=like.device, dtype=like.dtype)
 
-    def update_multiplier(self, cost_estimate) -> Tensor:
-        """One multiplier step on ``cost_estimate`` against ``self.cost_limit``; returns the new lambda."""
-        return self.multiplier.update(cost_estimate, self.cost_limit)
+    def update_multiplier(self, episode_cost) -> Tensor:
+        """One multiplier step lambda <- lambda + beta (J_c - d); returns the new lambda.
+
+        ``episode_cost`` is J_c: the average *undiscounted* episode cost of finished episodes (see
+        :func:`finished_episode_cost`), in the units of ``self.cost_limit`` (paper Sec. 3, Alg. 1). It is not
+        the loss's ``discounted_cost_estimate`` (a critic's discounted cost-to-go, on another scale).
+        """
+        return self.multiplier.update(episode_cost, self.cost_limit)
 
     def lagrangian(self, loss_td: TensorDictBase) -> Tensor:
         """The plain Lagrangian total: every ``loss_*`` entry, with the cost objective weighted by lambda.

@@ -5,12 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict import TensorDictBase, TensorDictParams, is_tensor_collection
 from tensordict.nn import TensorDictModule, dispatch
 from tensordict.utils import NestedKey
 from torch import Tensor
 from torchrl.objectives import ClipPPOLoss
-from torchrl.objectives.utils import _clip_value_loss, distance_loss
+from torchrl.objectives.utils import distance_loss
 from torchrl.objectives.value import GAE
 
 from .common import LagrangianMixin
@@ -18,27 +18,40 @@ from .common import LagrangianMixin
 __all__ = ["LagrangianPPOLoss"]
 
 _COST_ADV_NORM = ("center", "standardize", "none")
+# ClipPPOLoss options whose reward surrogate the cost surrogate below does not reproduce
+_UNSUPPORTED = {
+    "delay_actor": "a proximal (target) policy",
+    "max_importance_ratio": "a capped importance ratio",
+}
 
 
 class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
     """Clipped PPO with a cost critic and a cost surrogate, one loss entry per objective.
 
-    * ``loss_objective``: the clipped reward surrogate -E[min(r A, clip(r) A)] (TorchRL's ClipPPOLoss): g_r;
+    The reward side *is* TorchRL's :class:`~torchrl.objectives.ClipPPOLoss` (``forward`` calls it, so
+    ``loss_objective``, ``loss_entropy``, ``loss_critic`` and the diagnostics are ClipPPOLoss's, bit for bit);
+    the loss adds
+
     * ``loss_objective_cost``: the *unscaled* cost surrogate E[max(r A_c, clip(r) A_c)], whose gradient is
-      g_c. The max is the pessimistic clip for a quantity that is minimised (it never credits the policy
-      for a cost decrease beyond the trust region);
-    * ``loss_critic``, ``loss_critic_cost``: reward and cost value losses (``clip_value`` applies to both);
-    * ``loss_entropy``: TorchRL's entropy bonus.
+      g_c. The max is the pessimistic clip for a quantity that is minimised (no credit for a cost decrease
+      beyond the trust region); r is the same ratio pi / pi_old, from the policy's public ``get_dist``;
+    * ``loss_critic_cost``: the cost value loss (``clip_value`` and ``critic_coeff`` apply as to the reward);
+    * ``lagrange`` (the lambda used) and ``discounted_cost_estimate`` (the batch mean of the cost value
+      target, the *discounted* cost-to-go of the visited states: a diagnostic, not the J_c that
+      :meth:`update_multiplier` takes).
 
-    The cost advantage is TorchRL's :class:`~torchrl.objectives.value.GAE` on the cost keys with its own
-    ``cost_gamma`` and ``cost_lmbda``, computed in ``forward`` when ``cost_advantage`` is absent (as the reward
-    advantage is). ``normalize_cost_advantage="center"`` (default) subtracts the batch mean but does not
-    rescale: rescaling by the std would change the effective weight of the cost term relative to lambda from
-    batch to batch (Ray et al. 2019 and OmniSafe centre the cost advantage for the same reason).
+    **Advantages.** As in TorchRL's PPO scripts, compute them once on the whole collected batch, before it is
+    split into minibatches: :meth:`compute_advantages` writes the reward GAE (``advantage``,
+    ``value_target``, ``state_value``) and the cost GAE (``cost_advantage``, ``cost_value_target``,
+    ``state_cost_value``, with ``cost_gamma`` / ``cost_lmbda``). ``forward`` on a tensordict that holds one
+    advantage but not the other raises (a cost GAE computed on a shuffled minibatch is wrong without any
+    error); with neither, both are computed on the tensordict given, as ClipPPOLoss does for the reward.
+    ``normalize_cost_advantage="center"`` (default) subtracts the minibatch mean but does not rescale:
+    rescaling by the std would change the weight of the cost term relative to lambda from batch to batch
+    (Ray et al. 2019 and OmniSafe centre the cost advantage for the same reason).
 
-    Entries ``lagrange`` (the lambda used) and ``cost_estimate`` (the batch mean of the cost value target, the
-    discounted cost-to-go of the visited states), plus TorchRL's usual PPO diagnostics. With
-    :class:`~hcrl_torchrl.HarmonicGradientOptimizerWrapper` pass ``reward_key="loss_objective"`` and
+    With :class:`~hcrl_torchrl.HarmonicGradientOptimizerWrapper` pass
+    ``reward_key=["loss_objective", "loss_entropy"]`` (the entropy bonus is part of g_r) and
     ``cost_key="loss_objective_cost"``.
 
     Example:
@@ -53,7 +66,8 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
         ...     "next": {"observation": torch.randn(T, 3), "reward": torch.randn(T, 1),
         ...              "cost": torch.rand(T, 1), "done": torch.zeros(T, 1, dtype=torch.bool),
         ...              "terminated": torch.zeros(T, 1, dtype=torch.bool)}}, [T])
-        >>> out = loss(td)
+        >>> td = loss.compute_advantages(td)   # on the whole batch, before minibatching
+        >>> out = loss(td[:8])
         >>> sorted(k for k in out.keys() if k.startswith("loss_"))
         ['loss_critic', 'loss_critic_cost', 'loss_entropy', 'loss_objective', 'loss_objective_cost']
     """
@@ -96,6 +110,12 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
                 raise ValueError(f"{name} must be in [0, 1], got {value!r}")
         if kwargs.get("functional", True) is False:
             raise ValueError("LagrangianPPOLoss needs functional=True (the cost critic is functionalised)")
+        for name, what in _UNSUPPORTED.items():
+            if kwargs.get(name) not in (None, False):
+                raise ValueError(f"LagrangianPPOLoss does not support {name}={kwargs[name]!r} ({what}): the cost "
+                                 "surrogate uses the behaviour policy's ratio")
+        if critic_network is None or cost_critic_network is None:
+            raise ValueError("LagrangianPPOLoss needs both a reward critic and a cost critic")
         super().__init__(actor_network, critic_network, **kwargs)
         self._init_lagrangian(multiplier, cost_limit)
         self.convert_to_functional(cost_critic_network, "cost_critic_network")
@@ -117,19 +137,47 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
 
     @property
     def out_keys(self):
-        return [*super().out_keys, "loss_objective_cost", "loss_critic_cost", "lagrange", "cost_estimate"]
+        return [*super().out_keys, "loss_objective_cost", "loss_critic_cost", "lagrange", "discounted_cost_estimate"]
 
     @out_keys.setter
     def out_keys(self, values):
         self._out_keys = values
 
-    def _cost_advantage(self, tensordict: TensorDictBase) -> Tensor:
+    # --- advantages -------------------------------------------------------------------------------------
+    @torch.no_grad()
+    def compute_advantages(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Reward and cost GAE (advantages, value targets, values) written into ``tensordict`` and returned.
+
+        Call it on the whole collected batch ([envs, time] or [time]) before splitting it into minibatches,
+        as TorchRL's PPO scripts call their ``GAE`` module.
+        """
+        self.value_estimator(tensordict, params=self.critic_network_params.detach(),
+                             target_params=self.target_critic_network_params)
+        self._cost_gae(tensordict)
+        return tensordict
+
+    @torch.no_grad()
+    def _cost_gae(self, tensordict: TensorDictBase) -> None:
+        self.cost_value_estimator(tensordict, params=self.cost_critic_network_params.detach(),
+                                  target_params=self.target_cost_critic_network_params)
+
+    def _check_advantages(self, tensordict: TensorDictBase) -> bool:
+        """Whether both advantages are present; raises when exactly one is."""
         keys = self.tensor_keys
-        advantage = tensordict.get(keys.cost_advantage, None)
-        if advantage is None:
-            self.cost_value_estimator(tensordict, params=self.cost_critic_network_params.detach(),
-                                      target_params=self.target_cost_critic_network_params)
-            advantage = tensordict.get(keys.cost_advantage)
+        present = {name: tensordict.get(key, None) is not None
+                   for name, key in (("advantage", keys.advantage), ("cost_advantage", keys.cost_advantage))}
+        if present["advantage"] != present["cost_advantage"]:
+            have, lack = ("advantage", "cost_advantage") if present["advantage"] else ("cost_advantage", "advantage")
+            raise KeyError(
+                f"the input holds {getattr(keys, have)!r} but not {getattr(keys, lack)!r}: LagrangianPPOLoss does "
+                "not compute one advantage on what may be a shuffled minibatch while the other came from the whole "
+                "batch. Call loss.compute_advantages(data) on the collected batch before splitting it: it writes "
+                "both (reward and cost GAE)"
+            )
+        return present["advantage"]
+
+    def _normalized_cost_advantage(self, tensordict: TensorDictBase) -> Tensor:
+        advantage = tensordict.get(self.tensor_keys.cost_advantage)
         if self.normalize_cost_advantage == "none" or advantage.numel() < 2:
             return advantage
         advantage = advantage - advantage.mean()
@@ -137,75 +185,60 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
             advantage = advantage / advantage.std().clamp_min(1e-4)
         return advantage
 
+    # --- the cost side ----------------------------------------------------------------------------------
+    def _ratio_bounds(self) -> tuple[Tensor, Tensor]:
+        """log(1 - eps_low), log(1 + eps_high): ClipPPOLoss's clip range (symmetric or asymmetric)."""
+        low = getattr(self, "clip_epsilon_low", None)
+        high = getattr(self, "clip_epsilon_high", None)
+        if low is None or high is None:
+            low = high = self.clip_epsilon
+        return (-low).log1p(), high.log1p()
+
+    def cost_objective(self, tensordict: TensorDictBase) -> Tensor:
+        """Per-sample cost surrogate max(r A_c, clip(r) A_c), r = pi(a|s) / pi_old(a|s) with grad."""
+        keys = self.tensor_keys
+        cost_advantage = self._normalized_cost_advantage(tensordict)
+        old_log_prob = tensordict.get(keys.sample_log_prob, None)
+        if old_log_prob is None:
+            raise KeyError(f"the input holds no {keys.sample_log_prob!r} (the collector's log-probability of the "
+                           "action; the actor must be built with return_log_prob=True)")
+        with self.actor_network_params.to_module(self.actor_network, preserve_module_state=False):
+            dist = self.actor_network.get_dist(tensordict)
+        log_prob = dist.log_prob(tensordict.get(keys.action))
+        if is_tensor_collection(log_prob):
+            raise NotImplementedError("LagrangianPPOLoss supports a single action head (not a composite distribution)")
+        log_weight = (log_prob - old_log_prob.detach()).reshape(cost_advantage.shape)
+        low, high = self._ratio_bounds()
+        ratio, ratio_clipped = log_weight.exp(), log_weight.clamp(low, high).exp()
+        return torch.maximum(ratio * cost_advantage, ratio_clipped * cost_advantage)
+
     def loss_critic_cost(self, tensordict: TensorDictBase) -> Tensor:
-        """Cost value loss (times ``critic_coeff``), value-clipped like the reward critic when ``clip_value``."""
+        """Reduced cost value loss (times ``critic_coeff``), value-clipped like the reward critic when
+        ``clip_value``."""
         keys = self.tensor_keys
         target = tensordict.get(keys.cost_value_target)
-        old_value = tensordict.get(keys.cost_value, None) if self.clip_value else None
         with self.cost_critic_network_params.to_module(self.cost_critic_network, preserve_module_state=False):
             value = self.cost_critic_network(tensordict.select(*self.cost_critic_network.in_keys, strict=False))
         value = value.get(keys.cost_value)
         loss = distance_loss(target, value, loss_function=self.loss_critic_type)
-        if old_value is not None:
-            loss, _ = _clip_value_loss(old_value, value, self.clip_value, target, loss, self.loss_critic_type)
+        old_value = tensordict.get(keys.cost_value, None) if self.clip_value is not None else None
+        if old_value is not None:  # PPO's value clipping: the worse of the raw and the clipped prediction
+            clipped = old_value + (value - old_value).clamp(-self.clip_value, self.clip_value)
+            loss = torch.maximum(loss, distance_loss(target, clipped, loss_function=self.loss_critic_type))
         coeff = self.critic_coeff if self.critic_coeff is not None else 1.0
-        return coeff * loss
+        return self._reduce_loss(coeff * loss, tensordict).squeeze(-1)
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         tensordict = tensordict.clone(False)
-        keys = self.tensor_keys
-        advantage = tensordict.get(keys.advantage, None)
-        update_norm = advantage is None
-        if advantage is None:
-            self.value_estimator(tensordict, params=self._cached_critic_network_params_detached,
-                                 target_params=self.target_critic_network_params)
-            advantage = tensordict.get(keys.advantage)
-        advantage = self._maybe_normalize_advantage(advantage, tensordict, update_norm=update_norm)
-        cost_advantage = self._cost_advantage(tensordict)
-
-        log_weight, dist, kl_approx, log_is_weight = self._log_weight(tensordict, adv_shape=advantage.shape[:-1])
-        if log_weight.shape != advantage.shape:
-            log_weight = log_weight.reshape(advantage.shape)
-            log_is_weight = None if log_is_weight is None else log_is_weight.reshape(advantage.shape)
-        log_behav = log_weight if log_is_weight is None else log_weight + log_is_weight
-        ratio = log_behav.exp()
-        log_clipped = log_weight.clamp(*self._clip_bounds)
-        clip_fraction = (log_clipped != log_weight).to(log_weight.dtype).mean()
-        ratio_clipped = (log_clipped if log_is_weight is None else log_clipped + log_is_weight).exp()
-
-        gain = torch.minimum(ratio * advantage, ratio_clipped * advantage)
-        cost_gain = torch.maximum(ratio * cost_advantage, ratio_clipped * cost_advantage)
-        with torch.no_grad():
-            lw = log_behav.reshape(log_behav.shape[0], -1)[:, 0]
-            ess = (2 * lw.logsumexp(0) - (2 * lw).logsumexp(0)).exp() / lw.shape[0]
-        out = {
-            "loss_objective": -gain,
-            "loss_objective_cost": cost_gain,
-            "clip_fraction": clip_fraction,
-            "kl_approx": kl_approx.detach().mean(),
-            "ESS": ess,
-            "max_ratio": ratio.detach().max(),
-            "mean_ratio": ratio.detach().mean(),
-        }
-        if self.entropy_bonus:
-            entropy = self._get_entropy(dist, adv_shape=advantage.shape[:-1])
-            out["entropy"] = entropy.detach().mean()
-            out["loss_entropy"] = self._weighted_loss_entropy(entropy)
-        if self._has_critic:
-            loss_critic, value_clip_fraction, explained_variance = self.loss_critic(tensordict)
-            out["loss_critic"] = loss_critic
-            if value_clip_fraction is not None:
-                out["value_clip_fraction"] = value_clip_fraction
-            if explained_variance is not None:
-                out["explained_variance"] = explained_variance
-        out["loss_critic_cost"] = self.loss_critic_cost(tensordict)
-        out = {k: (self._reduce_loss(v, tensordict).squeeze(-1) if k.startswith("loss_") else v)
-               for k, v in out.items()}
-        out["lagrange"] = self._lagrange(out["loss_objective"])
-        out["cost_estimate"] = tensordict.get(keys.cost_value_target).detach().mean()
-        td_out = TensorDict(out, batch_size=[])
-        self._clear_weakrefs(tensordict, td_out, "actor_network_params", "critic_network_params",
-                             "cost_critic_network_params", "target_actor_network_params",
-                             "target_critic_network_params", "target_cost_critic_network_params")
+        if not self._check_advantages(tensordict):
+            self._cost_gae(tensordict)  # neither given: the cost GAE on this tensordict, as the parent does
+        td_out = super().forward(tensordict)  # TorchRL's ClipPPOLoss: the reward side
+        loss_cost = self._reduce_loss(self.cost_objective(tensordict), tensordict).squeeze(-1)
+        td_out.set("loss_objective_cost", loss_cost)
+        td_out.set("loss_critic_cost", self.loss_critic_cost(tensordict))
+        td_out.set("lagrange", self._lagrange(td_out.get("loss_objective")))
+        td_out.set("discounted_cost_estimate", tensordict.get(self.tensor_keys.cost_value_target).detach().mean())
+        self._clear_weakrefs(tensordict, td_out, "actor_network_params", "cost_critic_network_params",
+                             "target_cost_critic_network_params")
         return td_out

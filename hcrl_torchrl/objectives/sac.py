@@ -12,7 +12,7 @@ from tensordict.utils import NestedKey
 from torch import Tensor
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives.common import LossModule
-from torchrl.objectives.utils import _cache_values, _vmap_func, distance_loss
+from torchrl.objectives.utils import ValueEstimators, _cache_values, _vmap_func, distance_loss
 
 from .common import LagrangianMixin
 
@@ -20,6 +20,15 @@ __all__ = ["LagrangianSACLoss", "dsac_t_critic_surrogate"]
 
 _CRITICS = ("dsac-t", "sac")
 _COST_REDUCTIONS = ("max", "mean")
+# SACLoss keywords that have no meaning here, with the reason given when one is passed
+_UNSUPPORTED_SAC_KWARGS = {
+    "value_network": "SAC v1's state-value network is not used (the targets are SAC v2's / DSAC-T's)",
+    "delay_value": "SAC v1's state-value network is not used",
+    "priority_key": "deprecated in TorchRL; use loss.set_keys(priority=...)",
+    "separate_losses": "the losses are always separate: each loss_* trains only its own parameters",
+    "skip_done_states": "not implemented: every next state is evaluated",
+    "scalar_output_mode": "not implemented: reduction must give scalar losses",
+}
 
 
 def dsac_t_critic_surrogate(q: Tensor, std: Tensor, y_q: Tensor, y_z: Tensor, sigma_bar: Tensor,
@@ -43,11 +52,32 @@ def dsac_t_critic_surrogate(q: Tensor, std: Tensor, y_q: Tensor, y_z: Tensor, si
     return -omega * (coef_q * q + coef_std * std)
 
 
-def _required(td: TensorDictBase, key, name: str) -> Tensor:
+def _required(td: TensorDictBase, key, name: str, writer: str = "the environment") -> Tensor:
     value = td.get(key, None)
     if value is None:
-        raise KeyError(f"('next', {key!r}) is missing from the input tensordict (the {name} key; rename it with "
-                       f"loss.set_keys({name}=...)); 'next' holds {list(td.keys())}")
+        raise KeyError(f"('next', {key!r}) is missing from the input tensordict: the {name} key, written by "
+                       f"{writer} (rename it with loss.set_keys({name}=...)); 'next' holds {list(td.keys())}")
+    return value
+
+
+def _check_discount(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
+        raise ValueError(f"{name} must be a number in [0, 1], got {value!r}")
+    return float(value)
+
+
+_STD_HINT = ("DSAC-T needs a Gaussian critic writing a mean and a std, e.g. TensorDictSequential(TensorDictModule("
+             "MLP(out_features=2), in_keys=['observation', 'action'], out_keys=['param']), TensorDictModule("
+             "NormalParamExtractor(), in_keys=['param'], out_keys=['{mean}', '{std}'])), or critic='sac'")
+
+
+def _critic_output(out: TensorDictBase, key, name: str, *, std_of=None) -> Tensor:
+    """``out[key]``, or a KeyError naming the critic module, what it wrote, and the fix."""
+    value = out.get(key, None)
+    if value is None:
+        hint = _STD_HINT.format(mean=std_of, std=key) if std_of is not None else "or rename the loss's key"
+        raise KeyError(f"{name} did not write {key!r} (it wrote {list(out.keys(True, True))}); {hint} "
+                       "(loss.set_keys renames the keys the loss reads)")
     return value
 
 
@@ -62,8 +92,9 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
     * ``loss_qvalue``, ``loss_qvalue_cost``: the reward and cost critics;
     * ``loss_alpha``: -log alpha E[log pi + H_target].
 
-    Entries ``lagrange`` (the lambda used), ``cost_estimate`` (E[Qc(s, pi(s))], what
-    :meth:`update_multiplier` consumes by default), ``alpha`` and ``entropy`` are logged scalars.
+    Entries ``lagrange`` (the lambda used), ``discounted_cost_estimate`` (E[Qc(s, pi(s))], the cost critic's
+    *discounted* cost-to-go of the replayed states: a diagnostic, not the J_c that :meth:`update_multiplier`
+    takes), ``alpha`` and ``entropy`` are logged scalars.
     :meth:`lagrangian` gives the plain Lagrangian total; :class:`~hcrl_torchrl.HarmonicGradientOptimizerWrapper`'s
     default keys are this loss's.
 
@@ -77,6 +108,13 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
     (for "max" the sampled return comes from the critic with the larger mean). Targets are one-step TD:
     ``r + gamma (1 - terminated) (...)``; truncated transitions bootstrap.
 
+    TorchRL's ``SACLoss`` conventions carry over: ``make_value_estimator(gamma=...)`` sets the discount of the
+    reward and cost targets (``cost_gamma=`` apart; the targets are one-step TD, ``ValueEstimators.TD0``),
+    ``SoftUpdate(loss, tau=...)`` moves every target, ``set_keys`` renames every key read,
+    ``set_vmap_randomness`` and SACLoss's keywords ``num_qvalue_nets``, ``delay_actor``, ``delay_qvalue``,
+    ``alpha_init``, ``min_alpha``, ``max_alpha``, ``fixed_alpha``, ``target_entropy``, ``action_spec``,
+    ``loss_function``, ``reduction``, ``deactivate_vmap``, ``use_prioritized_weights``.
+
     Args:
         actor_network: a ProbabilisticActor (e.g. TanhNormal) writing ``action``.
         qvalue_network: reward critic reading observation and ``action``, writing ``state_action_value``
@@ -84,7 +122,8 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         cost_qvalue_network: cost critic, same kind, writing ``state_action_cost_value`` (and
             ``state_action_cost_value_std``).
         multiplier: a :class:`~hcrl_torchrl.LagrangeMultiplier` or :class:`~hcrl_torchrl.PIDLagrangeMultiplier`.
-        cost_limit: d >= 0 (paper main tables: 0).
+        cost_limit: d >= 0 (paper main tables: 0), in the units of J_c, the mean undiscounted episode cost
+            that :meth:`update_multiplier` takes.
 
     Example:
         >>> from hcrl_torchrl.modules import make_sac_models
@@ -144,18 +183,30 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         gamma: float = 0.99,
         cost_gamma: float | None = None,
         alpha_init: float | None = None,
+        min_alpha: float | None = None,
+        max_alpha: float | None = None,
         fixed_alpha: bool = False,
         target_entropy: float | str = "auto",
+        action_spec=None,
         cost_reduction: str = "max",
         delay_actor: bool | None = None,
+        delay_qvalue: bool = True,
         tau_b: float = 0.005,
         epsilon: float = 0.1,
         clip_z: float = 3.0,
         clip_bound: float = 3.0,
         loss_function: str = "l2",
-        reduction: str = "mean",
+        reduction: str | None = None,
+        deactivate_vmap: bool = False,
         use_prioritized_weights: str | bool = "auto",
+        **kwargs,
     ) -> None:
+        for name in kwargs:
+            if name in _UNSUPPORTED_SAC_KWARGS:
+                raise TypeError(f"LagrangianSACLoss does not take SACLoss's {name!r}: {_UNSUPPORTED_SAC_KWARGS[name]}")
+        if kwargs:
+            raise TypeError(f"LagrangianSACLoss got unexpected keyword arguments {sorted(kwargs)}")
+        reduction = "mean" if reduction is None else reduction
         if critic not in _CRITICS:
             raise ValueError(f"critic must be one of {_CRITICS}, got {critic!r}")
         if cost_reduction not in _COST_REDUCTIONS:
@@ -164,13 +215,17 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
             raise ValueError(f"num_qvalue_nets must be an integer >= 1, got {num_qvalue_nets!r}")
         cost_gamma = gamma if cost_gamma is None else cost_gamma
         for name, value in (("gamma", gamma), ("cost_gamma", cost_gamma)):
-            if not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+            _check_discount(name, value)
         for name, value in (("tau_b", tau_b), ("epsilon", epsilon), ("clip_z", clip_z), ("clip_bound", clip_bound)):
             if not value > 0:
                 raise ValueError(f"{name} must be > 0, got {value!r}")
         if target_entropy != "auto" and not isinstance(target_entropy, (int, float)):
             raise ValueError(f"target_entropy must be 'auto' or a number, got {target_entropy!r}")
+        for name, value in (("min_alpha", min_alpha), ("max_alpha", max_alpha)):
+            if value is not None and not value > 0:
+                raise ValueError(f"{name} must be None or > 0, got {value!r}")
+        if min_alpha is not None and max_alpha is not None and min_alpha > max_alpha:
+            raise ValueError(f"min_alpha ({min_alpha!r}) must be <= max_alpha ({max_alpha!r})")
         super().__init__()
         self._init_lagrangian(multiplier, cost_limit)
         self.critic = critic
@@ -182,13 +237,16 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         self.reduction = reduction
         self.use_prioritized_weights = use_prioritized_weights
         self.delay_actor = (critic == "dsac-t") if delay_actor is None else bool(delay_actor)
+        self.delay_qvalue = bool(delay_qvalue)
+        self.deactivate_vmap = bool(deactivate_vmap)
+        self.value_type = ValueEstimators.TD0
 
         self.convert_to_functional(actor_network, "actor_network", create_target_params=self.delay_actor)
         policy_params = list(actor_network.parameters())
         self.convert_to_functional(qvalue_network, "qvalue_network", num_qvalue_nets,
-                                   create_target_params=True, compare_against=policy_params)
+                                   create_target_params=self.delay_qvalue, compare_against=policy_params)
         self.convert_to_functional(cost_qvalue_network, "cost_qvalue_network", num_qvalue_nets,
-                                   create_target_params=True, compare_against=policy_params)
+                                   create_target_params=self.delay_qvalue, compare_against=policy_params)
         device = next(iter(self.actor_network_params.values(True, True))).device
         if alpha_init is None:
             alpha_init = math.e if critic == "dsac-t" else 1.0  # DSAC-T starts at log alpha = 1
@@ -197,15 +255,43 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
             self.register_buffer("log_alpha", log_alpha)
         else:
             self.register_parameter("log_alpha", torch.nn.Parameter(log_alpha))
+        for name, value in (("min_log_alpha", min_alpha), ("max_log_alpha", max_alpha)):
+            self.register_buffer(name, None if value is None else torch.tensor(math.log(value), device=device))
         self._auto_entropy = target_entropy == "auto"
+        if self._auto_entropy and action_spec is not None:  # -dim(A) from the spec, as SACLoss does
+            target_entropy, self._auto_entropy = -float(math.prod(action_spec.shape[-1:])), False
         self._target_entropy_set = not self._auto_entropy
         self.register_buffer("target_entropy",
                              torch.tensor(math.nan if self._auto_entropy else float(target_entropy), device=device))
         # moving averages of each critic's batch-mean std (DSAC-T); NaN until the first batch
         self.register_buffer("sigma_bar", torch.full((num_qvalue_nets,), math.nan, device=device))
         self.register_buffer("cost_sigma_bar", torch.full((num_qvalue_nets,), math.nan, device=device))
-        self._vmap_q = _vmap_func(self.qvalue_network, (None, 0), randomness=self.vmap_randomness)
-        self._vmap_qc = _vmap_func(self.cost_qvalue_network, (None, 0), randomness=self.vmap_randomness)
+        self._make_vmap()
+
+    def _make_vmap(self) -> None:
+        """The vmapped critic ensembles (rebuilt by ``set_vmap_randomness``)."""
+        self._vmap_q = _vmap_func(self.qvalue_network, (None, 0), randomness=self.vmap_randomness,
+                                  pseudo_vmap=self.deactivate_vmap)
+        self._vmap_qc = _vmap_func(self.cost_qvalue_network, (None, 0), randomness=self.vmap_randomness,
+                                   pseudo_vmap=self.deactivate_vmap)
+
+    def make_value_estimator(self, value_type=None, *, gamma: float | None = None, cost_gamma: float | None = None,
+                             **hyperparams) -> LagrangianSACLoss:
+        """Set the discount of the reward targets (``gamma``) and of the cost targets (``cost_gamma``, default
+        ``gamma``), as ``SACLoss.make_value_estimator(gamma=...)`` does. The targets are one-step TD (the only
+        ``value_type`` accepted is ``ValueEstimators.TD0``), computed inside the loss from the target networks."""
+        if value_type not in (None, ValueEstimators.TD0):
+            raise ValueError(f"LagrangianSACLoss computes one-step TD targets (ValueEstimators.TD0); got value_type="
+                             f"{value_type!r}")
+        if hyperparams:
+            raise TypeError(f"LagrangianSACLoss.make_value_estimator takes gamma and cost_gamma, got {sorted(hyperparams)}")
+        if gamma is not None:
+            self.gamma = _check_discount("gamma", gamma)
+            if cost_gamma is None:
+                cost_gamma = gamma
+        if cost_gamma is not None:
+            self.cost_gamma = _check_discount("cost_gamma", cost_gamma)
+        return self
 
     # --- keys ------------------------------------------------------------------------------------------
     def _forward_value_estimator_keys(self, **kwargs) -> None:
@@ -222,12 +308,15 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
     @property
     def out_keys(self):
         return ["loss_actor", "loss_actor_cost", "loss_qvalue", "loss_qvalue_cost", "loss_alpha",
-                "alpha", "entropy", "lagrange", "cost_estimate"]
+                "alpha", "entropy", "lagrange", "discounted_cost_estimate"]
 
     # --- pieces ----------------------------------------------------------------------------------------
     @property
     def _alpha(self) -> Tensor:
-        return self.log_alpha.detach().exp()
+        log_alpha = self.log_alpha.detach()
+        if self.min_log_alpha is not None or self.max_log_alpha is not None:
+            log_alpha = log_alpha.clamp(self.min_log_alpha, self.max_log_alpha)
+        return log_alpha.exp()
 
     def _sample(self, tensordict: TensorDictBase, params) -> tuple[Tensor, Tensor]:
         """Reparametrised action and its log-probability under the actor with ``params``."""
@@ -255,8 +344,9 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         td = tensordict.select(*network.in_keys, strict=False)
         td.set(keys.action, action)
         out = vmap_fn(td, params)
-        mean = out.get(mean_key).squeeze(-1)
-        std = out.get(std_key).squeeze(-1) if self.critic == "dsac-t" else None
+        name = "qvalue_network" if objective == "reward" else "cost_qvalue_network"
+        mean = _critic_output(out, mean_key, name).squeeze(-1)
+        std = _critic_output(out, std_key, name, std_of=mean_key).squeeze(-1) if self.critic == "dsac-t" else None
         return mean, std
 
     @property
@@ -291,8 +381,10 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         """TD targets (no grad): reward (y_q, y_z) and cost (y_q, y_z); y_z is None for critic="sac"."""
         actor_params = self.target_actor_network_params if self.delay_actor else self.actor_network_params
         next_action, next_log_prob = self._sample(next_td, actor_params)
-        q, std = self._critic_outputs("reward", self.target_qvalue_network_params, next_td, next_action)
-        qc, stdc = self._critic_outputs("cost", self.target_cost_qvalue_network_params, next_td, next_action)
+        q_params, qc_params = ((self.target_qvalue_network_params, self.target_cost_qvalue_network_params)
+                               if self.delay_qvalue else (self.qvalue_network_params, self.cost_qvalue_network_params))
+        q, std = self._critic_outputs("reward", q_params, next_td, next_action)
+        qc, stdc = self._critic_outputs("cost", qc_params, next_td, next_action)
         entropy_term = self._alpha * next_log_prob
         if self.critic == "sac":
             y_q = reward + self.gamma * not_terminal * (q.min(0).values - entropy_term)
@@ -364,7 +456,7 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
                 "alpha": self._alpha,
                 "entropy": -meta_a["log_prob"].mean(),
                 "lagrange": self._lagrange(loss_actor),
-                "cost_estimate": loss_cost.detach(),
+                "discounted_cost_estimate": loss_cost.detach(),
             },
             batch_size=[],
         )

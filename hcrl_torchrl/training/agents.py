@@ -13,11 +13,11 @@ from omegaconf import DictConfig
 from tensordict import TensorDict, TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
-from torchrl.objectives import SoftUpdate
+from torchrl.objectives import SoftUpdate, group_optimizers
 
 from ..modules import make_ppo_models, make_sac_models
 from ..multipliers import LagrangeMultiplier, PIDLagrangeMultiplier
-from ..objectives import LagrangianPPOLoss, LagrangianSACLoss
+from ..objectives import LagrangianPPOLoss, LagrangianSACLoss, finished_episode_cost
 from ..objectives.cpo import cpo_direction, line_search
 from ..objectives.ipo import IPOBarrier
 from ..optim import HarmonicGradientOptimizerWrapper
@@ -52,45 +52,52 @@ def _linear(start: float, end: float, fraction: float) -> float:
 
 
 class _Agent:
-    """Actor-update rule, multiplier update and schedules shared by the SAC and PPO agents."""
+    """Actor-update rule, multiplier update and schedules shared by the SAC and PPO agents.
+
+    Each update follows TorchRL's reference scripts: ``optimizer.zero_grad()``, every loss backward (the actor
+    through :meth:`_actor_backward`: the Lagrangian total, or ``HarmonicGradientOptimizerWrapper.backward``),
+    then one ``optimizer.step()`` of the ``group_optimizers`` of all the agent's Adam optimizers.
+    """
 
     loss: torch.nn.Module  # a Lagrangian loss: its reward_objective_key / cost_objective_key name g_r, g_c
+    reward_keys: list[str]  # the losses summed into the reward objective (g_r)
 
     def _init_actor_update(self, cfg: DictConfig, actor_params: list, lr: float) -> None:
         self.constraint = cfg.constraint.name
-        inner = torch.optim.Adam(actor_params, lr=lr)
+        self.actor_optim = torch.optim.Adam(actor_params, lr=lr)
+        self.harmonic = None
         if self.constraint == "hlag":
-            self.actor_optim = HarmonicGradientOptimizerWrapper(
-                inner, reward_key=self.loss.reward_objective_key, cost_key=self.loss.cost_objective_key, rho0=cfg.rho0,
+            self.harmonic = HarmonicGradientOptimizerWrapper(
+                self.actor_optim, reward_key=self.reward_keys, cost_key=self.loss.cost_objective_key, rho0=cfg.rho0,
                 adaptive_rho=cfg.constraint.adaptive_rho)
-        else:
-            self.actor_optim = inner
 
-    def _actor_step(self, loss_r: torch.Tensor, loss_c: torch.Tensor) -> dict[str, torch.Tensor]:
-        lam = self.loss.multiplier.value.to(loss_r.device)
-        if self.constraint == "hlag":
-            self.actor_optim.step(TensorDict({self.loss.reward_objective_key: loss_r,
-                                              self.loss.cost_objective_key: loss_c, "lagrange": lam}))
-            return {f"harmonic/{k}": v for k, v in self.actor_optim.last_stats.items() if k != "finite"}
-        self.actor_optim.zero_grad()
-        if self.constraint in ("none", "rcpo"):  # RCPO's penalty is inside the reward (see PPOAgent)
+    def _group(self, *optimizers) -> None:
+        """One optimizer over every param group (the groups are shared: the schedules set their lr)."""
+        self.optimizer = group_optimizers(*optimizers)
+
+    def _actor_backward(self, out: TensorDictBase) -> dict[str, torch.Tensor]:
+        """Backward of the actor's objective by the constraint rule (gradients added to ``.grad``)."""
+        if self.harmonic is not None:
+            self.harmonic.backward(out)
+            return {f"harmonic/{k}": v for k, v in self.harmonic.last_stats.items() if k != "finite"}
+        loss_r = sum(out[k] for k in self.reward_keys)
+        loss_c, lam = out[self.loss.cost_objective_key], out["lagrange"]
+        if self.constraint in ("none", "rcpo", "cpo"):  # RCPO's penalty is inside the reward (see PPOAgent)
             total = loss_r
         elif self.constraint == "ipo":  # the barrier's gradient weight, normalised as in IPO / OmniSafe
             total = (loss_r + lam * loss_c) / (1.0 + lam)
         else:
             total = loss_r + lam * loss_c
         total.backward()
-        self.actor_optim.step()
         return {}
 
     def update_multiplier(self, data: TensorDictBase) -> float | None:
-        """Multiplier step on the mean cost of the episodes that ended in ``data`` (skipped when none did)."""
+        """Multiplier step on J_c, the mean cost of the episodes that ended in ``data`` (skipped when none did)."""
         if self.constraint in ("none", "cpo"):
             return None
-        done = data["next", "done"].squeeze(-1)
-        if not bool(done.any()):
+        episode_cost = finished_episode_cost(data)
+        if episode_cost is None:
             return None
-        episode_cost = data["next", "episode_cost"].squeeze(-1)[done].mean()
         return float(self.loss.update_multiplier(episode_cost))
 
     def schedule(self, fraction: float) -> None:
@@ -102,13 +109,11 @@ class _Agent:
             self.loss.multiplier.lr = _linear(self._multiplier_lr[0], self._multiplier_lr[1], fraction)
 
     def state_dict(self) -> dict:
-        return {"loss": self.loss.state_dict(),
-                "optimizers": [optim.state_dict() for optim, _ in self._schedules]}
+        return {"loss": self.loss.state_dict(), "optimizer": self.optimizer.state_dict()}
 
     def load_state_dict(self, state: dict) -> None:
         self.loss.load_state_dict(state["loss"])
-        for (optim, _), optim_state in zip(self._schedules, state["optimizers"]):
-            optim.load_state_dict(optim_state)
+        self.optimizer.load_state_dict(state["optimizer"])
 
 
 class SACAgent(_Agent):
@@ -123,10 +128,12 @@ class SACAgent(_Agent):
                                       cost_limit=cfg.cost_limit, critic=a.critic, gamma=a.gamma).to(device)
         self.policy = self.loss.actor_network
         self.target_updater = SoftUpdate(self.loss, tau=a.tau)
+        self.reward_keys = [self.loss.reward_objective_key]
         self._init_actor_update(cfg, _params(self.loss.actor_network_params), a.actor_lr)
         self.critic_optim = torch.optim.Adam(
             _params(self.loss.qvalue_network_params) + _params(self.loss.cost_qvalue_network_params), lr=a.critic_lr)
         self.alpha_optim = torch.optim.Adam([self.loss.log_alpha], lr=a.alpha_lr)
+        self._group(self.actor_optim, self.critic_optim, self.alpha_optim)
         self._schedules = [(self.actor_optim, (a.actor_lr, a.actor_lr_end)),
                            (self.critic_optim, (a.critic_lr, a.critic_lr_end)),
                            (self.alpha_optim, (a.alpha_lr, a.alpha_lr))]
@@ -135,24 +142,27 @@ class SACAgent(_Agent):
         self.updates = 0
 
     def update(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
-        """One iteration: critics always; actor, temperature and targets every ``policy_delay``-th."""
+        """One iteration: critics always; actor, temperature and targets every ``policy_delay``-th.
+
+        Parameters whose loss is not computed this iteration keep ``.grad = None``, so the grouped Adam
+        step leaves them (and their moments) alone.
+        """
         loss = self.loss
-        loss_q, loss_qc, _ = loss.qvalue_loss(batch)
-        self.critic_optim.zero_grad()
-        (loss_q + loss_qc).backward()
+        actor_turn = self.updates % self.policy_delay == 0
+        self.optimizer.zero_grad(set_to_none=True)
+        if actor_turn:
+            out = loss(batch)
+            (out["loss_qvalue"] + out["loss_qvalue_cost"] + out["loss_alpha"]).backward()
+            metrics = self._actor_backward(out)
+            metrics.update({k: out[k].detach() for k in ("loss_actor", "loss_actor_cost", "loss_alpha", "alpha")})
+        else:
+            loss_q, loss_qc, _ = loss.qvalue_loss(batch)
+            (loss_q + loss_qc).backward()
+            out, metrics = {"loss_qvalue": loss_q, "loss_qvalue_cost": loss_qc}, {}
         # metrics stay tensors (no device sync per update); Run.log reads them once per batch
-        metrics = {"loss_qvalue": loss_q.detach(), "loss_qvalue_cost": loss_qc.detach()}
-        if self.updates % self.policy_delay == 0:
-            loss_r, loss_c, meta = loss.actor_loss(batch)
-            metrics.update(self._actor_step(loss_r, loss_c))  # before the critic step: same critic as the loss
-            loss_alpha = loss.alpha_loss(meta["log_prob"])
-            self.alpha_optim.zero_grad()
-            loss_alpha.backward()
-            self.alpha_optim.step()
-            metrics.update(loss_actor=loss_r.detach(), loss_actor_cost=loss_c.detach(),
-                           loss_alpha=loss_alpha.detach(), alpha=loss._alpha)
-        self.critic_optim.step()
-        if self.updates % self.policy_delay == 0:
+        metrics.update(loss_qvalue=out["loss_qvalue"].detach(), loss_qvalue_cost=out["loss_qvalue_cost"].detach())
+        self.optimizer.step()  # after every backward: the actor's graph read the critics' weights
+        if actor_turn:
             self.target_updater.step()
         self.updates += 1
         return metrics
@@ -180,9 +190,12 @@ class PPOAgent(_Agent):
         if cfg.constraint.name == "rcpo":  # RCPO: the reward critic and advantage see r - lambda c
             self.loss.set_keys(reward=PENALIZED_REWARD)
         self.policy = self.loss.actor_network
+        # the entropy bonus is part of the reward objective (as the entropy term is for SAC)
+        self.reward_keys = ["loss_objective"] + (["loss_entropy"] if self.loss.entropy_bonus else [])
         self._init_actor_update(cfg, _params(self.loss.actor_network_params), a.actor_lr)
         self.critic_optim = torch.optim.Adam(
             _params(self.loss.critic_network_params) + _params(self.loss.cost_critic_network_params), lr=a.critic_lr)
+        self._group(self.actor_optim, self.critic_optim)
         self._schedules = [(self.actor_optim, (a.actor_lr, a.actor_lr_end)),
                            (self.critic_optim, (a.critic_lr, a.critic_lr_end))]
         self._multiplier_lr = (cfg.constraint.lr, cfg.constraint.lr_end)
@@ -195,35 +208,24 @@ class PPOAgent(_Agent):
 
     @torch.no_grad()
     def _advantages(self, data: TensorDictBase) -> None:
-        """Reward and cost GAE written into ``data`` (RCPO: the reward is the penalised one)."""
-        loss = self.loss
+        """Reward and cost GAE on the whole batch (RCPO: the reward is the penalised one)."""
         if self.constraint == "rcpo":
-            data.set(("next", PENALIZED_REWARD), penalized_reward(data, loss.multiplier.value))
-        loss.value_estimator(data, params=loss.critic_network_params, target_params=None)
-        loss.cost_value_estimator(data, params=loss.cost_critic_network_params)
+            data.set(("next", PENALIZED_REWARD), penalized_reward(data, self.loss.multiplier.value))
+        self.loss.compute_advantages(data)
 
     def _fit(self, flat: TensorDictBase, *, actor: bool) -> dict[str, torch.Tensor]:
         """Minibatch epochs: both critics, and the actor by the constraint rule when ``actor``."""
-        loss = self.loss
         sums: dict[str, torch.Tensor] = {}
         count = 0
         for _ in range(self.epochs):
             for idx in torch.randperm(flat.shape[0], device=flat.device).split(self.minibatch):
-                batch = flat[idx]
-                if actor:
-                    out = loss(batch)
-                else:  # the critics alone: no actor forward
-                    out = {"loss_critic": loss._reduce_loss(loss.loss_critic(batch)[0], batch),
-                           "loss_critic_cost": loss._reduce_loss(loss.loss_critic_cost(batch), batch)}
-                self.critic_optim.zero_grad()
+                self.optimizer.zero_grad(set_to_none=True)
+                out = self.loss(flat[idx])
                 (out["loss_critic"] + out["loss_critic_cost"]).backward()
-                stats = {}
-                if actor:  # the entropy bonus is part of the reward objective (as the entropy term is for SAC)
-                    stats = self._actor_step(out["loss_objective"] + out["loss_entropy"], out["loss_objective_cost"])
-                self.critic_optim.step()
+                stats = self._actor_backward(out) if actor else {}
+                self.optimizer.step()  # after every backward (one grouped Adam step)
                 for key in ("loss_objective", "loss_objective_cost", "loss_critic", "loss_critic_cost", "kl_approx"):
-                    if key in out:
-                        sums[key] = sums.get(key, 0.0) + out[key].detach()
+                    sums[key] = sums.get(key, 0.0) + out[key].detach()
                 for key, value in stats.items():
                     sums[key] = sums.get(key, 0.0) + value
                 count += 1
@@ -256,9 +258,9 @@ class CPOAgent(PPOAgent):
     def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
         self._advantages(data)
         metrics = self._fit(data.reshape(-1), actor=False)  # critics over epochs of minibatches
-        done = data["next", "done"].squeeze(-1)
-        if bool(done.any()):
-            self.episode_cost = float(data["next", "episode_cost"].squeeze(-1)[done].mean())
+        episode_cost = finished_episode_cost(data)
+        if episode_cost is not None:
+            self.episode_cost = float(episode_cost)
         metrics.update(self.cpo_step(data.reshape(-1)))
         return metrics
 
