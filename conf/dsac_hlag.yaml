@@ -16,9 +16,11 @@ total_frames: 1000000      # env steps (paper: 1M off-policy)
 cost_limit: 0.0            # d (paper main tables: 0)
 device: auto               # cuda when available
 resume: null               # a run dir to continue
+stop_at: null              # Unix time: checkpoint and stop (resumable) at the first batch after it
 frames_per_batch: 1000     # env steps collected between rounds of updates
 frames_per_update: 20      # DSAC-T collects 20 env steps per update
 init_random_frames: 10000  # warm-up with random actions
+multiplier_warmup: false   # true: also update lambda on the random warm-up's episodes (paper Alg. 1: no)
 eval_every: 10000
 eval_episodes: 5
 checkpoint_every: 50000

@@ -15,6 +15,7 @@ total_frames: 10000000     # env steps (paper: 10M on-policy)
 cost_limit: 0.0
 device: auto
 resume: null
+stop_at: null              # Unix time: checkpoint and stop (resumable) at the first batch after it
 frames_per_batch: 20000    # env steps per PPO batch
 eval_every: 200000
 eval_episodes: 5

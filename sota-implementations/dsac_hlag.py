@@ -25,13 +25,20 @@ def main(cfg):
             agent.schedule(run.frames / cfg.total_frames)
             for _ in range(max(data.numel() // cfg.frames_per_update, 1)):
                 metrics.update(agent.update(buffer.sample()))  # critics; actor (harmonic step) every 2nd
-        lam = agent.update_multiplier(data)                 # lambda <- lambda + beta (J_c - d)
+        lam = None
+        if run.frames >= cfg.init_random_frames or cfg.multiplier_warmup:
+            lam = agent.update_multiplier(data)             # lambda <- lambda + beta (J_c - d)
         run.log({**metrics, "lagrange": float(agent.loss.multiplier.value)} if lam is None
                 else {**metrics, "lagrange": lam}, data)
         if run.due("eval"):
             run.evaluate(agent.policy, eval_env)
-        if run.due("checkpoint"):
+        stop = run.stop_requested()                         # deadline or SIGTERM: resumable, not finished
+        if run.due("checkpoint") or stop:
             run.save(agent, buffer)
+        if stop:
+            collector.shutdown()
+            print(f"stopped at {run.frames} frames; resume with resume={run.dir}")
+            return
     collector.shutdown()
     run.save(agent, buffer)
     result = run.finish(agent.policy, eval_env)

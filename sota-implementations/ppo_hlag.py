@@ -22,8 +22,13 @@ def main(cfg):
         run.log({**metrics, "lagrange": float(agent.loss.multiplier.value) if lam is None else lam}, data)
         if run.due("eval"):
             run.evaluate(agent.policy, eval_env)
-        if run.due("checkpoint"):
+        stop = run.stop_requested()                         # deadline or SIGTERM: resumable, not finished
+        if run.due("checkpoint") or stop:
             run.save(agent)
+        if stop:
+            collector.shutdown()
+            print(f"stopped at {run.frames} frames; resume with resume={run.dir}")
+            return
     collector.shutdown()
     run.save(agent)
     result = run.finish(agent.policy, eval_env)

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import fcntl
 import json
+import math
+import os
 import random
+import signal
 import time
 from pathlib import Path
 
@@ -21,6 +25,7 @@ from .config import check_config
 __all__ = ["Run", "evaluate"]
 
 CHECKPOINT = "checkpoint.pt"
+PROGRESS = "progress.json"  # frames reached and the eval history so far, written with every checkpoint
 
 
 @torch.no_grad()
@@ -35,6 +40,23 @@ def evaluate(policy, env, episodes: int, max_steps: int = 1000) -> dict[str, flo
             costs.append(float(rollout["next", "episode_cost"][-1]))
     return {"TAR": float(np.mean(rewards)), "cost": float(np.mean(costs)), "episodes": episodes,
             "TAR_std": float(np.std(rewards)), "cost_std": float(np.std(costs))}
+
+
+def _lock_run_dir(run_dir: Path):
+    """An exclusive lock on ``run_dir/run.lock`` (released by the OS when the process ends, however it ends)."""
+    handle = open(run_dir / "run.lock", "a+")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.seek(0)
+        owner = handle.read().strip() or "?"
+        handle.close()
+        raise RuntimeError(f"{run_dir} is being run by another process (pid {owner}); nothing was written") from None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(str(os.getpid()))
+    handle.flush()
+    return handle
 
 
 class Run:
@@ -56,6 +78,7 @@ class Run:
         if not self.resumed and ((self.dir / CHECKPOINT).exists() or (self.dir / "eval.json").exists()):
             raise FileExistsError(f"{self.dir} already holds a run; pass resume={self.dir} or another hydra.run.dir")
         self.dir.mkdir(parents=True, exist_ok=True)
+        self._lock = _lock_run_dir(self.dir)  # held until the process ends: one process per run directory
         # a resumed run keeps its original config.yaml; the config it was resumed with is written beside it
         (self.dir / ("config_resumed.yaml" if self.resumed else "config.yaml")).write_text(OmegaConf.to_yaml(cfg))
         self.frames = 0
@@ -68,6 +91,18 @@ class Run:
         self._start = time.perf_counter()
         self._start_frames = 0  # frames of earlier sessions of a resumed run (set by restore)
         self._bar = None
+        # a deadline (stop_at, Unix time) or SIGTERM ends the session at the next batch boundary, after a
+        # checkpoint (see stop_requested); the run is then resumable with resume=<run dir>
+        self.stop_at = math.inf if cfg.get("stop_at") is None else float(cfg.stop_at)
+        self._terminated = False
+        signal.signal(signal.SIGTERM, self._on_sigterm)
+
+    def _on_sigterm(self, signum, frame) -> None:
+        self._terminated = True
+
+    def stop_requested(self) -> bool:
+        """True once the session's deadline passed or SIGTERM arrived: save, then return without finishing."""
+        return self._terminated or time.time() >= self.stop_at
 
     # --- setup ------------------------------------------------------------------------------------------
     @staticmethod
@@ -165,6 +200,10 @@ class Run:
         if buffer is not None:
             buffer.dumps(self.dir / "replay_buffer")
         tmp.replace(self.dir / CHECKPOINT)  # atomic: a crash mid-save keeps the previous checkpoint
+        progress = {"frames": self.frames, "total_frames": self.cfg.total_frames, "history": self.history}
+        tmp = self.dir / (PROGRESS + ".tmp")
+        tmp.write_text(json.dumps(progress))
+        tmp.replace(self.dir / PROGRESS)
 
     def restore(self, agent, buffer=None) -> None:
         """Load the checkpoint of a resumed run (no-op for a fresh one)."""

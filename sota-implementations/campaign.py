@@ -1,0 +1,31 @@
+"""Advance an experiment campaign (a grid of runs) within a time budget; rerun to continue where it stopped.
+
+    python sota-implementations/campaign.py campaign=paper_budget hours=2 jobs=2
+    python sota-implementations/campaign.py campaign=paper_budget status=true
+    python sota-implementations/campaign.py campaign=paper_budget launcher=slurm   # Hydra + submitit
+"""
+
+import subprocess
+
+import hydra
+
+from hcrl_torchrl.training.campaign import build_jobs, run_campaign, slurm_commands, status_table
+
+
+@hydra.main(config_path="../conf", config_name="run_campaign", version_base="1.3")
+def main(cfg):
+    if cfg.status:
+        print(status_table(build_jobs(cfg.campaign, cfg.root)))
+    elif cfg.launcher == "slurm":
+        for command in slurm_commands(cfg):
+            print(" ".join(command))
+            if not cfg.dry_run:
+                subprocess.run(command, check=True)
+    elif cfg.launcher == "local":
+        run_campaign(cfg)
+    else:
+        raise ValueError(f"launcher must be local or slurm, got {cfg.launcher!r}")
+
+
+if __name__ == "__main__":
+    main()
