@@ -1,0 +1,223 @@
+"""The losses and the harmonic wrapper in a TorchRL user's own script.
+
+Each pipeline is written against TorchRL's public API only (no hcrl_torchrl.training), in the structure of
+TorchRL's reference scripts (pytorch/rl sota-implementations/sac/sac.py and ppo/ppo_mujoco.py): models from
+TorchRL parts, a Collector, a replay buffer or a GAE pass over the whole batch, one ``loss_td``, every loss
+backward (the actor through ``harmonic.backward(loss_td)``), one ``optimizer.step()`` of
+``group_optimizers(...)``, ``SoftUpdate``; a few hundred frames of SafetyHopperVelocity-v1.
+"""
+
+import copy
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorDictReplayBuffer
+from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.objectives import SoftUpdate, group_optimizers
+
+from hcrl_torchrl import (HarmonicGradientOptimizerWrapper, LagrangeMultiplier, LagrangianPPOLoss,
+                          LagrangianSACLoss, adaptive_rho, finished_episode_cost, harmonic_gradient)
+from hcrl_torchrl.envs import make_env
+
+pytestmark = [pytest.mark.filterwarnings("ignore::UserWarning"), pytest.mark.filterwarnings("ignore::FutureWarning")]
+ENV = "SafetyHopperVelocity-v1"  # obs 11, action 3
+OBS, ACT = 11, 3
+
+
+def tanh_normal_actor(cells=(32, 32)):
+    net = nn.Sequential(MLP(in_features=OBS, out_features=2 * ACT, num_cells=list(cells)), NormalParamExtractor())
+    module = TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"])
+    return ProbabilisticActor(module, in_keys=["loc", "scale"], out_keys=["action"], distribution_class=TanhNormal,
+                              distribution_kwargs={"low": -1.0, "high": 1.0}, return_log_prob=True)
+
+
+def q_critic(prefix: str, distributional: bool, cells=(32, 32)):
+    """A TorchRL Q critic; for DSAC-T a Gaussian one: MLP -> NormalParamExtractor -> (mean, std)."""
+    mean_key = f"state_action_{prefix}value"
+    if not distributional:
+        return ValueOperator(MLP(in_features=OBS + ACT, out_features=1, num_cells=list(cells)),
+                             in_keys=["observation", "action"], out_keys=[mean_key])
+    return TensorDictSequential(
+        TensorDictModule(MLP(in_features=OBS + ACT, out_features=2, num_cells=list(cells)),
+                         in_keys=["observation", "action"], out_keys=[f"{prefix}q_param"]),
+        TensorDictModule(NormalParamExtractor(), in_keys=[f"{prefix}q_param"], out_keys=[mean_key, f"{mean_key}_std"]),
+    )
+
+
+def sac_setup(critic: str, seed: int = 0):
+    torch.manual_seed(seed)
+    actor = tanh_normal_actor()
+    loss_module = LagrangianSACLoss(actor, q_critic("", critic == "dsac-t"), q_critic("cost_", critic == "dsac-t"),
+                                    multiplier=LagrangeMultiplier(0.1, lr=1e-2), critic=critic, delay_qvalue=True)
+    loss_module.make_value_estimator(gamma=0.99)
+    target_net_updater = SoftUpdate(loss_module, tau=0.05)
+    actor_optim = torch.optim.Adam(loss_module.actor_network_params.values(True, True), lr=1e-3)
+    critic_optim = torch.optim.Adam([*loss_module.qvalue_network_params.values(True, True),
+                                     *loss_module.cost_qvalue_network_params.values(True, True)], lr=3e-3)
+    alpha_optim = torch.optim.Adam([loss_module.log_alpha], lr=3e-3)
+    harmonic = HarmonicGradientOptimizerWrapper(actor_optim, rho0=0.9)  # default keys: the SAC loss's
+    return actor, loss_module, target_net_updater, harmonic, actor_optim, critic_optim, alpha_optim
+
+
+@pytest.mark.parametrize("critic", ["dsac-t", "sac"])
+def test_sac_script_structure(critic):
+    """TorchRL's sac.py with the constrained loss: one grouped optimizer, the actor through harmonic.backward."""
+    actor, loss_module, target_net_updater, harmonic, actor_optim, critic_optim, alpha_optim = sac_setup(critic)
+    optimizer = group_optimizers(harmonic.optimizer, critic_optim, alpha_optim)
+
+    def update(sampled_tensordict):
+        loss_td = loss_module(sampled_tensordict)
+        (loss_td["loss_qvalue"] + loss_td["loss_qvalue_cost"] + loss_td["loss_alpha"]).backward()
+        harmonic.backward(loss_td)  # g_r, g_c -> h, added to the actor's .grad
+        optimizer.step()
+        optimizer.zero_grad(set_to_none=True)
+        target_net_updater.step()
+        return loss_td.detach()
+
+    env = make_env(ENV, seed=0, num_envs=2)
+    collector = Collector(env, actor, frames_per_batch=100, total_frames=400, init_random_frames=100)
+    replay_buffer = ReplayBuffer(storage=LazyTensorStorage(1_000), batch_size=64)
+    actor_before = [p.detach().clone() for p in loss_module.actor_network_params.values(True, True)]
+    td_errors, lambdas, stats = [], [], []
+    for tensordict in collector:
+        replay_buffer.extend(tensordict.reshape(-1))
+        for _ in range(15):
+            sampled = replay_buffer.sample()
+            loss_td = update(sampled)
+            assert all(torch.isfinite(v).all() for v in loss_td.values())
+            td_errors.append(float(sampled["td_error"].mean()))
+            stats.append(float(harmonic.last_stats["alpha"]))
+        episode_cost = finished_episode_cost(tensordict)  # J_c: undiscounted cost of the episodes that ended
+        if episode_cost is not None:
+            lambdas.append(float(loss_module.update_multiplier(episode_cost)))
+    collector.shutdown()
+    assert sum(td_errors[-10:]) < sum(td_errors[:10])  # the critics fit the replayed transitions
+    moved = [not torch.equal(p, b) for p, b in zip(loss_module.actor_network_params.values(True, True), actor_before)]
+    assert all(moved)  # every actor tensor stepped along h
+    assert all(0.0 <= a <= 1.0 for a in stats)
+    assert lambdas and all(0.0 <= v < 20.0 for v in lambdas)
+
+
+def test_sac_grouped_update_equals_separate_optimizers():
+    """loss_td -> every backward -> one grouped step gives bitwise the parameters of separate optimizers
+    stepped one by one (critic, harmonic actor, temperature) on the same batches."""
+    grouped, separate = sac_setup("dsac-t"), sac_setup("dsac-t")
+    _, loss_g, upd_g, harm_g, _, critic_g, alpha_g = grouped
+    _, loss_s, upd_s, harm_s, _, critic_s, alpha_s = separate
+    optimizer = group_optimizers(harm_g.optimizer, critic_g, alpha_g)
+    torch.manual_seed(1)
+    for batch in [random_transitions(32) for _ in range(4)]:
+        torch.manual_seed(2)
+        td = loss_g(batch.clone())
+        (td["loss_qvalue"] + td["loss_qvalue_cost"] + td["loss_alpha"]).backward()
+        harm_g.backward(td)
+        optimizer.step()
+        optimizer.zero_grad(set_to_none=True)
+        upd_g.step()
+
+        torch.manual_seed(2)
+        td = loss_s(batch.clone())
+        for opt in (critic_s, alpha_s, harm_s):
+            opt.zero_grad(set_to_none=True)
+        (td["loss_qvalue"] + td["loss_qvalue_cost"]).backward()
+        td["loss_alpha"].backward()
+        harm_s.step(td)  # backward + the actor's Adam step
+        critic_s.step()
+        alpha_s.step()
+        upd_s.step()
+    for (name, p), q in zip(loss_g.named_parameters(), loss_s.parameters()):
+        assert torch.equal(p, q), name
+
+
+def random_transitions(n: int):
+    return TensorDict({"observation": torch.randn(n, OBS), "action": torch.rand(n, ACT) * 2 - 1,
+                       "next": {"observation": torch.randn(n, OBS), "reward": torch.randn(n, 1),
+                                "cost": (torch.rand(n, 1) > 0.5).float(),
+                                "done": torch.zeros(n, 1, dtype=torch.bool),
+                                "terminated": torch.zeros(n, 1, dtype=torch.bool)}}, [n])
+
+
+def ppo_setup(entropy_coeff: float, seed: int = 0):
+    torch.manual_seed(seed)
+    actor = tanh_normal_actor()
+    critic = ValueOperator(MLP(in_features=OBS, out_features=1, num_cells=[32, 32]), in_keys=["observation"])
+    cost_critic = ValueOperator(MLP(in_features=OBS, out_features=1, num_cells=[32, 32]), in_keys=["observation"],
+                                out_keys=["state_cost_value"])
+    loss_module = LagrangianPPOLoss(actor, critic, cost_critic, multiplier=LagrangeMultiplier(0.5, lr=1e-2),
+                                    clip_epsilon=0.2, entropy_coeff=entropy_coeff, normalize_advantage=True)
+    loss_module.make_value_estimator(gamma=0.99, lmbda=0.95)
+    actor_optim = torch.optim.Adam(loss_module.actor_network_params.values(True, True), lr=3e-4)
+    critic_optim = torch.optim.Adam([*loss_module.critic_network_params.values(True, True),
+                                     *loss_module.cost_critic_network_params.values(True, True)], lr=1e-3)
+    harmonic = HarmonicGradientOptimizerWrapper(actor_optim, reward_key=["loss_objective", "loss_entropy"],
+                                                cost_key="loss_objective_cost")
+    return actor, loss_module, harmonic, critic_optim
+
+
+def test_ppo_script_structure():
+    """TorchRL's ppo_mujoco.py with the constrained loss: both GAEs on the whole batch each epoch, minibatches
+    from a replay buffer without replacement, the entropy bonus part of g_r."""
+    actor, loss_module, harmonic, critic_optim = ppo_setup(entropy_coeff=0.01)
+    optimizer = group_optimizers(harmonic.optimizer, critic_optim)
+    env = make_env(ENV, seed=0, num_envs=4)
+    collector = Collector(env, actor, frames_per_batch=256, total_frames=768)
+    data_buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(256), sampler=SamplerWithoutReplacement(),
+                                         batch_size=64)
+    critic_losses, lambdas = [], []
+    for data in collector:
+        for _ in range(3):
+            data = loss_module.compute_advantages(data)  # reward and cost GAE on the whole batch
+            data_buffer.extend(data.reshape(-1))
+            for batch in data_buffer:
+                loss = loss_module(batch)
+                (loss["loss_critic"] + loss["loss_critic_cost"]).backward()
+                harmonic.backward(loss)
+                optimizer.step()
+                optimizer.zero_grad()
+                critic_losses.append(float(loss["loss_critic"].detach()))
+        episode_cost = finished_episode_cost(data)
+        if episode_cost is not None:
+            lambdas.append(float(loss_module.update_multiplier(episode_cost)))
+    collector.shutdown()
+    assert all(torch.isfinite(torch.tensor(critic_losses)))
+    assert sum(critic_losses[-8:]) < sum(critic_losses[:8])
+    assert lambdas
+
+
+def test_ppo_entropy_gradient_reaches_the_policy():
+    """With reward_key=[loss_objective, loss_entropy] the actor's .grad is the harmonic combination of
+    g_r = grad(objective + entropy bonus) and g_c, rebuilt here by hand; without it, it differs."""
+    _, loss_module, harmonic, _ = ppo_setup(entropy_coeff=0.5)
+    torch.manual_seed(3)
+    env = make_env(ENV, seed=1, num_envs=2)
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):  # as a collector would
+        data = env.rollout(64, loss_module.actor_network, break_when_any_done=False)
+    data = loss_module.compute_advantages(data).reshape(-1)
+    params = list(loss_module.actor_network_params.values(True, True))
+
+    torch.manual_seed(4)  # the entropy is a Monte-Carlo estimate for TanhNormal: the same draw twice
+    harmonic.zero_grad()
+    harmonic.backward(loss_module(data))
+    with_entropy = [p.grad.clone() for p in params]
+
+    torch.manual_seed(4)
+    out = loss_module(data)
+    g_r = torch.autograd.grad(out["loss_objective"] + out["loss_entropy"], params, retain_graph=True)
+    g_c = torch.autograd.grad(out["loss_objective_cost"], params)
+    flat_r, flat_c = torch.cat([g.reshape(-1) for g in g_r]), torch.cat([g.reshape(-1) for g in g_c])
+    h = harmonic_gradient(flat_r, flat_c, 0.5, adaptive_rho(flat_r, flat_c, 0.9))
+    torch.testing.assert_close(torch.cat([g.reshape(-1) for g in with_entropy]), h, rtol=1e-5, atol=1e-7)
+
+    objective_only = HarmonicGradientOptimizerWrapper(copy.copy(harmonic.optimizer), reward_key="loss_objective",
+                                                      cost_key="loss_objective_cost")
+    objective_only.zero_grad()
+    torch.manual_seed(4)
+    objective_only.backward(loss_module(data))
+    without = torch.cat([p.grad.reshape(-1) for p in params])
+    assert not torch.allclose(without, h, rtol=1e-3, atol=1e-6)  # the entropy bonus is in g_r, visibly
