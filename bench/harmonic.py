@@ -106,6 +106,7 @@ def bench_wrapper(repeats, obs_dim=17, act_dim=6, batch=256):
 
     def harmonic_step(mode):
         loss_r, loss_c = losses()
+        wrappers[mode].zero_grad()  # the wrapper adds h to .grad, as backward() does: zeroed like the plain step
         wrappers[mode].step({"loss_actor": loss_r, "loss_actor_cost": loss_c, "lagrange": lam})
 
     # interleave the three so that machine noise hits all of them alike

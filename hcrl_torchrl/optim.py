@@ -107,7 +107,10 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         >>> x = torch.randn(8, 3)
         >>> losses = {"loss_actor": net(x).mean(), "loss_actor_cost": (net(x) ** 2).mean(),
         ...           "lagrange": torch.tensor(0.5)}
-        >>> opt.zero_grad(); opt.backward(losses); opt.step()   # or, in one call, opt.step(losses)
+        >>> opt.zero_grad()
+        >>> opt.backward(losses)   # h added to .grad; True unless a non-finite step was skipped
+        True
+        >>> opt.step()             # the inner Adam step (or, in one call: opt.step(losses))
         >>> sorted(opt.last_stats)[:3]
         ['alpha', 'cos', 'dot_c']
     """

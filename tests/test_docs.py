@@ -1,9 +1,13 @@
-"""The runnable examples in the docstrings are part of the test suite."""
+"""The runnable examples in the docstrings and in the Markdown docs are part of the test suite."""
 
 import doctest
 import importlib
+import re
+from pathlib import Path
 
 import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
 
 MODULES = ["hcrl_torchrl.harmonic", "hcrl_torchrl.optim", "hcrl_torchrl.multipliers",
            "hcrl_torchrl.objectives.sac", "hcrl_torchrl.objectives.ppo"]
@@ -14,3 +18,25 @@ MODULES = ["hcrl_torchrl.harmonic", "hcrl_torchrl.optim", "hcrl_torchrl.multipli
 def test_docstring_examples(name):
     result = doctest.testmod(importlib.import_module(name), optionflags=doctest.ELLIPSIS)
     assert result.attempted > 0 and result.failed == 0
+
+
+def python_blocks(path: Path) -> list[str]:
+    return re.findall(r"^```python\n(.*?)^```", path.read_text(), flags=re.S | re.M)
+
+
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning", "ignore::FutureWarning")
+@pytest.mark.parametrize("path", [p for p in DOCS if python_blocks(p)], ids=lambda p: p.name)
+def test_markdown_python_blocks_run(path, tmp_path, monkeypatch, capsys):
+    """Every ```python block of README.md and docs/*.md runs; the blocks of one page share a namespace, in
+    order, as a reader pasting them would."""
+    monkeypatch.chdir(tmp_path)
+    namespace = {"__name__": "__docs__"}
+    for i, block in enumerate(python_blocks(path)):
+        exec(compile(block, f"{path.name}[block {i}]", "exec"), namespace)
+
+
+def test_every_page_with_code_is_checked():
+    assert {p.name for p in DOCS if python_blocks(p)} >= {"README.md", "objectives.md", "torchrl_pipelines.md"}

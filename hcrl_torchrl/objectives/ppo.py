@@ -55,6 +55,7 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
     ``cost_key="loss_objective_cost"``.
 
     Example:
+        >>> from tensordict import TensorDict
         >>> from hcrl_torchrl.modules import make_ppo_models
         >>> from hcrl_torchrl import LagrangeMultiplier
         >>> actor, critic, cost_critic = make_ppo_models(obs_dim=3, action_dim=2, num_cells=(32,))
