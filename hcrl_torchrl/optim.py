@@ -33,21 +33,27 @@ _BACKWARD_MODES = ("auto", "batched", "sequential")
 _NONFINITE_POLICIES = ("raise", "skip")
 
 
-def _reached_leaves(loss: Tensor) -> set[int]:
-    """ids of the leaf tensors that ``loss``'s autograd graph accumulates gradient into."""
-    found: set[int] = set()
-    seen: set = set()
+def _graph(loss: Tensor) -> tuple[set, set[int]]:
+    """(the autograd nodes of ``loss``'s graph other than leaf accumulators, ids of the leaves it reaches)."""
+    nodes: set = set()
+    leaves: set[int] = set()
     stack = [loss.grad_fn]
     while stack:
         fn = stack.pop()
-        if fn is None or fn in seen:
+        if fn is None or fn in nodes:
             continue
-        seen.add(fn)
         variable = getattr(fn, "variable", None)
-        if variable is not None:
-            found.add(id(variable))
+        if variable is not None:  # AccumulateGrad: holds no saved tensor, may be shared freely
+            leaves.add(id(variable))
+            continue
+        nodes.add(fn)
         stack.extend(next_fn for next_fn, _ in fn.next_functions)
-    return found
+    return nodes, leaves
+
+
+def _reached_leaves(loss: Tensor) -> set[int]:
+    """ids of the leaf tensors that ``loss``'s autograd graph accumulates gradient into."""
+    return _graph(loss)[1]
 
 
 class HarmonicGradientOptimizerWrapper(Optimizer):
@@ -307,10 +313,14 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
                 grads_r = [g[0] if g is not None and id(p) in reached_r else None for p, g in zip(params, both)]
                 grads_c = [g[1] if g is not None and id(p) in reached_c else None for p, g in zip(params, both)]
                 return grads_r, grads_c
+        nodes_r, _ = _graph(loss_r)
+        nodes_c, reached_c = _graph(loss_c)
+        if nodes_r.isdisjoint(nodes_c):  # e.g. two forwards (PPO's surrogates): each backward frees its own graph
+            grads_r = torch.autograd.grad(loss_r, params, allow_unused=True)
+            return list(grads_r), list(torch.autograd.grad(loss_c, params, allow_unused=True))
         grads_r = torch.autograd.grad(loss_r, params, retain_graph=True, allow_unused=True)
-        # Differentiating both losses (the reward one with a zero seed) frees the union of the two graphs;
-        # a plain backward of loss_c alone would leave the reward-only part of the graph alive.
-        reached_c = _reached_leaves(loss_c)
+        # A shared forward (SAC's actor): differentiating both losses (the reward one with a zero seed) frees
+        # the union of the two graphs; a plain backward of loss_c alone would leave the reward-only part alive.
         grads_c = torch.autograd.grad(
             (loss_r, loss_c), params, grad_outputs=(torch.zeros_like(loss_r), torch.ones_like(loss_c)),
             allow_unused=True,

@@ -264,6 +264,28 @@ def test_no_graph_retained_after_step(backward):
     assert all(r() is None for r in refs), "the step left saved tensors of the losses' graph alive"
 
 
+def test_two_forwards_disjoint_graphs():
+    """Losses from two separate forwards (PPO's reward and cost surrogates): the same step as from a shared
+    forward, and each graph freed by its own backward."""
+    model, x = make(6)
+    ref = copy.deepcopy(model)
+    grads = expected_grads(ref, x)
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1), backward="sequential")
+
+    def two_forwards():
+        first, second = model.losses(x), model.losses(x)
+        return TensorDict(loss_actor=first["loss_actor"], loss_actor_cost=second["loss_actor_cost"],
+                          lagrange=first["lagrange"])
+
+    td, refs = saved_tensor_refs(two_forwards)
+    opt.backward(td)
+    gc.collect()
+    assert refs and all(r() is None for r in refs), "a backward left saved tensors of its graph alive"
+    for (name, p), p_ref in zip(model.named_parameters(), ref.parameters()):
+        if not name.startswith("unused"):
+            torch.testing.assert_close(p.grad, grads[p_ref], rtol=1e-5, atol=1e-6)
+
+
 def test_last_stats():
     model, x = make(6)
     opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1))
