@@ -4,6 +4,7 @@
 #   launcher=slurm submits each grid as a Hydra multirun through the submitit Slurm launcher instead.
 defaults:
   - campaign: paper_budget
+  - override hydra/job_logging: stdout   # the runner writes nothing of its own: its log is its stdout
   - _self_
 
 hours: 2.0          # wall-clock budget of this session of the campaign
@@ -19,7 +20,8 @@ grace_s: 300        # a run still alive this long after the deadline gets SIGTER
 poll_s: 5
 
 hydra:
+  output_subdir: null
   run:
-    dir: ${root}/${campaign.name}/.runner/${now:%Y%m%d-%H%M%S}
+    dir: .
   job:
     chdir: false

@@ -8,12 +8,15 @@
 import subprocess
 
 import hydra
+from omegaconf import OmegaConf
 
 from hcrl_torchrl.training.campaign import build_jobs, run_campaign, slurm_commands, status_table
 
 
 @hydra.main(config_path="../conf", config_name="run_campaign", version_base="1.3")
 def main(cfg):
+    if cfg.get("campaign_file"):  # +campaign_file=<yaml>: a campaign outside conf/campaign/
+        cfg.campaign = OmegaConf.load(cfg.campaign_file)
     if cfg.status:
         print(status_table(build_jobs(cfg.campaign, cfg.root)))
     elif cfg.launcher == "slurm":

@@ -1,0 +1,125 @@
+"""The campaign runner on tiny grids: status, grid errors before anything starts, the time budget, and a
+runner killed mid-grid then rerun (no run repeated, none lost)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from omegaconf import OmegaConf
+
+from hcrl_torchrl.training.campaign import CampaignError, build_jobs, slurm_commands, status_table
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY_RUN = ["frames_per_batch=200", "init_random_frames=200", "eval_every=200", "eval_episodes=1",
+            "checkpoint_every=200", "agent.num_cells=[16]", "agent.batch_size=32", "agent.buffer_size=2000",
+            "logger=none", "device=cpu"]
+
+
+def campaign(total_frames=400, **grid):
+    base = {"algorithm": "dsac", "envs": ["hopper"], "constraints": ["lag", "hlag"], "seeds": [0],
+            "total_frames": total_frames, "overrides": TINY_RUN}
+    return OmegaConf.create({"name": "t", "grids": [{**base, **grid}]})
+
+
+def runner(tmp_path, camp, *extra, timeout=240):
+    conf = tmp_path / "campaign.yaml"
+    OmegaConf.save(camp, conf)
+    args = [sys.executable, str(ROOT / "sota-implementations" / "campaign.py"), f"root={tmp_path / 'runs'}",
+            f"results={tmp_path / 'results'}", "poll_s=0.5", "min_start_s=0", "grace_s=30",
+            f"+campaign_file={conf}", *extra]
+    return args
+
+
+def run_runner(tmp_path, camp, *extra, timeout=240):
+    return subprocess.run(runner(tmp_path, camp, *extra), capture_output=True, text=True, cwd=ROOT, timeout=timeout)
+
+
+@pytest.mark.parametrize("grid,message", [
+    ({"envs": ["hopper", "moonwalk"]}, "unknown env 'moonwalk'"),
+    ({"constraints": ["lag", "lagrange"]}, "unknown constraint 'lagrange'"),
+    ({"constraints": ["cpo"]}, "on-policy only"),
+    ({"algorithm": "td3"}, "algorithm must be one of"),
+    ({"seeds": [0, -1]}, "seeds must be integers >= 0"),
+    ({"rho0": [0.5, 1.0]}, r"rho0 values must be numbers in \[0, 1\)"),
+    ({"total_frames": 0}, "total_frames must be a positive integer"),
+    ({"budget": 3}, "unknown keys"),
+])
+def test_grid_errors_are_refused_before_anything_starts(tmp_path, grid, message):
+    with pytest.raises(CampaignError, match=message):
+        build_jobs(campaign(**grid), tmp_path)
+    if "envs" not in grid:
+        return  # the runner's own refusal: checked once, on the first grid error
+    proc = run_runner(tmp_path, campaign(**grid), "hours=0.1")
+    assert proc.returncode != 0 and "CampaignError" in proc.stderr
+    assert not (tmp_path / "runs").exists()  # nothing was started or written
+
+
+def test_status_table_and_names(tmp_path):
+    jobs = build_jobs(campaign(rho0=[0.1, 0.9], seeds=[0, 1]), tmp_path)
+    names = sorted(j.name for j in jobs)
+    assert names == ["dsac_hlag_rho0.1_seed0", "dsac_hlag_rho0.1_seed1", "dsac_hlag_rho0.9_seed0",
+                     "dsac_hlag_rho0.9_seed1", "dsac_lag_seed0", "dsac_lag_seed1"]
+    table = status_table(jobs)
+    assert table.count("| pending |") == 6 and table.endswith("6 pending")
+    commands = slurm_commands(OmegaConf.create({"campaign": campaign(seeds=[0, 1]), "root": str(tmp_path)}))
+    assert len(commands) == 2 and all("hydra/launcher=submitit_slurm" in c and "seed=0,1" in c for c in commands)
+
+
+def test_runs_the_grid_and_never_repeats_a_finished_run(tmp_path):
+    proc = run_runner(tmp_path, campaign(), "hours=0.1", "jobs=2")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "2 done" in proc.stdout
+    evals = sorted((tmp_path / "runs").rglob("eval.json"))
+    assert len(evals) == 2
+    stamps = [p.stat().st_mtime_ns for p in evals]
+    copied = sorted((tmp_path / "results").rglob("eval.json"))
+    assert [p.relative_to(tmp_path / "results") for p in copied] == [p.relative_to(tmp_path / "runs") for p in evals]
+    again = run_runner(tmp_path, campaign(), "hours=0.1")
+    assert again.returncode == 0 and "started" not in again.stdout and "2 done" in again.stdout
+    assert [p.stat().st_mtime_ns for p in evals] == stamps
+
+
+def test_time_budget_stops_runs_resumable(tmp_path):
+    """A 20-second session of runs that need minutes: the runner returns soon after its deadline, each run
+    checkpointed short of its budget; the next session resumes them from there."""
+    camp = campaign(total_frames=200_000, constraints=["lag"])
+    start = time.time()
+    proc = run_runner(tmp_path, camp, f"hours={20 / 3600}", "jobs=1")
+    elapsed = time.time() - start
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert elapsed < 20 + 60  # the deadline, plus one batch, a checkpoint and the interpreter start-up
+    progress = json.loads(next((tmp_path / "runs").rglob("progress.json")).read_text())
+    assert 0 < progress["frames"] < 200_000 and "1 partial" in proc.stdout
+    proc = run_runner(tmp_path, camp, f"hours={10 / 3600}", "jobs=1")
+    assert "resumed" in proc.stdout
+    later = json.loads(next((tmp_path / "runs").rglob("progress.json")).read_text())
+    assert later["frames"] > progress["frames"]
+
+
+def test_runner_killed_mid_grid_loses_and_repeats_nothing(tmp_path):
+    """SIGKILL the runner while its runs train: the orphaned runs keep their lock, a second runner does not
+    start them again; once they end, a rerun finishes the grid with every run done exactly once."""
+    camp = campaign(total_frames=1600, seeds=[0, 1])
+    first = subprocess.Popen(runner(tmp_path, camp, "hours=0.1", "jobs=2"), cwd=ROOT, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    logs = tmp_path / "runs"
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list(logs.rglob("run.lock"))) < 2:
+        time.sleep(0.2)
+    assert len(list(logs.rglob("run.lock"))) == 2, "the runner did not start two runs"
+    os.kill(first.pid, signal.SIGKILL)
+    first.wait()
+    second = run_runner(tmp_path, camp, "hours=0.05", "jobs=2")
+    assert second.returncode == 0, second.stderr[-2000:]
+    third = run_runner(tmp_path, camp, "hours=0.1", "jobs=2")
+    assert third.returncode == 0 and "4 done" in third.stdout, third.stdout[-2000:]
+    for log in logs.rglob("train.log"):
+        text = log.read_text()
+        assert text.count("TAR ") == 1, f"{log} was finished {text.count('TAR ')} times"
+        assert "is being run by another process" not in text
+    assert len(list(logs.rglob("eval.json"))) == 4
