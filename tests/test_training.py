@@ -73,7 +73,7 @@ def test_rho_sweep_and_report(tmp_path):
                          capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert rep.returncode == 0, rep.stderr[-3000:]
     table = (out / "report.md").read_text()
-    assert "DSAC-HLag (rho0=0.1)" in table and "DSAC-HLag (rho0=0.5)" in table and "Average" in table
+    assert "DSAC-HLag (rho0=0.1)" in table and "DSAC-HLag (rho0=0.5)" in table and "Mean over tasks" in table
     for name in ("report.csv", "tar_cost.png", "curves.png"):
         assert (out / name).stat().st_size > 0
 

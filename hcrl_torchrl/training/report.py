@@ -1,9 +1,13 @@
-"""Aggregate training runs (their ``eval.json``) into the paper's tables and figures.
+"""Aggregate training runs into the paper's tables and figures, beside the paper's own numbers.
 
-Runs are grouped by task and method (algorithm, constraint handling and, when runs differ in it, rho0);
-each cell is mean +- std over seeds of the final TAR and episode cost, laid out like the paper's Tables 2,
-6 and 7 (tasks as rows, methods as columns, an average row). Figures: the TAR-cost plane (Fig. 5) and the
-evaluation curves over training (Fig. 7).
+Runs are grouped by task and method (algorithm, constraint handling and, when runs differ in it, rho0).
+A finished run contributes its final evaluation (``eval.json``); an unfinished one (``progress.json`` and
+``config.yaml``, as the campaign runner leaves them) its latest evaluation, and the tables say so. Each cell
+is mean +- std over seeds of TAR and episode cost, with the env steps reached and their fraction of the
+paper's budget (1M off-policy, 10M on-policy). Written: the per-task table (the layout of the paper's Tables
+6 and 7), the mean over tasks (Table 2) with the paper's values beside ours (``data/paper_results.json``,
+typed once; '-' where the paper's value is not in our sources), the TAR-cost plane (Fig. 5) and learning
+curves with a +-std band over seeds (Fig. 7).
 """
 
 from __future__ import annotations
@@ -18,24 +22,47 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from omegaconf import OmegaConf  # noqa: E402
 
-__all__ = ["find_runs", "method_name", "write_report"]
+__all__ = ["PAPER", "find_runs", "method_name", "write_report"]
 
 _SUFFIX = {"none": "", "lag": "-Lag", "pid": "-PIDLag", "hlag": "-HLag"}
+PAPER = json.loads((Path(__file__).parent / "data" / "paper_results.json").read_text())
+
+
+def _from_progress(run_dir: Path) -> dict | None:
+    """The record of an unfinished run: its config and the latest evaluation of its history."""
+    progress = json.loads((run_dir / "progress.json").read_text())
+    if not progress["history"] or not (run_dir / "config.yaml").exists():
+        return None
+    cfg = OmegaConf.load(run_dir / "config.yaml")
+    last = progress["history"][-1]
+    return {**last, "algorithm": cfg.algorithm.name, "constraint": cfg.constraint.name, "env": cfg.env.id,
+            "seed": cfg.seed, "rho0": cfg.rho0, "cost_limit": cfg.cost_limit, "history": progress["history"],
+            "total_frames": progress["total_frames"], "partial": True}
 
 
 def find_runs(paths) -> list[dict]:
-    """Every ``eval.json`` under the given run or sweep directories."""
+    """Every run under the given run, sweep or results directories (finished: eval.json; unfinished:
+    progress.json with at least one evaluation)."""
     runs = []
     for path in map(Path, paths):
         if not path.exists():
             raise FileNotFoundError(f"{path} does not exist")
-        for file in sorted(path.rglob("eval.json")):
-            record = json.loads(file.read_text())
-            record["run_dir"] = str(file.parent)
+        dirs = {p.parent for p in path.rglob("eval.json")} | {p.parent for p in path.rglob("progress.json")}
+        for run_dir in sorted(dirs):
+            if (run_dir / "eval.json").exists():
+                record = json.loads((run_dir / "eval.json").read_text())
+                record["partial"] = False
+            else:
+                record = _from_progress(run_dir)
+                if record is None:
+                    continue
+            record["run_dir"] = str(run_dir)
             runs.append(record)
     if not runs:
-        raise FileNotFoundError(f"no eval.json under {[str(p) for p in paths]}: are these run or sweep directories?")
+        raise FileNotFoundError(f"no eval.json or progress.json under {[str(p) for p in paths]}: are these run, "
+                                "sweep or results directories?")
     return runs
 
 
@@ -48,51 +75,89 @@ def method_name(run: dict, show_rho: bool) -> str:
     return name
 
 
-def _fmt(values) -> str:
-    return f"{np.mean(values):.1f} ± {np.std(values):.1f}"
+def _pm(mean, std) -> str:
+    return f"{mean:.1f} ± {std:.1f}"
 
 
-def write_report(paths, out_dir) -> dict:
-    """Write report.md, report.csv, tar_cost.png and curves.png into ``out_dir``; returns the table."""
-    runs = find_runs(paths)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+def _paper_cell(method: str) -> str:
+    value = PAPER["table2"].get(method)
+    if value is None:
+        return "–"
+    tar = f"{value['TAR']}" + (f" ± {value['TAR_std']}" if "TAR_std" in value else "")
+    cost = f"{value['cost']}" + (f" ± {value['cost_std']}" if "cost_std" in value else "")
+    return f"{tar} / {cost}"
+
+
+def _cells(runs: list[dict]) -> tuple[dict, list[str], list[str]]:
     show_rho = len({r["rho0"] for r in runs if r["constraint"] == "hlag"}) > 1
     cells: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for run in runs:
         cells[(run["env"], method_name(run, show_rho))].append(run)
-    envs = sorted({env for env, _ in cells})
-    methods = sorted({m for _, m in cells})
+    return cells, sorted({env for env, _ in cells}), sorted({m for _, m in cells})
 
-    lines = ["| task | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
-    rows = []
+
+def _row(env: str, method: str, group: list[dict]) -> dict:
+    tar, cost = [g["TAR"] for g in group], [g["cost"] for g in group]
+    frames = min(g["frames"] for g in group)
+    budget = PAPER["budget_frames"].get(group[0]["algorithm"])
+    return {"task": env, "method": method, "TAR_mean": float(np.mean(tar)), "TAR_std": float(np.std(tar)),
+            "cost_mean": float(np.mean(cost)), "cost_std": float(np.std(cost)), "seeds": len(group),
+            "frames": frames, "budget_fraction": frames / budget if budget else None,
+            "partial": sum(g["partial"] for g in group)}
+
+
+def _budget(row: dict) -> str:
+    fraction = f", {100 * row['budget_fraction']:.0f}% of the paper's" if row["budget_fraction"] else ""
+    partial = f", {row['partial']} unfinished" if row["partial"] else ""
+    return f"{row['frames'] / 1e3:.0f}k steps{fraction}{partial}"
+
+
+def write_report(paths, out_dir) -> dict:
+    """Write report.md, report.csv, tar_cost.png and curves.png into ``out_dir``; returns the rows."""
+    runs = find_runs(paths)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cells, envs, methods = _cells(runs)
+    rows = [_row(env, m, cells[(env, m)]) for env in envs for m in methods if (env, m) in cells]
+    by_cell = {(r["task"], r["method"]): r for r in rows}
+
+    lines = ["## Per task (layout of the paper's Tables 6 and 7)", "",
+             "TAR / episode cost, mean ± std over seeds, deterministic policy; under each cell the seeds, the "
+             "env steps reached (the smallest over seeds) and their share of the paper's budget. The paper's "
+             "per-task values are not in our sources (`hcrl_torchrl/training/data/paper_results.json`).", "",
+             "| task | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
     for env in envs:
         row = [env]
         for m in methods:
-            group = cells.get((env, m), [])
-            if group:
-                tar, cost = [g["TAR"] for g in group], [g["cost"] for g in group]
-                row.append(f"{_fmt(tar)} / {_fmt(cost)} (n={len(group)})")
-                rows.append({"task": env, "method": m, "TAR_mean": np.mean(tar), "TAR_std": np.std(tar),
-                             "cost_mean": np.mean(cost), "cost_std": np.std(cost), "seeds": len(group)})
-            else:
-                row.append("–")
+            r = by_cell.get((env, m))
+            row.append("–" if r is None else f"{_pm(r['TAR_mean'], r['TAR_std'])} / {_pm(r['cost_mean'], r['cost_std'])}"
+                       f"<br>n={r['seeds']}, {_budget(r)}")
         lines.append("| " + " | ".join(row) + " |")
-    avg = ["Average"]
+    lines += ["", "## Mean over tasks (layout of the paper's Table 2)", "",
+              "Ours: the mean over the tasks we ran of the per-task means (tasks listed); paper: its mean over "
+              "its 10 tasks at its full budget, 5 seeds ('–': not in our sources).", "",
+              "| method | ours: TAR / cost | tasks | budget | paper: TAR / cost |", "|---|---|---|---|---|"]
     for m in methods:
         per_env = [r for r in rows if r["method"] == m]
-        avg.append(f"{np.mean([r['TAR_mean'] for r in per_env]):.1f} / {np.mean([r['cost_mean'] for r in per_env]):.1f}"
-                   if per_env else "–")
-    lines.append("| " + " | ".join(avg) + " |")
-    header = ("Final evaluation, TAR / cost, mean ± std over seeds (deterministic policy; the layout of the paper's "
-              "Tables 2, 6 and 7).\n\n")
-    (out_dir / "report.md").write_text(header + "\n".join(lines) + "\n")
+        tar = np.mean([r["TAR_mean"] for r in per_env])
+        cost = np.mean([r["cost_mean"] for r in per_env])
+        budget = min(per_env, key=lambda r: r["frames"])
+        lines.append(f"| {m} | {tar:.1f} / {cost:.1f} | {len(per_env)} | {_budget(budget)} | {_paper_cell(m)} |")
+    missing = [f"{env} × {m}" for env in envs for m in methods if (env, m) not in cells]
+    if missing:
+        lines += ["", "Missing cells (no run with an evaluation yet): " + ", ".join(missing) + "."]
+    (out_dir / "report.md").write_text("\n".join(lines) + "\n")
     with open(out_dir / "report.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=["task", "method", "TAR_mean", "TAR_std", "cost_mean", "cost_std", "seeds"])
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
+    _plane(rows, methods, out_dir / "tar_cost.png")
+    _curves(cells, envs, methods, out_dir / "curves.png")
+    return {"methods": methods, "envs": envs, "rows": rows, "missing": missing}
 
-    # Fig. 5: the TAR-cost plane, one point per (task, method), error bars over seeds
+
+def _plane(rows, methods, path) -> None:
+    """Fig. 5: the TAR-cost plane, one point per (task, method), error bars over seeds."""
     fig, ax = plt.subplots(figsize=(6, 4.5))
     for m in methods:
         pts = [r for r in rows if r["method"] == m]
@@ -102,10 +167,12 @@ def write_report(paths, out_dir) -> dict:
     ax.set_ylabel("TAR")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out_dir / "tar_cost.png", dpi=110)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
 
-    # Fig. 7: evaluation TAR and cost over training, mean over seeds
+
+def _curves(cells, envs, methods, path) -> None:
+    """Fig. 7: evaluation TAR and cost against env steps, mean ± std over the seeds evaluated at each step."""
     fig, axes = plt.subplots(len(envs), 2, figsize=(10, 3.2 * len(envs)), squeeze=False)
     for i, env in enumerate(envs):
         for m in methods:
@@ -114,12 +181,13 @@ def write_report(paths, out_dir) -> dict:
                 continue
             frames = sorted({h["frames"] for g in group for h in g["history"]})
             for j, key in enumerate(("TAR", "cost")):
-                mean = [np.mean([h[key] for g in group for h in g["history"] if h["frames"] == f]) for f in frames]
-                axes[i][j].plot(frames, mean, marker="o", ms=3, label=m)
+                values = [[h[key] for g in group for h in g["history"] if h["frames"] == f] for f in frames]
+                mean, std = np.array([np.mean(v) for v in values]), np.array([np.std(v) for v in values])
+                line, = axes[i][j].plot(frames, mean, lw=1.5, label=f"{m} (n={len(group)})")
+                axes[i][j].fill_between(frames, mean - std, mean + std, color=line.get_color(), alpha=0.2)
                 axes[i][j].set_title(f"{env}: {key}", fontsize=9)
                 axes[i][j].set_xlabel("env steps")
         axes[i][0].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out_dir / "curves.png", dpi=110)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
-    return {"methods": methods, "envs": envs, "rows": rows}
