@@ -10,7 +10,8 @@ from hcrl_torchrl.training.report import write_report
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("runs", nargs="+", help="run or sweep directories (searched for eval.json)")
+    parser.add_argument("runs", nargs="+", help="run, sweep or results directories (searched for eval.json and, "
+                        "for unfinished runs, progress.json)")
     parser.add_argument("--out", default="report", help="output directory (default: report)")
     args = parser.parse_args()
     table = write_report(args.runs, args.out)
