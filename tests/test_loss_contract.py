@@ -200,3 +200,17 @@ def test_update_multiplier_moves_lambda_by_the_violation():
     loss = sac(cost_limit=5.0)
     lam = float(loss.multiplier.value)
     assert float(loss.update_multiplier(torch.tensor(2.0))) < lam  # J_c below d: lambda shrinks
+
+
+def test_sac_critic_step_before_the_harmonic_backward_says_which_order_to_use():
+    """docs/objectives.md's old order: the critic stepped between loss(batch) and the actor's backward."""
+    from hcrl_torchrl import HarmonicGradientOptimizerWrapper
+
+    loss = sac()
+    harmonic = HarmonicGradientOptimizerWrapper(torch.optim.Adam(loss.actor_network_params.values(True, True)))
+    critic_optim = torch.optim.Adam(loss.qvalue_network_params.values(True, True), lr=1e-3)
+    out = loss(transitions(seed=10))
+    out["loss_qvalue"].backward()
+    critic_optim.step()
+    with pytest.raises(RuntimeError, match=r"before stepping any optimizer: loss_td = loss\(batch\)"):
+        harmonic.backward(out)
