@@ -6,6 +6,7 @@ import fcntl
 import json
 import math
 import os
+import pickle
 import random
 import signal
 import time
@@ -40,6 +41,45 @@ def evaluate(policy, env, episodes: int, max_steps: int = 1000) -> dict[str, flo
             costs.append(float(rollout["next", "episode_cost"][-1]))
     return {"TAR": float(np.mean(rewards)), "cost": float(np.mean(costs)), "episodes": episodes,
             "TAR_std": float(np.std(rewards)), "cost_std": float(np.std(costs))}
+
+
+def _numpy_rng_state() -> dict:
+    """numpy's global RNG state as tensors and plain values (loadable with ``weights_only=True``)."""
+    name, keys, pos, has_gauss, cached = np.random.get_state()
+    return {"name": name, "keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos),
+            "has_gauss": int(has_gauss), "cached_gaussian": float(cached)}
+
+
+def _set_numpy_rng_state(state) -> None:
+    if isinstance(state, dict):
+        state = (state["name"], state["keys"].numpy().astype(np.uint32), state["pos"], state["has_gauss"],
+                 state["cached_gaussian"])
+    np.random.set_state(state)
+
+
+def _numpy_array_globals() -> list:
+    """What a checkpoint of an earlier version needs to unpickle its numpy RNG state: numpy arrays, no code."""
+    try:
+        from numpy._core.multiarray import _reconstruct
+    except ImportError:  # numpy < 2
+        from numpy.core.multiarray import _reconstruct
+    return [_reconstruct, np.ndarray, np.dtype, type(np.dtype(np.uint32))]
+
+
+def load_checkpoint(path: Path) -> dict:
+    """``torch.load(path, weights_only=True)``: tensors and plain containers only, so opening a checkpoint
+    cannot run code; a truncated, corrupted or foreign file raises an error naming it."""
+    try:
+        with torch.serialization.safe_globals(_numpy_array_globals()):
+            return torch.load(path, weights_only=True)
+    except pickle.UnpicklingError as err:
+        reason = [line for line in str(err).splitlines()
+                  if "but got" in line or "unsupported GLOBAL" in line or line.startswith("Unsupported")]
+        raise ValueError(f"{path} holds objects other than tensors and plain containers; refusing to unpickle "
+                         f"it (torch.load weights_only=True): {(reason or [''])[-1].strip()}") from None
+    except (RuntimeError, EOFError, OSError) as err:
+        raise ValueError(f"{path} is not a readable checkpoint (truncated or corrupted?): "
+                         f"{str(err).splitlines()[0]}") from None
 
 
 def _lock_run_dir(run_dir: Path):
@@ -194,7 +234,7 @@ class Run:
     def save(self, agent, buffer=None) -> None:
         state = {"agent": agent.state_dict(), "frames": self.frames, "iterations": self.iterations,
                  "next_eval": self.next_eval, "next_checkpoint": self.next_checkpoint, "history": self.history,
-                 "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}}
+                 "rng": {"torch": torch.get_rng_state(), "numpy": _numpy_rng_state(), "python": random.getstate()}}
         tmp = self.dir / (CHECKPOINT + ".tmp")
         torch.save(state, tmp)
         if buffer is not None:
@@ -209,14 +249,14 @@ class Run:
         """Load the checkpoint of a resumed run (no-op for a fresh one)."""
         if not self.resumed:
             return
-        state = torch.load(self.dir / CHECKPOINT, weights_only=False)
+        state = load_checkpoint(self.dir / CHECKPOINT)
         agent.load_state_dict(state["agent"])
         self.frames, self.iterations = state["frames"], state["iterations"]
         self._start_frames = self.frames
         self.next_eval, self.next_checkpoint = state["next_eval"], state["next_checkpoint"]
         self.history = state["history"]
         torch.set_rng_state(state["rng"]["torch"])
-        np.random.set_state(state["rng"]["numpy"])
+        _set_numpy_rng_state(state["rng"]["numpy"])
         random.setstate(state["rng"]["python"])
         if buffer is not None and (self.dir / "replay_buffer").exists():
             buffer.loads(self.dir / "replay_buffer")
