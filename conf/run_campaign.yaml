@@ -12,7 +12,7 @@ jobs: 2             # runs at a time (one per core)
 threads: 1          # torch threads per run (OMP_NUM_THREADS)
 root: campaign_runs # run directories (checkpoints, replay buffers, logs): large, not committed
 results: docs/results  # the runs' small files (progress.json, eval.json, config.yaml), committed
-status: false       # print the status table and exit
+status: false       # print the status table, copy the runs' small files to results, and exit
 launcher: local     # local | slurm
 dry_run: false      # with launcher=slurm: print the commands instead of running them
 min_start_s: 120    # no run is started with less than this left before the deadline

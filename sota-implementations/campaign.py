@@ -10,15 +10,20 @@ import subprocess
 import hydra
 from omegaconf import OmegaConf
 
-from hcrl_torchrl.training.campaign import build_jobs, run_campaign, slurm_commands, status_table
+from pathlib import Path
+
+from hcrl_torchrl.training.campaign import build_jobs, run_campaign, slurm_commands, status_table, sync_results
 
 
 @hydra.main(config_path="../conf", config_name="run_campaign", version_base="1.3")
 def main(cfg):
     if cfg.get("campaign_file"):  # +campaign_file=<yaml>: a campaign outside conf/campaign/
         cfg.campaign = OmegaConf.load(cfg.campaign_file)
-    if cfg.status:
-        print(status_table(build_jobs(cfg.campaign, cfg.root)))
+    if cfg.status:  # the table, and the runs' small files copied to results (for committing partial results)
+        root = Path(cfg.root).absolute()
+        jobs = build_jobs(cfg.campaign, root)
+        print(status_table(jobs))
+        print(f"{sync_results(jobs, root, Path(cfg.results).absolute())} files copied to {cfg.results}")
     elif cfg.launcher == "slurm":
         for command in slurm_commands(cfg):
             print(" ".join(command))
