@@ -12,6 +12,8 @@ from hcrl_torchrl.training import Run, SACAgent, make_collector, make_replay_buf
 @hydra.main(config_path="../conf", config_name="dsac_hlag", version_base="1.3")
 def main(cfg):
     run = Run(cfg, algorithm="dsac")                 # checks the config; makes or resumes the run dir
+    if run.finished:                                  # resume= of a run that already ended: nothing to do
+        return
     env, eval_env = run.make_envs()
     agent = SACAgent(cfg, env, run.device)            # actor, DSAC-T reward and cost critics, multiplier
     buffer = make_replay_buffer(cfg, run.device)

@@ -10,7 +10,9 @@ from hcrl_torchrl.training import Run, make_collector, make_onpolicy_agent
 
 @hydra.main(config_path="../conf", config_name="ppo_hlag", version_base="1.3")
 def main(cfg):
-    run = Run(cfg, algorithm="ppo")
+    run = Run(cfg, algorithm="ppo")                  # checks the config; makes or resumes the run dir
+    if run.finished:                                  # resume= of a run that already ended: nothing to do
+        return
     env, eval_env = run.make_envs()
     agent = make_onpolicy_agent(cfg, env, run.device)     # PPO (any multiplier rule) or CPO
     run.restore(agent)

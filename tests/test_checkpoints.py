@@ -1,5 +1,6 @@
 """Checkpoints load with weights_only=True: tensors and plain containers only; bad files named, never run."""
 
+import json
 import os
 import random
 from pathlib import Path
@@ -43,3 +44,42 @@ def test_a_truncated_checkpoint_is_named(tmp_path):
     (tmp_path / "cut.pt").write_bytes((tmp_path / "ok.pt").read_bytes()[:200])
     with pytest.raises(ValueError, match=r"cut.pt is not a readable checkpoint"):
         load_checkpoint(tmp_path / "cut.pt")
+
+
+def tiny(*overrides):
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    args = [sys.executable, str(root / "sota-implementations" / "dsac_hlag.py"), "env=hopper", "total_frames=400",
+            "frames_per_batch=200", "init_random_frames=200", "eval_every=200", "eval_episodes=1",
+            "checkpoint_every=200", "agent.num_cells=[16]", "agent.batch_size=32", "agent.buffer_size=1000",
+            "progress_bar=false", "device=cpu", "logger=none", *overrides]
+    return subprocess.run(args, capture_output=True, text=True, cwd=root, timeout=300)
+
+
+def test_resume_refuses_a_changed_config_and_knows_a_finished_run(tmp_path):
+    from hcrl_torchrl.training.run import POINTER, latest_checkpoint
+
+    run = tmp_path / "run"
+    assert tiny(f"hydra.run.dir={run}").returncode == 0
+    state_file, buffer_dir = latest_checkpoint(run)
+    assert state_file.parent.parent.name == "checkpoints" and buffer_dir.is_dir()
+    assert len(list((run / "checkpoints").iterdir())) == 1  # older checkpoints deleted once the new one is current
+    assert json.loads((run / POINTER).read_text())["latest"].startswith("checkpoints/")
+    changed = tiny(f"resume={run}", "agent.gamma=0.9", "rho0=0.5", f"hydra.run.dir={tmp_path / 'h'}")
+    assert changed.returncode != 0
+    assert "agent.gamma: 0.99 -> 0.9" in changed.stderr and "rho0: 0.9 -> 0.5" in changed.stderr
+    finished = tiny(f"resume={run}", f"hydra.run.dir={tmp_path / 'h'}")
+    assert finished.returncode == 0 and "already finished its 400 frames" in finished.stdout
+    longer = tiny(f"resume={run}", "total_frames=600", f"hydra.run.dir={tmp_path / 'h'}")  # a larger budget: continues
+    assert longer.returncode == 0, longer.stderr[-2000:]
+    assert json.loads((run / "eval.json").read_text())["frames"] == 600
+
+
+def test_a_corrupted_pointer_is_named(tmp_path):
+    from hcrl_torchrl.training.run import POINTER, latest_checkpoint
+
+    (tmp_path / POINTER).write_text("{not json")
+    with pytest.raises(ValueError, match="checkpoint.json is not a checkpoint pointer"):
+        latest_checkpoint(tmp_path)

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from hcrl_torchrl.training.run import has_checkpoint
+
 ROOT = Path(__file__).resolve().parents[1]
 TINY = {
     "dsac": ["env=hopper", "total_frames=400", "frames_per_batch=200", "init_random_frames=200", "eval_every=200",
@@ -31,7 +33,7 @@ def check_run(run_dir: Path, frames: int):
     result = json.loads((run_dir / "eval.json").read_text())
     assert {"TAR", "cost", "episodes", "frames"} <= set(result)
     assert result["frames"] == frames and result["episodes"] == 1
-    assert (run_dir / "checkpoint.pt").exists()
+    assert has_checkpoint(run_dir)
     return result
 
 
@@ -111,7 +113,7 @@ def test_existing_run_is_not_overwritten(tmp_path):
 def test_bad_input_fails_before_training(tmp_path, override, message):
     proc = run_script("dsac", override, f"hydra.run.dir={tmp_path / 'run'}")
     assert proc.returncode != 0 and message in proc.stderr, proc.stderr[-2000:]
-    assert not (tmp_path / "run" / "checkpoint.pt").exists()
+    assert not has_checkpoint(tmp_path / "run")
 
 
 @pytest.mark.parametrize("launcher,extra", [("joblib", ["hydra.launcher.n_jobs=2"]),

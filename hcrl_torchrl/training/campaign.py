@@ -25,6 +25,7 @@ from pathlib import Path
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from .config import CONSTRAINTS, ON_POLICY_ONLY
+from .run import has_checkpoint
 
 __all__ = ["CampaignError", "Job", "build_jobs", "run_campaign", "slurm_commands", "status_table"]
 
@@ -147,7 +148,7 @@ def job_state(job: Job) -> tuple[str, int]:
     if _held(job.run_dir):
         state = "running"
     else:
-        state = "partial" if (job.run_dir / "checkpoint.pt").exists() else "pending"
+        state = "partial" if has_checkpoint(job.run_dir) else "pending"
     progress = job.run_dir / "progress.json"
     frames = int(json.loads(progress.read_text())["frames"]) if progress.exists() else 0
     return state, frames
@@ -220,7 +221,7 @@ def run_campaign(cfg: DictConfig, *, log=print) -> dict:
                 if job_state(job)[0] not in ("partial", "pending"):
                     continue  # finished or taken by another process since the queue was made
                 job.run_dir.mkdir(parents=True, exist_ok=True)
-                resume = (job.run_dir / "checkpoint.pt").exists()
+                resume = has_checkpoint(job.run_dir)
                 out = open(job.run_dir / "train.log", "a")
                 proc = subprocess.Popen(job.command(stop_at=deadline, resume=resume), stdout=out,
                                         stderr=subprocess.STDOUT, cwd=ROOT, env=env)

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import fcntl
+import io
 import json
 import math
 import os
 import pickle
 import random
+import shutil
 import signal
 import time
 from pathlib import Path
@@ -25,8 +27,63 @@ from .config import check_config
 
 __all__ = ["Run", "evaluate"]
 
-CHECKPOINT = "checkpoint.pt"
+CHECKPOINTS = "checkpoints"  # one directory per checkpoint: state.pt and replay_buffer/, written as a unit
+POINTER = "checkpoint.json"  # {"latest": "checkpoints/<name>"}: replaced atomically once a unit is complete
+CHECKPOINT = "checkpoint.pt"  # the layout of earlier versions (state file and replay_buffer/ in the run dir)
 PROGRESS = "progress.json"  # frames reached and the eval history so far, written with every checkpoint
+# keys a resumed run may change: the budget, logging and run control
+_RESUMABLE_CHANGES = ("total_frames", "resume", "stop_at", "progress_bar", "logger.")
+
+
+def has_checkpoint(run_dir: Path) -> bool:
+    return (Path(run_dir) / POINTER).exists() or (Path(run_dir) / CHECKPOINT).exists()
+
+
+def latest_checkpoint(run_dir: Path) -> tuple[Path, Path] | None:
+    """(state file, replay-buffer directory) of the run's latest complete checkpoint, or None."""
+    run_dir = Path(run_dir)
+    pointer = run_dir / POINTER
+    if pointer.exists():
+        try:
+            unit = run_dir / json.loads(pointer.read_text())["latest"]
+        except (ValueError, KeyError, TypeError) as err:
+            raise ValueError(f"{pointer} is not a checkpoint pointer ({err}); the checkpoints are in "
+                             f"{run_dir / CHECKPOINTS}") from None
+        if not (unit / "state.pt").exists():
+            raise ValueError(f"{pointer} points to {unit}, which holds no state.pt")
+        return unit / "state.pt", unit / "replay_buffer"
+    if (run_dir / CHECKPOINT).exists():
+        return run_dir / CHECKPOINT, run_dir / "replay_buffer"
+    return None
+
+
+def _write_synced(path: Path, data: bytes) -> None:
+    with open(path, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _config_changes(old: DictConfig, new: DictConfig) -> list[str]:
+    """``key: old -> new`` for every leaf that differs, other than the budget, logging and run control. Keys the
+    run's config does not have (added by a later version of the library) take their defaults and pass."""
+    flat_old, flat_new = _flatten(OmegaConf.to_container(old)), _flatten(OmegaConf.to_container(new))
+    changes = []
+    for key in sorted(flat_old):
+        if any(key == k or (k.endswith(".") and key.startswith(k)) for k in _RESUMABLE_CHANGES):
+            continue
+        if flat_old.get(key, "<absent>") != flat_new.get(key, "<absent>"):
+            changes.append(f"{key}: {flat_old.get(key, '<absent>')!r} -> {flat_new.get(key, '<absent>')!r}")
+    return changes
+
+
+def _flatten(node, prefix: str = "") -> dict:
+    if isinstance(node, dict):
+        out = {}
+        for k, v in node.items():
+            out.update(_flatten(v, f"{prefix}{k}."))
+        return out
+    return {prefix[:-1]: node}
 
 
 @torch.no_grad()
@@ -113,10 +170,21 @@ class Run:
         self.device = resolve_device(cfg.device)
         self.resumed = cfg.resume is not None
         self.dir = Path(cfg.resume) if self.resumed else Path(HydraConfig.get().runtime.output_dir)
-        if self.resumed and not (self.dir / CHECKPOINT).exists():
-            raise FileNotFoundError(f"resume={cfg.resume!r}: no {CHECKPOINT} there")
-        if not self.resumed and ((self.dir / CHECKPOINT).exists() or (self.dir / "eval.json").exists()):
+        if self.resumed and not has_checkpoint(self.dir):
+            raise FileNotFoundError(f"resume={cfg.resume!r}: no checkpoint there ({POINTER} or {CHECKPOINT})")
+        if not self.resumed and (has_checkpoint(self.dir) or (self.dir / "eval.json").exists()):
             raise FileExistsError(f"{self.dir} already holds a run; pass resume={self.dir} or another hydra.run.dir")
+        self.finished = False
+        if self.resumed:
+            changes = _config_changes(OmegaConf.load(self.dir / "config.yaml"), cfg)
+            if changes:
+                raise ValueError(f"resume={cfg.resume!r} with a config that differs from the run's (only total_frames, "
+                                 f"logging and run control may change): " + "; ".join(changes))
+            done = self.dir / "eval.json"
+            if done.exists() and json.loads(done.read_text()).get("frames", 0) >= cfg.total_frames:
+                self.finished = True  # nothing to do: the scripts return at once (exit status 0)
+                print(f"{self.dir} already finished its {cfg.total_frames} frames (eval.json); nothing to do")
+                return
         self.dir.mkdir(parents=True, exist_ok=True)
         self._lock = _lock_run_dir(self.dir)  # held until the process ends: one process per run directory
         # a resumed run keeps its original config.yaml; the config it was resumed with is written beside it
@@ -235,11 +303,32 @@ class Run:
         state = {"agent": agent.state_dict(), "frames": self.frames, "iterations": self.iterations,
                  "next_eval": self.next_eval, "next_checkpoint": self.next_checkpoint, "history": self.history,
                  "rng": {"torch": torch.get_rng_state(), "numpy": _numpy_rng_state(), "python": random.getstate()}}
-        tmp = self.dir / (CHECKPOINT + ".tmp")
-        torch.save(state, tmp)
+        # the whole checkpoint (state and replay buffer) goes to a new directory; a rename makes it complete,
+        # the pointer's atomic replacement makes it current, and only then are the older ones deleted: a kill at
+        # any moment leaves the previous checkpoint or the new one, whole
+        units = self.dir / CHECKPOINTS
+        units.mkdir(exist_ok=True)
+        for stale in units.glob(".tmp-*"):  # a save interrupted earlier
+            shutil.rmtree(stale)
+        name = f"{self.frames:012d}-{time.time_ns()}"
+        tmp = units / f".tmp-{name}"
+        tmp.mkdir()
+        buffer_bytes = io.BytesIO()
+        torch.save(state, buffer_bytes)
+        _write_synced(tmp / "state.pt", buffer_bytes.getvalue())
         if buffer is not None:
-            buffer.dumps(self.dir / "replay_buffer")
-        tmp.replace(self.dir / CHECKPOINT)  # atomic: a crash mid-save keeps the previous checkpoint
+            buffer.dumps(tmp / "replay_buffer")
+        os.replace(tmp, units / name)
+        _write_synced(self.dir / (POINTER + ".tmp"), json.dumps({"latest": f"{CHECKPOINTS}/{name}"}).encode())
+        os.replace(self.dir / (POINTER + ".tmp"), self.dir / POINTER)
+        for old in units.iterdir():
+            if old.name != name:
+                shutil.rmtree(old)
+        for legacy in (self.dir / CHECKPOINT, self.dir / "replay_buffer"):  # an earlier version's checkpoint
+            if legacy.is_dir():
+                shutil.rmtree(legacy)
+            elif legacy.exists():
+                legacy.unlink()
         progress = {"frames": self.frames, "total_frames": self.cfg.total_frames, "history": self.history}
         tmp = self.dir / (PROGRESS + ".tmp")
         tmp.write_text(json.dumps(progress))
@@ -249,7 +338,8 @@ class Run:
         """Load the checkpoint of a resumed run (no-op for a fresh one)."""
         if not self.resumed:
             return
-        state = load_checkpoint(self.dir / CHECKPOINT)
+        state_file, buffer_dir = latest_checkpoint(self.dir)
+        state = load_checkpoint(state_file)
         agent.load_state_dict(state["agent"])
         self.frames, self.iterations = state["frames"], state["iterations"]
         self._start_frames = self.frames
@@ -258,8 +348,8 @@ class Run:
         torch.set_rng_state(state["rng"]["torch"])
         _set_numpy_rng_state(state["rng"]["numpy"])
         random.setstate(state["rng"]["python"])
-        if buffer is not None and (self.dir / "replay_buffer").exists():
-            buffer.loads(self.dir / "replay_buffer")
+        if buffer is not None and buffer_dir.exists():
+            buffer.loads(buffer_dir)
 
     @property
     def frames_left(self) -> int:
