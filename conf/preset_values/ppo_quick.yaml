@@ -1,10 +1,12 @@
 # @package _global_
-total_frames: 6000
-frames_per_batch: 1000
-eval_every: 3000
-eval_episodes: 2
-checkpoint_every: 3000
+# The README's main job: ~2 minutes on 2 CPU cores, and a policy clearly better than random on
+# SafetyHopperVelocity-v1 for PPO-HLag and PPO-Lag over 3 seeds (bench/quick.py; docs/RESULTS.md).
+total_frames: 40000
+frames_per_batch: 4000
+eval_every: 20000
+eval_episodes: 5
+checkpoint_every: 20000
 agent:
   num_cells: [64, 64]
-  epochs: 4
-  minibatch_size: 250
+  epochs: 10
+  minibatch_size: 64
