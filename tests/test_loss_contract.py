@@ -214,3 +214,14 @@ def test_sac_critic_step_before_the_harmonic_backward_says_which_order_to_use():
     critic_optim.step()
     with pytest.raises(RuntimeError, match=r"before stepping any optimizer: loss_td = loss\(batch\)"):
         harmonic.backward(out)
+
+
+def test_ppo_one_actor_forward_serves_both_surrogates():
+    ours, _ = ppo_pair(entropy_coeff=0.01)
+    data = ours.compute_advantages(transitions(seed=11))
+    calls = []
+    handle = ours.actor_network.module[0].register_forward_hook(lambda *a: calls.append(1))
+    out = ours(data)
+    handle.remove()
+    assert len(calls) == 1 and torch.isfinite(out["loss_objective_cost"])
+    assert "get_dist" not in vars(ours.actor_network)  # the shared forward leaves the actor as it was

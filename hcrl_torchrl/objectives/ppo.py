@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import torch
@@ -34,7 +35,8 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
 
     * ``loss_objective_cost``: the *unscaled* cost surrogate E[max(r A_c, clip(r) A_c)], whose gradient is
       g_c. The max is the pessimistic clip for a quantity that is minimised (no credit for a cost decrease
-      beyond the trust region); r is the same ratio pi / pi_old, from the policy's public ``get_dist``;
+      beyond the trust region); r is the same ratio pi / pi_old, from the policy's public ``get_dist``
+      (one actor forward serves both surrogates: ClipPPOLoss's own ``get_dist`` call gets that distribution);
     * ``loss_critic_cost``: the cost value loss (``clip_value`` and ``critic_coeff`` apply as to the reward);
     * ``lagrange`` (the lambda used) and ``discounted_cost_estimate`` (the batch mean of the cost value
       target, the *discounted* cost-to-go of the visited states: a diagnostic, not the J_c that
@@ -195,16 +197,42 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
             low = high = self.clip_epsilon
         return (-low).log1p(), high.log1p()
 
-    def cost_objective(self, tensordict: TensorDictBase) -> Tensor:
-        """Per-sample cost surrogate max(r A_c, clip(r) A_c), r = pi(a|s) / pi_old(a|s) with grad."""
+    def _policy(self, tensordict: TensorDictBase):
+        """The current policy's distribution at the states of ``tensordict`` (with grad to the actor)."""
+        with self.actor_network_params.to_module(self.actor_network, preserve_module_state=False):
+            return self.actor_network.get_dist(tensordict)
+
+    @contextlib.contextmanager
+    def _one_policy_forward(self, tensordict: TensorDictBase, dist):
+        """While ClipPPOLoss.forward runs, its ``actor_network.get_dist`` call on (a shallow copy of) this
+        tensordict returns ``dist`` instead of running the actor again: both surrogates share one forward. Any
+        other call (other inputs or arguments) runs the actor as usual."""
+        actor = self.actor_network
+        run_actor = actor.get_dist
+        inputs = {key: tensordict.get(key, None) for key in actor.in_keys}
+
+        def get_dist(td, *args, **kwargs):
+            if not args and not kwargs and all(td.get(k, None) is v for k, v in inputs.items()):
+                return dist
+            return run_actor(td, *args, **kwargs)
+
+        actor.get_dist = get_dist
+        try:
+            yield
+        finally:
+            del actor.get_dist
+
+    def cost_objective(self, tensordict: TensorDictBase, dist=None) -> Tensor:
+        """Per-sample cost surrogate max(r A_c, clip(r) A_c), r = pi(a|s) / pi_old(a|s) with grad (``dist``: the
+        current policy at these states, if already computed)."""
         keys = self.tensor_keys
         cost_advantage = self._normalized_cost_advantage(tensordict)
         old_log_prob = tensordict.get(keys.sample_log_prob, None)
         if old_log_prob is None:
             raise KeyError(f"the input holds no {keys.sample_log_prob!r} (the collector's log-probability of the "
                            "action; the actor must be built with return_log_prob=True)")
-        with self.actor_network_params.to_module(self.actor_network, preserve_module_state=False):
-            dist = self.actor_network.get_dist(tensordict)
+        if dist is None:
+            dist = self._policy(tensordict)
         log_prob = dist.log_prob(tensordict.get(keys.action))
         if is_tensor_collection(log_prob):
             raise NotImplementedError("LagrangianPPOLoss supports a single action head (not a composite distribution)")
@@ -234,8 +262,10 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
         tensordict = tensordict.clone(False)
         if not self._check_advantages(tensordict):
             self._cost_gae(tensordict)  # neither given: the cost GAE on this tensordict, as the parent does
-        td_out = super().forward(tensordict)  # TorchRL's ClipPPOLoss: the reward side
-        loss_cost = self._reduce_loss(self.cost_objective(tensordict), tensordict).squeeze(-1)
+        dist = self._policy(tensordict)
+        with self._one_policy_forward(tensordict, dist):
+            td_out = super().forward(tensordict)  # TorchRL's ClipPPOLoss: the reward side
+        loss_cost = self._reduce_loss(self.cost_objective(tensordict, dist), tensordict).squeeze(-1)
         td_out.set("loss_objective_cost", loss_cost)
         td_out.set("loss_critic_cost", self.loss_critic_cost(tensordict))
         td_out.set("lagrange", self._lagrange(td_out.get("loss_objective")))
