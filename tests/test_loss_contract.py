@@ -225,3 +225,16 @@ def test_ppo_one_actor_forward_serves_both_surrogates():
     handle.remove()
     assert len(calls) == 1 and torch.isfinite(out["loss_objective_cost"])
     assert "get_dist" not in vars(ours.actor_network)  # the shared forward leaves the actor as it was
+
+
+def test_sac_eval_mode_forward_leaves_dsac_t_statistics_alone():
+    loss = sac()
+    loss(transitions(seed=12))  # training mode: sigma-bar starts from the first batch
+    before = (loss.sigma_bar.clone(), loss.cost_sigma_bar.clone())
+    loss.eval()
+    out = loss(transitions(seed=13))
+    assert torch.equal(loss.sigma_bar, before[0]) and torch.equal(loss.cost_sigma_bar, before[1])
+    assert torch.isfinite(out["loss_qvalue"])
+    loss.train()
+    loss(transitions(seed=13))
+    assert not torch.equal(loss.sigma_bar, before[0])

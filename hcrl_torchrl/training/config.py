@@ -42,6 +42,8 @@ def check_config(cfg: DictConfig, algorithm: str | None = None) -> None:
     if cfg.env.id not in available_envs():
         raise ValueError(f"unknown env id {cfg.env.id!r}; available: {', '.join(available_envs())}")
     _number(cfg, ("env", "num_envs"), low=1, integer=True)
+    if cfg.env.get("backend", "native") not in ("native", "safety-gymnasium"):
+        raise ValueError(f"env.backend must be native or safety-gymnasium, got {cfg.env.backend!r}")
     _number(cfg, ("constraint", "lambda0"), low=0.0)
     _number(cfg, ("constraint", "lr"), low=0.0, low_open=True)
     if not isinstance(cfg.constraint.adaptive_rho, bool):

@@ -234,8 +234,9 @@ class Run:
     def make_envs(self):
         """(training env, evaluation env), the latter seeded apart from the former."""
         cfg = self.cfg
-        env = make_env(cfg.env.id, seed=cfg.seed, num_envs=cfg.env.num_envs, device=self.device)
-        eval_env = make_env(cfg.env.id, seed=cfg.seed + 10_000, device=self.device)
+        # the backend is the config's (native by default), never "whatever happens to import"
+        env = make_env(cfg.env.id, seed=cfg.seed, num_envs=cfg.env.num_envs, device=self.device, backend=cfg.env.backend)
+        eval_env = make_env(cfg.env.id, seed=cfg.seed + 10_000, device=self.device, backend=cfg.env.backend)
         return env, eval_env
 
     # --- the loop ---------------------------------------------------------------------------------------
