@@ -8,6 +8,7 @@ points, several constraints) are updated at once.
 * :class:`LagrangeMultiplier`: projected dual ascent, lambda <- clip(lambda + lr (J_c - d), 0, max_value)
   (paper Sec. 3), with the paper's SoftPlus parametrisation as the default (Table 8).
 * :class:`PIDLagrangeMultiplier`: the PID Lagrangian of Stooke et al. (2020) with an anti-windup integral.
+* :class:`ConstantMultiplier`: a lambda no update moves (unconstrained training, CPO).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import math
 import torch
 from torch import Tensor, nn
 
-__all__ = ["LagrangeMultiplier", "PIDLagrangeMultiplier"]
+__all__ = ["ConstantMultiplier", "LagrangeMultiplier", "PIDLagrangeMultiplier"]
 
 _ACTIVATIONS = ("softplus", "projection")
 
@@ -122,6 +123,35 @@ class LagrangeMultiplier(nn.Module):
 
     def extra_repr(self) -> str:
         return f"activation={self.activation!r}, lr={self.lr}, max_value={self.max_value}, shape={tuple(self.raw.shape)}"
+
+
+class ConstantMultiplier(nn.Module):
+    """A fixed lambda: ``update`` checks its inputs like the others and changes nothing.
+
+    For the agents whose actor update ignores the multiplier (unconstrained DSAC / PPO, CPO's own step), so
+    that nothing calling ``update_multiplier`` can move a lambda they do not have.
+
+    Example:
+        >>> lam = ConstantMultiplier(0.0)
+        >>> float(lam.update(cost_estimate=30.0, cost_limit=1.0))
+        0.0
+    """
+
+    def __init__(self, value: float = 0.0) -> None:
+        super().__init__()
+        self.register_buffer("lam", torch.tensor(_check_number("value", value, low=0.0)))
+
+    @property
+    def value(self) -> Tensor:
+        return self.lam.clone()
+
+    @torch.no_grad()
+    def update(self, cost_estimate, cost_limit: float = 0.0) -> Tensor:
+        _violation(cost_estimate, cost_limit, self.lam)  # the same input checks as a moving multiplier
+        return self.value
+
+    def forward(self) -> Tensor:
+        return self.value
 
 
 class PIDLagrangeMultiplier(nn.Module):

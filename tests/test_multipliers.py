@@ -112,3 +112,14 @@ def test_bad_arguments():
     with pytest.raises(TypeError, match="lr must be a number"):
         LagrangeMultiplier(lr="1e-3")
     assert LagrangeMultiplier(0.0, activation="projection", max_value=math.inf).max_value == math.inf
+
+
+def test_constant_multiplier_is_never_moved():
+    from hcrl_torchrl import ConstantMultiplier
+
+    lam = ConstantMultiplier(0.0)
+    for cost in (100.0, 0.0, 5.0):
+        assert float(lam.update(cost, cost_limit=1.0)) == 0.0
+    with pytest.raises(ValueError, match="cost_estimate must be finite"):
+        lam.update(float("nan"))
+    assert set(lam.state_dict()) == {"lam"} and list(lam.parameters()) == []

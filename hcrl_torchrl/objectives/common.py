@@ -7,7 +7,7 @@ import math
 from tensordict import TensorDictBase
 from torch import Tensor, nn
 
-from ..multipliers import LagrangeMultiplier, PIDLagrangeMultiplier
+from ..multipliers import ConstantMultiplier, LagrangeMultiplier, PIDLagrangeMultiplier
 
 __all__ = ["LagrangianMixin", "check_cost_limit", "finished_episode_cost"]
 
@@ -51,7 +51,7 @@ class LagrangianMixin:
     cost_objective_key: str
 
     def _init_lagrangian(self, multiplier, cost_limit) -> None:
-        if not isinstance(multiplier, (LagrangeMultiplier, PIDLagrangeMultiplier)):
+        if not isinstance(multiplier, (ConstantMultiplier, LagrangeMultiplier, PIDLagrangeMultiplier)):
             if not (isinstance(multiplier, nn.Module) and hasattr(multiplier, "update") and hasattr(multiplier, "value")):
                 raise TypeError(
                     "multiplier must be a LagrangeMultiplier, a PIDLagrangeMultiplier or an nn.Module with "

@@ -16,7 +16,7 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.objectives import SoftUpdate, group_optimizers
 
 from ..modules import make_ppo_models, make_sac_models
-from ..multipliers import LagrangeMultiplier, PIDLagrangeMultiplier
+from ..multipliers import ConstantMultiplier, LagrangeMultiplier, PIDLagrangeMultiplier
 from ..objectives import LagrangianPPOLoss, LagrangianSACLoss, finished_episode_cost
 from ..objectives.cpo import cpo_direction, line_search
 from ..objectives.ipo import IPOBarrier
@@ -26,15 +26,15 @@ __all__ = ["CPOAgent", "PPOAgent", "SACAgent", "make_multiplier", "make_onpolicy
 
 
 def make_multiplier(cfg: DictConfig):
-    """The multiplier of ``cfg.constraint`` (``none`` and ``cpo`` get a frozen lambda = 0; ``ipo`` the barrier
-    weight)."""
+    """The multiplier of ``cfg.constraint`` (``none`` and ``cpo`` get a constant lambda = 0 that no update moves;
+    ``ipo`` the barrier weight)."""
     c = cfg.constraint
     if c.name == "pid":
         return PIDLagrangeMultiplier(c.lambda0, kp=c.kp, ki=c.ki, kd=c.kd, max_value=c.max_value)
     if c.name == "ipo":
         return IPOBarrier(kappa=c.kappa, max_weight=c.max_value)
     if c.name in ("none", "cpo"):
-        return LagrangeMultiplier(0.0, lr=1.0, activation="projection", max_value=c.max_value)
+        return ConstantMultiplier(0.0)
     return LagrangeMultiplier(c.lambda0, lr=c.lr, activation=c.activation, max_value=c.max_value)
 
 
