@@ -4,7 +4,8 @@
    arithmetic on the device) and for the way reference CAGrad code solves the same dual: the Gram matrix
    read back to the host, then a bounded scalar minimisation (scipy) of F(a) = <d(a), g_hat> + R ||d(a)||.
    Both include the Gram computation and assembling h, so the ratio is what a training step would see.
-2. One HarmonicGradientOptimizerWrapper step against ``(L_r + lambda L_c).backward(); optimizer.step()`` on
+2. The solve against reading both gradients once (one float32 dot product), n = 1e5, 1e6, 1e7.
+3. One HarmonicGradientOptimizerWrapper step against ``(L_r + lambda L_c).backward(); optimizer.step()`` on
    the paper's actor (3x256 GELU MLP, tanh-Gaussian head) with frozen reward and cost critics (3x256), batch
    256, Adam; the two losses share the actor forward.
 
@@ -63,6 +64,23 @@ def bench_solve(sizes, repeats):
                      "speedup": t_iter / t_closed, "rel_diff": agree})
         print(f"n={n:>9,d}  closed {t_closed * 1e3:9.4f} ms  iterative {t_iter * 1e3:9.4f} ms  "
               f"speedup {t_iter / t_closed:6.2f}x  |h_closed - h_iter| / |h| = {agree:.1e}")
+    return rows
+
+
+def bench_solve_vs_read(sizes, repeats):
+    """The closed-form solve (Gram scalars, weights, h) against reading both gradients once: one dot
+    product <g_r, g_c> in float32, the least any method combining two gradients must pay."""
+    rows = []
+    gen = torch.Generator().manual_seed(1)
+    for n in sizes:
+        g_r = torch.randn(n, generator=gen)
+        g_c = -0.5 * g_r + torch.randn(n, generator=gen)
+        inner = max(1, int(2e6 // n))
+        t_solve = median_time(lambda: harmonic_gradient(g_r, g_c, 0.8, 0.7), repeats, inner)
+        t_read = median_time(lambda: torch.dot(g_r, g_c), repeats, inner)
+        rows.append({"n": n, "solve_ms": t_solve * 1e3, "dot_ms": t_read * 1e3, "ratio": t_solve / t_read})
+        print(f"n={n:>9,d}  solve {t_solve * 1e3:9.4f} ms  one dot product {t_read * 1e3:9.4f} ms  "
+              f"ratio {t_solve / t_read:6.1f}x")
     return rows
 
 
@@ -132,6 +150,7 @@ def main():
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, numpy {np.__version__}")
     sizes = [10**3, 10**4, 10**5, 10**6] + ([] if args.quick else [10**7])
     solve = bench_solve(sizes, repeats=3 if args.quick else 7)
+    read = bench_solve_vs_read([10**5, 10**6] + ([] if args.quick else [10**7]), repeats=3 if args.quick else 7)
     step = bench_wrapper(repeats=3 if args.quick else 15)
     by_n = {row["n"]: row for row in solve}
     print(json.dumps({
@@ -139,6 +158,7 @@ def main():
         "solve_speedup_vs_iterative_1e3": round(by_n[10**3]["speedup"], 3),
         "wrapper_step_ratio": round(step["auto"] / step["plain"], 3),
         "wrapper_step_ratio_batched": round(step["batched"] / step["plain"], 3),
+        "solve_over_one_dot": {f"{row['n']:.0e}": round(row["ratio"], 2) for row in read},
     }))
 
 

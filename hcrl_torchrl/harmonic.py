@@ -132,14 +132,25 @@ def _check_pair(g_r: Tensor, g_c: Tensor) -> None:
         raise ValueError(f"g_r and g_c must be floating point, got {g_r.dtype}")
 
 
+_GRAM_CHUNK = 1 << 16  # CPU: float64 copies of this many entries at a time stay in cache
+
+
 def gram(g_r: Tensor, g_c: Tensor) -> Tensor:
     """The Gram scalars ``(<g_r, g_r>, <g_r, g_c>, <g_c, g_c>)`` as a float64 tensor of shape ``[3]``.
 
     Inputs of any shape are flattened. Products of float32 (or lower) values are exact in float64, so
-    the only rounding is the float64 accumulation.
+    the only rounding is the float64 accumulation. On the CPU, long gradients are cast chunk by chunk
+    (no float64 copy of the whole gradient); on accelerators in one pass (no per-chunk launches).
     """
-    a, b = g_r.reshape(-1).to(torch.float64), g_c.reshape(-1).to(torch.float64)
-    return torch.stack((a @ a, a @ b, b @ b))
+    a, b = g_r.reshape(-1), g_c.reshape(-1)
+    if a.device.type != "cpu" or a.numel() <= _GRAM_CHUNK or torch.compiler.is_compiling():
+        a, b = a.to(torch.float64), b.to(torch.float64)
+        return torch.stack((a @ a, a @ b, b @ b))
+    total = torch.zeros(3, dtype=torch.float64)
+    for x, y in zip(a.split(_GRAM_CHUNK), b.split(_GRAM_CHUNK)):
+        x, y = x.to(torch.float64), y.to(torch.float64)
+        total += torch.stack((x @ x, x @ y, y @ y))
+    return total
 
 
 def batched_gram(g_r: Tensor, g_c: Tensor) -> Tensor:
@@ -224,8 +235,10 @@ def _solve(g_rr, g_rc, g_cc, lam, rho, rho0, ops):
     equal = a <= _EQUAL_TOL * (g_rr + g_cc)
     denom = radius * radius * a - p1 * p1
     monotone = denom <= 0
+    # p1 sqrt(delta / denom) as p1 sqrt(delta) / sqrt(denom): with a tiny radius denom can be subnormal, and
+    # delta / denom then overflows to inf, which times p1 = 0 is NaN
     interior = ops.clamp(
-        (-b - p1 * ops.sqrt(delta / ops.where(monotone, 1.0, denom))) / ops.where(equal, 1.0, a), 0.0, 1.0
+        (-b - p1 * ops.sqrt(delta) / ops.sqrt(ops.where(monotone, 1.0, denom))) / ops.where(equal, 1.0, a), 0.0, 1.0
     )
     alpha = ops.where(equal, 0.5 + 0.0 * a, ops.where(monotone, ops.where(p1 > 0, 0.0 * a, 1.0 + 0.0 * a), interior))
 
@@ -242,6 +255,8 @@ def _solve(g_rr, g_rc, g_cc, lam, rho, rho0, ops):
     h_norm = ops.sqrt(ops.clamp(w_r * w_r * g_rr + 2.0 * w_r * w_c * g_rc + w_c * w_c * g_cc, 0.0))
     ghat_pos = ghat_sq > 0
     norm_ratio = ops.where(ghat_pos, h_norm / ops.sqrt(ops.where(ghat_pos, ghat_sq, 1.0)), 1.0 + 0.0 * h_norm)
+    # finite inputs must give finite weights; should the arithmetic ever not, the flag says so (no silent NaN)
+    finite = (finite and ops.all_finite(w_r, w_c)) if ops is _FloatOps else finite & ops.all_finite(w_r, w_c)
     return w_r, w_c, alpha, cos, norm_ratio, rho, dot_r, dot_c, h_norm, finite
 
 
@@ -293,7 +308,8 @@ def harmonic_weights(g: Tensor, multiplier, rho, *, adaptive: bool = False) -> H
 def combine(w_r: Tensor, w_c: Tensor, g_r: Tensor, g_c: Tensor) -> Tensor:
     """``w_r g_r + w_c g_c`` computed in at least float32 and returned in the gradients' dtype."""
     work = torch.promote_types(g_r.dtype, torch.float32)
-    h = torch.add(g_r.to(work) * w_r.to(work), g_c.to(work) * w_c.to(work))
+    h = g_r.to(work) * w_r.to(work)
+    h.addcmul_(g_c.to(work), w_c.to(work))  # in place: one n-vector written, not three
     return h.to(g_r.dtype)
 
 

@@ -85,17 +85,17 @@ def test_runs_the_grid_and_never_repeats_a_finished_run(tmp_path):
 
 
 def test_time_budget_stops_runs_resumable(tmp_path):
-    """A 20-second session of runs that need minutes: the runner returns soon after its deadline, each run
+    """A 15-second session of runs that need minutes: the runner returns soon after its deadline, each run
     checkpointed short of its budget; the next session resumes them from there."""
     camp = campaign(total_frames=200_000, constraints=["lag"])
     start = time.time()
-    proc = run_runner(tmp_path, camp, f"hours={20 / 3600}", "jobs=1")
+    proc = run_runner(tmp_path, camp, f"hours={15 / 3600}", "jobs=1")
     elapsed = time.time() - start
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert elapsed < 20 + 60  # the deadline, plus one batch, a checkpoint and the interpreter start-up
+    assert elapsed < 15 + 60  # the deadline, plus one batch, a checkpoint and the interpreter start-up
     progress = json.loads(next((tmp_path / "runs").rglob("progress.json")).read_text())
     assert 0 < progress["frames"] < 200_000 and "1 partial" in proc.stdout
-    proc = run_runner(tmp_path, camp, f"hours={10 / 3600}", "jobs=1")
+    proc = run_runner(tmp_path, camp, f"hours={8 / 3600}", "jobs=1")
     assert "resumed" in proc.stdout
     later = json.loads(next((tmp_path / "runs").rglob("progress.json")).read_text())
     assert later["frames"] > progress["frames"]

@@ -308,3 +308,14 @@ def test_batched_solves_match_single_solves():
     for i in (0, *range(2, 32)):
         h_i = harmonic_gradient(g_r[i], g_c[i], float(lam[i]), 0.8, adaptive=True)
         torch.testing.assert_close(stats.w_r[i] * g_r[i] + stats.w_c[i] * g_c[i], h_i)
+
+
+@pytest.mark.parametrize("device_ops", [False, True])
+def test_tiny_radius_is_finite(device_ops):
+    """rho = 5.8e-161 with p1 = 0 made delta / denom overflow (inf * 0 = NaN) while `finite` said True."""
+    g_r = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64)
+    g_c = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)
+    rho = torch.tensor(5.783397518340109e-161, dtype=torch.float64) if device_ops else 5.783397518340109e-161
+    h, stats = harmonic_gradient(g_r, g_c, 1.0, rho, return_stats=True)
+    assert bool(stats.finite) and torch.isfinite(h).all()
+    torch.testing.assert_close(h, g_r + g_c)  # a vanishing trust region is the Lagrangian step
