@@ -1,5 +1,7 @@
 """Checkpoints load with weights_only=True: tensors and plain containers only; bad files named, never run."""
 
+import copy
+import io
 import json
 import os
 import random
@@ -83,3 +85,35 @@ def test_a_corrupted_pointer_is_named(tmp_path):
     (tmp_path / POINTER).write_text("{not json")
     with pytest.raises(ValueError, match="checkpoint.json is not a checkpoint pointer"):
         latest_checkpoint(tmp_path)
+
+
+def test_per_optimizer_states_of_earlier_checkpoints_load_into_the_grouped_optimizer():
+    """Earlier checkpoints saved one state per optimizer (actor, critic, ...); the agents now keep one
+    group_optimizers(...) optimizer. Loading the old form then stepping equals stepping the old optimizers."""
+    from torchrl.objectives import group_optimizers
+
+    from hcrl_torchrl.training.agents import _grouped_state
+
+    torch.manual_seed(0)
+    nets = [torch.nn.Linear(3, 2), torch.nn.Linear(2, 1)]
+    old = [torch.optim.Adam(n.parameters(), lr=lr) for n, lr in zip(nets, (1e-2, 3e-3))]
+    for _ in range(3):
+        for n, opt in zip(nets, old):
+            opt.zero_grad()
+            n(torch.randn(4, n.in_features)).pow(2).sum().backward()
+            opt.step()
+    twins = [copy.deepcopy(n) for n in nets]
+    grouped = group_optimizers(*[torch.optim.Adam(t.parameters(), lr=1.0) for t in twins])
+    saved = io.BytesIO()  # through a file, as a checkpoint is (a live state dict shares Adam's step tensors)
+    torch.save([opt.state_dict() for opt in old], saved)
+    saved.seek(0)
+    grouped.load_state_dict(_grouped_state(torch.load(saved)))
+    x = [torch.randn(4, n.in_features) for n in nets]
+    for n, t, opt, xi in zip(nets, twins, old, x):
+        opt.zero_grad()
+        n(xi).pow(2).sum().backward()
+        opt.step()
+        t(xi).pow(2).sum().backward()
+    grouped.step()
+    for n, t in zip(nets, twins):
+        assert all(torch.equal(a, b) for a, b in zip(n.parameters(), t.parameters()))

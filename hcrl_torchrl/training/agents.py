@@ -113,7 +113,21 @@ class _Agent:
 
     def load_state_dict(self, state: dict) -> None:
         self.loss.load_state_dict(state["loss"])
-        self.optimizer.load_state_dict(state["optimizer"])
+        # checkpoints of earlier versions hold one state per optimizer, in the order they are grouped here
+        optimizer = state["optimizer"] if "optimizer" in state else _grouped_state(state["optimizers"])
+        self.optimizer.load_state_dict(optimizer)
+
+
+def _grouped_state(states: list[dict]) -> dict:
+    """The state dict of ``group_optimizers(*optims)`` from the optimizers' own state dicts."""
+    grouped: dict = {"state": {}, "param_groups": []}
+    offset = 0
+    for state in states:
+        for group in state["param_groups"]:
+            grouped["param_groups"].append({**group, "params": [i + offset for i in group["params"]]})
+        grouped["state"].update({i + offset: s for i, s in state["state"].items()})
+        offset += sum(len(group["params"]) for group in state["param_groups"])
+    return grouped
 
 
 class SACAgent(_Agent):
