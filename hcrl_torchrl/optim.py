@@ -19,7 +19,7 @@ import torch
 from torch import Tensor
 from torch.optim import Optimizer
 
-from .harmonic import _check_rho, combine, gram_of_rows, harmonic_weights
+from .harmonic import _check_rho, combine, gram, harmonic_weights
 
 __all__ = ["HarmonicGradientOptimizerWrapper"]
 
@@ -335,14 +335,10 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         finite_flags = []
         self.last_stats = {}  # no stale diagnostics when no parameter is reached by both losses
         if shared:
-            work = shared_dtype([params[i] for i in shared])
-            rows = torch.cat(
-                [torch.stack((grads_r[i].reshape(-1), grads_c[i].reshape(-1))).to(work) for i in shared], dim=1
-            )
-            stats = harmonic_weights(gram_of_rows(rows), multiplier, self.rho0, adaptive=self.adaptive_rho)
-            h = combine(stats.w_r, stats.w_c, rows[0], rows[1])
-            for i, chunk in zip(shared, h.split([params[i].numel() for i in shared])):
-                new_grads[i] = chunk.view_as(params[i]).to(params[i].dtype)
+            # per parameter tensor: no concatenated copy of the gradients; h is never materialised whole
+            gram_sum = torch.stack([gram(grads_r[i], grads_c[i]) for i in shared]).sum(0)
+            stats = harmonic_weights(gram_sum, multiplier, self.rho0, adaptive=self.adaptive_rho)
+            weights = (stats.w_r, stats.w_c)
             self.last_stats = {name: getattr(stats, name).detach() for name in
                                ("alpha", "cos", "rho", "norm_ratio", "dot_r", "dot_c", "finite")}
             finite_flags.append(stats.finite)
@@ -360,6 +356,14 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
                 )
             self.skipped_steps += 1
             return False
+        if shared:  # h = w_r g_r + w_c g_c, added into .grad in place where .grad already exists
+            w_r, w_c = (w.to(shared_dtype([params[i] for i in shared])) for w in weights)
+            for i in shared:
+                p, g_r, g_c = params[i], grads_r[i], grads_c[i]
+                if p.grad is not None and p.grad.dtype == g_r.dtype == w_r.dtype:
+                    p.grad.addcmul_(g_r, w_r).addcmul_(g_c, w_c)
+                else:
+                    new_grads[i] = combine(w_r, w_c, g_r, g_c).to(p.dtype)
         for i, grad in new_grads.items():  # accumulate, as autograd's backward does
             p = params[i]
             if p.grad is None:
