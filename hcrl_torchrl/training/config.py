@@ -55,3 +55,35 @@ def check_config(cfg: DictConfig, algorithm: str | None = None) -> None:
     for key in ("eval_every", "checkpoint_every", "frames_per_batch"):
         _number(cfg, key, low=0, low_open=True, integer=True)
     _number(cfg, "eval_episodes", low=1, integer=True)
+    _check_agent(cfg)
+    for key in ("frames_per_update", "init_random_frames"):
+        if key in cfg:
+            _number(cfg, key, low=1 if key == "frames_per_update" else 0, integer=True)
+    if "multiplier_warmup" in cfg and not isinstance(cfg.multiplier_warmup, bool):
+        raise ValueError(f"multiplier_warmup must be true or false, got {cfg.multiplier_warmup!r}")
+    if cfg.get("stop_at") is not None:
+        _number(cfg, "stop_at", low=0)
+
+
+# the agent keys every script shares or one of them has: (low, high, open at low, integer); missing keys pass
+_AGENT_NUMBERS = {
+    "gamma": (0.0, 1.0, False, False), "lmbda": (0.0, 1.0, False, False), "tau": (0.0, 1.0, True, False),
+    "batch_size": (1, None, False, True), "buffer_size": (1, None, False, True), "policy_delay": (1, None, False, True),
+    "epochs": (1, None, False, True), "minibatch_size": (1, None, False, True), "clip_epsilon": (0.0, None, True, False),
+    "entropy_coeff": (0.0, None, False, False), "actor_lr": (0.0, None, True, False),
+    "actor_lr_end": (0.0, None, False, False), "critic_lr": (0.0, None, True, False),
+    "critic_lr_end": (0.0, None, False, False), "alpha_lr": (0.0, None, True, False),
+}
+
+
+def _check_agent(cfg: DictConfig) -> None:
+    """agent.*: numbers in range, integers where counts, num_cells a non-empty list of positive integers."""
+    for key, (low, high, low_open, integer) in _AGENT_NUMBERS.items():
+        if key in cfg.agent:
+            _number(cfg, ("agent", key), low=low, high=high, low_open=low_open, integer=integer)
+    cells = cfg.agent.get("num_cells")
+    if cells is not None and (isinstance(cells, (str, int)) or not len(cells)
+                              or any(isinstance(c, bool) or not isinstance(c, int) or c < 1 for c in cells)):
+        raise ValueError(f"agent.num_cells must be a non-empty list of positive integers, got {cells!r}")
+    if "critic" in cfg.agent and cfg.agent.critic not in ("dsac-t", "sac"):
+        raise ValueError(f"agent.critic must be dsac-t or sac, got {cfg.agent.critic!r}")

@@ -1,0 +1,44 @@
+"""Bad training config values are refused by check_config, naming the key and the value (before any file)."""
+
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from hcrl_torchrl.training.config import check_config
+
+CONF = str(Path(__file__).resolve().parents[1] / "conf")
+
+
+def config(name, *overrides):
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        return compose(name, overrides=list(overrides))
+
+
+@pytest.mark.parametrize("name", ["dsac_hlag", "ppo_hlag"])
+@pytest.mark.parametrize("preset", ["paper", "quick"])
+def test_shipped_configs_pass(name, preset):
+    check_config(config(name, f"preset={preset}"), name.split("_")[0])
+
+
+@pytest.mark.parametrize("name,override,message", [
+    ("dsac_hlag", "agent.batch_size=0", "agent.batch_size must be >= 1, got 0"),
+    ("dsac_hlag", "agent.gamma=1.5", "agent.gamma must be <= 1.0, got 1.5"),
+    ("ppo_hlag", "agent.epochs=2.5", "agent.epochs must be an integer, got 2.5"),
+    ("ppo_hlag", "agent.minibatch_size=true", "agent.minibatch_size must be an integer, got True"),
+    ("dsac_hlag", "agent.num_cells=[64,0]", "agent.num_cells must be a non-empty list of positive integers"),
+    ("dsac_hlag", "agent.critic=td3", "agent.critic must be dsac-t or sac, got 'td3'"),
+    ("dsac_hlag", "agent.tau=0", "agent.tau must be > 0.0, got 0"),
+    ("ppo_hlag", "agent.actor_lr=-1", "agent.actor_lr must be > 0.0, got -1"),
+    ("dsac_hlag", "frames_per_update=0", "frames_per_update must be >= 1, got 0"),
+    ("dsac_hlag", "multiplier_warmup=maybe", "multiplier_warmup must be true or false, got 'maybe'"),
+    ("dsac_hlag", "total_frames=-5", "total_frames must be > 0, got -5"),
+])
+def test_bad_values_are_named(name, override, message):
+    with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("(", r"\(")):
+        check_config(config(name, override), name.split("_")[0])
+
+
+def test_unknown_agent_keys_are_refused_by_the_schema():
+    with pytest.raises(Exception, match="agent_lr"):
+        config("dsac_hlag", "agent.agent_lr=1e-3")
