@@ -46,7 +46,16 @@ def killed_and_resumed(tmp_path, total_frames, kills, seed):
         args = base + resume + [f"hydra.run.dir={run if not resume else tmp_path / 'h'}"]
         proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         if survived < kills:
-            time.sleep(rng.uniform(4.0, 9.0))  # start-up takes ~4 s: kills land in training and in checkpoints
+            # kill at a random moment after this session's first new checkpoint (so every session makes
+            # progress whatever the machine's speed): in training, evaluation or the middle of a checkpoint write
+            progress = run / "progress.json"
+            seen = progress.stat().st_mtime_ns if progress.exists() else None
+            deadline = time.time() + 120
+            while proc.poll() is None and time.time() < deadline:
+                if progress.exists() and progress.stat().st_mtime_ns != seen:
+                    break
+                time.sleep(0.05)
+            time.sleep(rng.uniform(0.0, 1.0))
             if proc.poll() is None:
                 proc.send_signal(signal.SIGKILL)
                 survived += 1
@@ -63,13 +72,13 @@ def killed_and_resumed(tmp_path, total_frames, kills, seed):
 
 @pytest.mark.parametrize("kills,seed", [(3, 0)])
 def test_sigkill_anywhere_loses_nothing(tmp_path, kills, seed):
-    total = 2000
+    total = 3000
     run, survived = killed_and_resumed(tmp_path, total, kills, seed)
     assert survived == kills
     result = json.loads((run / "eval.json").read_text())
     assert result["frames"] == total
     frames = [h["frames"] for h in result["history"]]
-    assert frames == list(range(400, total + 1, 400)), frames  # one evaluation per point, in order, none twice
+    assert frames == list(range(400, total + 1, 400)) + ([total] if total % 400 else []), frames  # one evaluation per point, in order, none twice
     state_file, buffer_dir = latest_checkpoint(run)
     assert load_checkpoint(state_file)["frames"] == total and buffer_length(buffer_dir) == total
     assert len(list((run / "checkpoints").iterdir())) == 1  # no half-written unit left behind
