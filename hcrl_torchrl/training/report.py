@@ -80,7 +80,8 @@ def _pm(mean, std) -> str:
 
 
 def _paper_cell(method: str) -> str:
-    value = PAPER["table2"].get(method)
+    # the paper's HLag rows are at its default rho0 = 0.9, which the name shows when the runs differ in rho0
+    value = PAPER["table2"].get(method.removesuffix(" (rho0=0.9)"))
     if value is None:
         return "–"
     tar = f"{value['TAR']}" + (f" ± {value['TAR_std']}" if "TAR_std" in value else "")
@@ -159,10 +160,10 @@ def write_report(paths, out_dir) -> dict:
 def _plane(rows, methods, path) -> None:
     """Fig. 5: the TAR-cost plane, one point per (task, method), error bars over seeds."""
     fig, ax = plt.subplots(figsize=(6, 4.5))
-    for m in methods:
+    for k, m in enumerate(methods):
         pts = [r for r in rows if r["method"] == m]
         ax.errorbar([r["cost_mean"] for r in pts], [r["TAR_mean"] for r in pts], xerr=[r["cost_std"] for r in pts],
-                    yerr=[r["TAR_std"] for r in pts], fmt="o", capsize=3, label=m)
+                    yerr=[r["TAR_std"] for r in pts], fmt="o", capsize=3, color=f"C{k % 10}", label=m)
     ax.set_xlabel("episode cost")
     ax.set_ylabel("TAR")
     ax.legend(fontsize=8)
@@ -174,6 +175,7 @@ def _plane(rows, methods, path) -> None:
 def _curves(cells, envs, methods, path) -> None:
     """Fig. 7: evaluation TAR and cost against env steps, mean ± std over the seeds evaluated at each step."""
     fig, axes = plt.subplots(len(envs), 2, figsize=(10, 3.2 * len(envs)), squeeze=False)
+    colors = {m: f"C{k % 10}" for k, m in enumerate(methods)}  # one colour per method across the panels
     for i, env in enumerate(envs):
         for m in methods:
             group = cells.get((env, m), [])
@@ -183,8 +185,8 @@ def _curves(cells, envs, methods, path) -> None:
             for j, key in enumerate(("TAR", "cost")):
                 values = [[h[key] for g in group for h in g["history"] if h["frames"] == f] for f in frames]
                 mean, std = np.array([np.mean(v) for v in values]), np.array([np.std(v) for v in values])
-                line, = axes[i][j].plot(frames, mean, lw=1.5, label=f"{m} (n={len(group)})")
-                axes[i][j].fill_between(frames, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+                axes[i][j].plot(frames, mean, lw=1.5, color=colors[m], label=f"{m} (n={len(group)})")
+                axes[i][j].fill_between(frames, mean - std, mean + std, color=colors[m], alpha=0.2)
                 axes[i][j].set_title(f"{env}: {key}", fontsize=9)
                 axes[i][j].set_xlabel("env steps")
         axes[i][0].legend(fontsize=7)
