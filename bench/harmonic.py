@@ -92,7 +92,9 @@ def mlp(n_in, n_out, width=256, depth=3):
     return nn.Sequential(*layers, nn.Linear(size, n_out))
 
 
-def bench_wrapper(repeats, obs_dim=17, act_dim=6, batch=256):
+def sac_actor_step(obs_dim=17, act_dim=6, batch=256):
+    """(actor, losses, lambda): the paper's actor with frozen 3x256 reward and cost critics; ``losses()`` gives
+    SAC's reward and cost actor losses on one reparametrised action (the two losses share the forward)."""
     torch.manual_seed(0)
     actor = mlp(obs_dim, 2 * act_dim)
     q_r, q_c = mlp(obs_dim + act_dim, 1), mlp(obs_dim + act_dim, 1)
@@ -110,6 +112,11 @@ def bench_wrapper(repeats, obs_dim=17, act_dim=6, batch=256):
         sa = torch.cat([obs, act], -1)
         return (alpha * log_prob - q_r(sa).squeeze(-1)).mean(), q_c(sa).squeeze(-1).mean()
 
+    return actor, losses, lam
+
+
+def bench_wrapper(repeats, batch=256):
+    actor, losses, lam = sac_actor_step(batch=batch)
     plain_opt = torch.optim.Adam(actor.parameters(), lr=1e-4)
 
     def plain_step():

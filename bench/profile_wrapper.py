@@ -17,7 +17,7 @@ import time
 
 import torch
 
-from harmonic import mlp  # bench/harmonic.py's network builder
+from harmonic import sac_actor_step  # bench/harmonic.py's actor step
 from hcrl_torchrl import HarmonicGradientOptimizerWrapper
 
 
@@ -34,21 +34,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--calls", type=int, default=100)
     args = parser.parse_args()
-    torch.manual_seed(0)
-    obs_dim, act_dim, batch = 17, 6, 256
-    actor, q_r, q_c = mlp(obs_dim, 2 * act_dim), mlp(obs_dim + act_dim, 1), mlp(obs_dim + act_dim, 1)
-    for p in [*q_r.parameters(), *q_c.parameters()]:
-        p.requires_grad_(False)
-    obs, lam = torch.randn(batch, obs_dim), torch.tensor(0.5)
-
-    def losses():
-        loc, log_std = actor(obs).chunk(2, -1)
-        std = log_std.clamp(-20, 0.5).exp()
-        pre = loc + std * torch.randn_like(loc)
-        act = torch.tanh(pre)
-        log_prob = (torch.distributions.Normal(loc, std).log_prob(pre) - torch.log1p(-act.pow(2) + 1e-6)).sum(-1)
-        sa = torch.cat([obs, act], -1)
-        return (0.2 * log_prob - q_r(sa).squeeze(-1)).mean(), q_c(sa).squeeze(-1).mean()
+    actor, losses, lam = sac_actor_step()
 
     wrapper = HarmonicGradientOptimizerWrapper(torch.optim.Adam(actor.parameters(), lr=1e-4))
     params = list(actor.parameters())
@@ -77,7 +63,7 @@ def main():
               "adam_step": per_call_ms(wrapper.optimizer.step, args.calls)}
     pieces["second_gradient_pass"] = pieces["forward_and_two_gradients"] - pieces["forward_and_one_backward"]
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {sum(p.numel() for p in params):,d} "
-          f"actor parameters, batch {batch}")
+          f"actor parameters, batch 256")
     for name, ms in pieces.items():
         print(f"{name:28s} {ms:8.3f} ms")
     print(json.dumps({k: round(v, 3) for k, v in pieces.items()}))

@@ -25,7 +25,7 @@ from pathlib import Path
 import torch
 
 from _timing import median_time
-from harmonic import mlp
+from harmonic import sac_actor_step
 from hcrl_torchrl import HarmonicGradientOptimizerWrapper
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -52,21 +52,7 @@ def main():
     parser.add_argument("revisions", nargs="+", help="git revisions to compare with the working tree")
     parser.add_argument("--repeats", type=int, default=15)
     args = parser.parse_args()
-    torch.manual_seed(0)
-    obs_dim, act_dim, batch = 17, 6, 256
-    actor, q_r, q_c = mlp(obs_dim, 2 * act_dim), mlp(obs_dim + act_dim, 1), mlp(obs_dim + act_dim, 1)
-    for p in [*q_r.parameters(), *q_c.parameters()]:
-        p.requires_grad_(False)
-    obs, lam = torch.randn(batch, obs_dim), torch.tensor(0.5)
-
-    def losses():
-        loc, log_std = actor(obs).chunk(2, -1)
-        std = log_std.clamp(-20, 0.5).exp()
-        pre = loc + std * torch.randn_like(loc)
-        act = torch.tanh(pre)
-        log_prob = (torch.distributions.Normal(loc, std).log_prob(pre) - torch.log1p(-act.pow(2) + 1e-6)).sum(-1)
-        sa = torch.cat([obs, act], -1)
-        return (0.2 * log_prob - q_r(sa).squeeze(-1)).mean(), q_c(sa).squeeze(-1).mean()
+    actor, losses, lam = sac_actor_step()
 
     plain = torch.optim.Adam(actor.parameters(), lr=1e-4)
 
