@@ -159,13 +159,6 @@ def batched_gram(g_r: Tensor, g_c: Tensor) -> Tensor:
     return torch.stack(((a * a).sum(-1), (a * b).sum(-1), (b * b).sum(-1)), dim=-1)
 
 
-def gram_of_rows(m: Tensor) -> Tensor:
-    """Gram scalars of a ``[2, n]`` matrix holding ``g_r`` and ``g_c`` as rows (float64 accumulation)."""
-    g = m.to(torch.float64)
-    gg = g @ g.T
-    return torch.stack((gg[0, 0], gg[0, 1], gg[1, 1]))
-
-
 class _TensorOps:
     """Scalar arithmetic on 0-d device tensors: no host synchronisation, traceable by torch.compile."""
 

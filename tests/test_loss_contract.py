@@ -131,6 +131,9 @@ def test_sac_takes_sac_loss_keywords():
     assert float(out["alpha"]) == pytest.approx(0.6)  # alpha_init 0.5 clamped to min_alpha
     # without delayed critics the targets are the online critics themselves (as in SACLoss)
     online, target = loss.qvalue_network_params, loss.target_qvalue_network_params
+    with torch.no_grad():  # an optimizer step on the critics moves the "targets" too (a copy would not)
+        for p in online.values(True, True):
+            p.add_(1.0)
     assert all(torch.equal(a, b) for a, b in zip(online.values(True, True), target.values(True, True)))
     with pytest.raises(TypeError, match="separate_losses"):
         sac(separate_losses=True)

@@ -412,10 +412,9 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         """DSAC-T's moving average of each critic's batch-mean std, moved only in training mode: a forward of
         a loss in ``eval()`` mode (logging, evaluation) reads it and leaves it as it was."""
         batch_mean = std.detach().reshape(std.shape[0], -1).mean(-1)
-        updated = torch.where(torch.isnan(buffer), batch_mean, (1 - self.tau_b) * buffer + self.tau_b * batch_mean)
         if not self.training:
             return torch.where(torch.isnan(buffer), batch_mean, buffer)
-        buffer.copy_(updated)
+        buffer.copy_(torch.where(torch.isnan(buffer), batch_mean, (1 - self.tau_b) * buffer + self.tau_b * batch_mean))
         return buffer
 
     def _critic_loss(self, mean: Tensor, std: Tensor | None, y: tuple, sigma_bar: Tensor) -> Tensor:
