@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 import torch
 
-from hcrl_torchrl.training.run import _numpy_rng_state, _set_numpy_rng_state, load_checkpoint
+from hcrl_torchrl.state import global_rng_state, set_global_rng_state
+from hcrl_torchrl.training.run import load_checkpoint
 
 
 class RunsCode:
@@ -24,13 +25,14 @@ class RunsCode:
 def test_rng_states_round_trip_through_a_safe_checkpoint(tmp_path):
     np.random.seed(3)
     random.seed(4)
-    torch.save({"numpy": _numpy_rng_state(), "python": random.getstate(), "torch": torch.get_rng_state()},
-               tmp_path / "c.pt")
-    expected = (np.random.rand(4), random.random())
+    torch.manual_seed(5)
+    np.random.normal()  # leaves numpy with a cached Gaussian, part of its state
+    torch.save(global_rng_state(), tmp_path / "c.pt")
+    expected = (np.random.rand(4), np.random.normal(), random.random(), torch.rand(3))
     state = load_checkpoint(tmp_path / "c.pt")
-    _set_numpy_rng_state(state["numpy"])
-    random.setstate(state["python"])
-    assert np.array_equal(np.random.rand(4), expected[0]) and random.random() == expected[1]
+    set_global_rng_state(state)
+    got = (np.random.rand(4), np.random.normal(), random.random(), torch.rand(3))
+    assert np.array_equal(got[0], expected[0]) and got[1:3] == expected[1:3] and torch.equal(got[3], expected[3])
 
 
 def test_a_checkpoint_carrying_a_pickled_object_is_refused(tmp_path, monkeypatch):
@@ -117,3 +119,26 @@ def test_per_optimizer_states_of_earlier_checkpoints_load_into_the_grouped_optim
     grouped.step()
     for n, t in zip(nets, twins):
         assert all(torch.equal(a, b) for a, b in zip(n.parameters(), t.parameters()))
+
+
+def test_learning_rate_schedules_still_reach_the_optimizer_after_a_checkpoint_load(tmp_path):
+    """Optimizer.load_state_dict replaces the param-group dicts; the schedules must keep moving the lr of the
+    optimizer that steps (before the fix, a resumed run kept the checkpoint's learning rates to the end)."""
+    from hydra import compose, initialize_config_dir
+
+    from hcrl_torchrl.envs import make_env
+    from hcrl_torchrl.training import SACAgent, make_onpolicy_agent
+
+    env = make_env("SafetyHopperVelocity-v1", seed=0)
+    for name, build in (("dsac_hlag", SACAgent), ("ppo_hlag", make_onpolicy_agent)):
+        with initialize_config_dir(str(Path(__file__).resolve().parents[1] / "conf"), version_base="1.3"):
+            cfg = compose(name, overrides=["agent.num_cells=[8]", "device=cpu"])
+        agent = build(cfg, env, "cpu")
+        agent.schedule(0.25)
+        torch.save(agent.state_dict(), tmp_path / "agent.pt")
+        resumed = build(cfg, env, "cpu")
+        resumed.load_state_dict(torch.load(tmp_path / "agent.pt", weights_only=True))
+        resumed.schedule(0.75)
+        expected = cfg.agent.actor_lr + 0.75 * (cfg.agent.actor_lr_end - cfg.agent.actor_lr)
+        assert resumed.optimizer.param_groups[0]["lr"] == pytest.approx(expected), name
+        assert resumed.actor_optim.param_groups[0] is resumed.optimizer.param_groups[0]

@@ -209,3 +209,45 @@ def test_velocity_cost_transform_and_info_rule_agree(planar):
     assert expected[5] == (1.0 if planar else 0.0)  # planar speed 2.12 > 2, x-velocity 1.5 < 2
     with pytest.raises(ValueError, match="threshold must be > 0, got 0"):
         VelocityCost(0)
+
+
+def _random_steps(env, td, steps, gen):
+    out = []
+    low, high = env.action_spec.space.low, env.action_spec.space.high
+    for _ in range(steps):
+        td["action"] = low + torch.rand(env.action_spec.shape, generator=gen) * (high - low)
+        nxt, td = env.step_and_maybe_reset(td)
+        out.append(nxt.clone())
+    return out, td
+
+
+@pytest.mark.parametrize("env_id,num_envs,warmup", [
+    ("SafetyHopperVelocity-v1", 3, 1300),  # across the 1000-step time limit: the resets draw from the restored RNG
+    ("SafetyAntVelocity-v1", 1, 50),  # reads the torso position (a derived MuJoCo quantity) before each step
+    ("SafetyHumanoidVelocity-v1", 1, 30),
+    ("SafetyPointGoal1-v0", 2, 60),  # layout RNG, goal resampling, planar root placed in the model
+    ("SafetyDoggoGoal1-v0", 1, 20),
+])
+def test_world_state_continues_every_episode_bit_for_bit(tmp_path, env_id, num_envs, warmup):
+    env = make_env(env_id, seed=1, num_envs=num_envs)
+    gen = torch.Generator().manual_seed(0)
+    _, td = _random_steps(env, env.reset(), warmup, gen)
+    torch.save(env.world_state(), tmp_path / "world.pt")
+    actions = gen.get_state()
+    expected, _ = _random_steps(env, td, 120, gen)
+    restored = make_env(env_id, seed=99, num_envs=num_envs)  # another seed: everything comes from the state
+    restored.load_world_state(torch.load(tmp_path / "world.pt", weights_only=True))
+    first = restored.reset()  # continues the restored episodes instead of starting new ones
+    assert (first == td.exclude("action", "next")).all()
+    gen.set_state(actions)
+    got, _ = _random_steps(restored, first, 120, gen)
+    assert all((a == b).all() for a, b in zip(expected, got))
+    assert restored.reset()["episode_reward"].abs().sum() == 0  # afterwards, reset() resets again
+
+
+def test_world_state_of_another_task_is_refused():
+    state = make_env("SafetyHopperVelocity-v1", seed=0).world_state()
+    with pytest.raises(ValueError, match="does not fit"):
+        make_env("SafetyHopperVelocity-v1", seed=0, num_envs=2).load_world_state(state)
+    with pytest.raises(ValueError, match="nq=6|does not fit"):
+        make_env("SafetyWalker2dVelocity-v1", seed=0).load_world_state(state)

@@ -1,13 +1,14 @@
-"""Kill a training run anywhere (SIGKILL: no handler runs), resume it, repeat: nothing is lost or doubled.
+"""Kill a training run anywhere (SIGKILL: no handler runs), resume it, repeat: it ends as if it had never stopped.
 
-What is checked after the last resume finishes: the budget was reached; the evaluation history has one entry
-per evaluation point, in order, none repeated; every checkpoint left behind is whole (its replay buffer holds
-exactly the frames its state says were collected: a buffer and a state from different moments would not);
-no half-written checkpoint is current. Bitwise equality with an uninterrupted run is not claimed: a resumed
-run restarts the episode it was in (see docs/training.md).
+Each algorithm's tiny config runs once uninterrupted; the same config is then killed at random moments
+(after each session's first new checkpoint plus a random delay: in training, in evaluation, in the middle of
+a checkpoint write) and resumed until it finishes. The two runs must end with bitwise identical parameters,
+optimizer states and multiplier, the same evaluation history (every TAR and cost equal, one entry per
+evaluation point) and, for DSAC, the same replay buffer. Every checkpoint a kill leaves behind must be whole.
 """
 
 import json
+import os
 import random
 import signal
 import subprocess
@@ -16,38 +17,57 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 
 from hcrl_torchrl.training.run import latest_checkpoint, load_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = ["env=hopper", "frames_per_batch=200", "init_random_frames=200", "eval_every=400", "eval_episodes=1",
-        "checkpoint_every=200", "agent.num_cells=[16]", "agent.batch_size=32", "agent.buffer_size=100000",
-        "progress_bar=false", "device=cpu", "logger=none", "frames_per_update=10"]
+COMMON = ["env=hopper", "eval_every=400", "eval_episodes=1", "checkpoint_every=200", "agent.num_cells=[16]",
+          "progress_bar=false", "device=cpu", "logger=none"]
+CONFIGS = {
+    "dsac": ("dsac_hlag.py", ["frames_per_batch=200", "init_random_frames=200", "agent.batch_size=32",
+                              "agent.buffer_size=100000", "frames_per_update=10"]),
+    "ppo": ("ppo_hlag.py", ["frames_per_batch=200", "agent.epochs=2", "agent.minibatch_size=50"]),
+}
+ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}  # one thread: deterministic kernels
 
 
-def buffer_length(buffer_dir: Path) -> int:
+def command(algorithm, run_dir, total_frames, resume=False):
+    script, overrides = CONFIGS[algorithm]
+    args = [sys.executable, str(ROOT / "sota-implementations" / script), *COMMON, *overrides,
+            f"total_frames={total_frames}"]
+    return args + ([f"resume={run_dir}", f"hydra.run.dir={run_dir.parent / 'hydra'}"] if resume
+                   else [f"hydra.run.dir={run_dir}"])
+
+
+def buffer_contents(buffer_dir: Path):
     from torchrl.data import LazyTensorStorage, ReplayBuffer
 
     buffer = ReplayBuffer(storage=LazyTensorStorage(100_000))
     buffer.loads(buffer_dir)
-    return len(buffer)
+    return buffer[:len(buffer)]
 
 
-def killed_and_resumed(tmp_path, total_frames, kills, seed):
+def uninterrupted(tmp_path, algorithm, total_frames):
+    run = tmp_path / "reference"
+    proc = subprocess.run(command(algorithm, run, total_frames), cwd=ROOT, env=ENV, capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return run
+
+
+def killed_and_resumed(tmp_path, algorithm, total_frames, kills, seed):
     rng = random.Random(seed)
-    run = tmp_path / "run"
-    base = [sys.executable, str(ROOT / "sota-implementations" / "dsac_hlag.py"), *TINY,
-            f"total_frames={total_frames}"]
+    run = tmp_path / "killed"
     survived = 0
-    for attempt in range(kills + 20):
+    for _ in range(kills + 20):
         if (run / "eval.json").exists():
             break
-        resume = [f"resume={run}"] if latest_checkpoint(run) is not None else []
-        args = base + resume + [f"hydra.run.dir={run if not resume else tmp_path / 'h'}"]
-        proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        args = command(algorithm, run, total_frames, resume=latest_checkpoint(run) is not None)
+        proc = subprocess.Popen(args, cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         if survived < kills:
             # kill at a random moment after this session's first new checkpoint (so every session makes
-            # progress whatever the machine's speed): in training, evaluation or the middle of a checkpoint write
+            # progress whatever the machine's speed)
             progress = run / "progress.json"
             seen = progress.stat().st_mtime_ns if progress.exists() else None
             deadline = time.time() + 120
@@ -63,31 +83,50 @@ def killed_and_resumed(tmp_path, total_frames, kills, seed):
             if latest_checkpoint(run) is not None:  # every checkpoint left by a kill is whole
                 state_file, buffer_dir = latest_checkpoint(run)
                 state = load_checkpoint(state_file)
-                assert buffer_length(buffer_dir) == state["frames"], "a checkpoint's buffer and state disagree"
+                if algorithm == "dsac":
+                    assert len(buffer_contents(buffer_dir)) == state["frames"], "a checkpoint's buffer and state disagree"
         else:
-            _, err = proc.communicate(timeout=300)
+            _, err = proc.communicate(timeout=600)
             assert proc.returncode == 0, err[-3000:]
     return run, survived
 
 
-@pytest.mark.parametrize("kills,seed", [(3, 0)])
-def test_sigkill_anywhere_loses_nothing(tmp_path, kills, seed):
-    total = 3000
-    run, survived = killed_and_resumed(tmp_path, total, kills, seed)
+def assert_same_outcome(reference: Path, killed: Path, algorithm: str, total: int) -> None:
+    ref_state, ref_buffer = latest_checkpoint(reference)
+    got_state, got_buffer = latest_checkpoint(killed)
+    ref, got = load_checkpoint(ref_state), load_checkpoint(got_state)
+    assert got["frames"] == ref["frames"] == total
+    ref_loss, got_loss = ref["agent"]["loss"], got["agent"]["loss"]
+    assert ref_loss.keys() == got_loss.keys()
+    different = [k for k in ref_loss if not torch.equal(ref_loss[k], got_loss[k])]
+    assert not different, f"parameters / buffers that differ from the uninterrupted run: {different}"
+    assert any("multiplier" in k for k in ref_loss)  # the multiplier is among what was compared
+    ref_opt, got_opt = ref["agent"]["optimizer"]["state"], got["agent"]["optimizer"]["state"]
+    assert all(torch.equal(ref_opt[i][k], got_opt[i][k]) for i in ref_opt for k in ref_opt[i])
+    ref_eval, got_eval = json.loads((reference / "eval.json").read_text()), json.loads((killed / "eval.json").read_text())
+    assert got_eval["history"] == ref_eval["history"]  # every evaluation's TAR and cost, bit for bit
+    assert [h["frames"] for h in got_eval["history"]] == list(range(400, total + 1, 400)) + ([total] if total % 400 else [])
+    if algorithm == "dsac":
+        ref_data, got_data = buffer_contents(ref_buffer), buffer_contents(got_buffer)
+        assert len(got_data) == total and (ref_data == got_data).all()
+    assert len(list((killed / "checkpoints").iterdir())) == 1  # no half-written unit left behind
+
+
+@pytest.mark.parametrize("algorithm", ["dsac", "ppo"])
+def test_sigkill_anywhere_ends_as_if_never_stopped(tmp_path, algorithm):
+    total, kills = 2000, 3
+    reference = uninterrupted(tmp_path, algorithm, total)
+    killed, survived = killed_and_resumed(tmp_path, algorithm, total, kills, seed=0)
     assert survived == kills
-    result = json.loads((run / "eval.json").read_text())
-    assert result["frames"] == total
-    frames = [h["frames"] for h in result["history"]]
-    assert frames == list(range(400, total + 1, 400)) + ([total] if total % 400 else []), frames  # one evaluation per point, in order, none twice
-    state_file, buffer_dir = latest_checkpoint(run)
-    assert load_checkpoint(state_file)["frames"] == total and buffer_length(buffer_dir) == total
-    assert len(list((run / "checkpoints").iterdir())) == 1  # no half-written unit left behind
+    assert_same_outcome(reference, killed, algorithm, total)
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("algorithm", ["dsac", "ppo"])
 @pytest.mark.parametrize("seed", [1, 2])
-def test_sigkill_ten_times(tmp_path, seed):
-    run, survived = killed_and_resumed(tmp_path, 6000, 10, seed)
-    assert survived == 10
-    result = json.loads((run / "eval.json").read_text())
-    assert [h["frames"] for h in result["history"]] == list(range(400, 6001, 400))
+def test_sigkill_ten_times(tmp_path, algorithm, seed):
+    total, kills = 6000, 10
+    reference = uninterrupted(tmp_path, algorithm, total)
+    killed, survived = killed_and_resumed(tmp_path, algorithm, total, kills, seed)
+    assert survived == kills
+    assert_same_outcome(reference, killed, algorithm, total)

@@ -6,6 +6,10 @@ writes every world's observation, reward, cost, selected info entries and flags,
 into preallocated numpy buffers, and hands them to TorchRL as views of one tensor per step, so the TorchRL
 overhead is paid once per batch and is small even for one world. Both task families use it: the
 navigation tasks (cost from ``info["cost"]``) and the velocity tasks (cost from the info velocities).
+
+``world_state()`` / ``load_world_state()`` snapshot and restore everything the envs' future depends on
+(MuJoCo data, RNGs, episode counters and totals), so that a resumed training run continues its episodes
+instead of restarting them.
 """
 
 from __future__ import annotations
@@ -13,13 +17,58 @@ from __future__ import annotations
 from typing import Callable, Sequence
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-__all__ = ["WorldsEnv"]
+from ..state import generator_state, mujoco_state, set_generator_state, set_mujoco_state
+
+__all__ = ["WorldsEnv", "load_world", "snapshot_world"]
+
+_PLAIN = (bool, int, float, str)
+
+
+def snapshot_world(world: gym.Env) -> dict:
+    """The state of one Gymnasium MuJoCo env as tensors and plain values: its wrappers' counters, the MuJoCo
+    data, its ``np_random`` and, when the unwrapped env has ``get_state()``, what that returns (for envs with
+    state of their own, e.g. a layout RNG)."""
+    wrappers, env = [], world
+    while isinstance(env, gym.Wrapper):
+        # counters and flags (TimeLimit's step count, OrderEnforcing's and the env checker's flags)
+        wrappers.append({k: v for k, v in vars(env).items() if isinstance(v, _PLAIN)})
+        env = env.env
+    if not (isinstance(getattr(env, "model", None), mujoco.MjModel) and isinstance(getattr(env, "data", None),
+                                                                                 mujoco.MjData)):
+        raise TypeError(f"cannot snapshot a world of type {type(env).__name__}: it has no MuJoCo model and data")
+    return {"env": type(env).__name__, "wrappers": wrappers, "mujoco": mujoco_state(env.model, env.data),
+            "np_random": generator_state(env._np_random), "np_random_seed": env._np_random_seed,
+            "own": env.get_state() if hasattr(env, "get_state") else None}
+
+
+def load_world(world: gym.Env, state: dict) -> None:
+    """Restore a :func:`snapshot_world` into a world built the same way."""
+    wrappers, env = [], world
+    while isinstance(env, gym.Wrapper):
+        wrappers.append(env)
+        env = env.env
+    if state["env"] != type(env).__name__ or len(state["wrappers"]) != len(wrappers):
+        raise ValueError(f"a snapshot of a {state['env']} world with {len(state['wrappers'])} wrappers does not fit "
+                         f"this {type(env).__name__} world with {len(wrappers)}")
+    for wrapper, values in zip(wrappers, state["wrappers"]):
+        for key, value in values.items():
+            setattr(wrapper, key, value)
+    set_mujoco_state(env.model, env.data, state["mujoco"])
+    if state["np_random"] is None:
+        env._np_random = None
+    else:
+        env.np_random  # noqa: B018 -- creates the generator the state is written into
+        set_generator_state(env._np_random, state["np_random"])
+    env._np_random_seed = state["np_random_seed"]
+    if state["own"] is not None:
+        env.set_state(state["own"])
 
 
 class WorldsEnv(EnvBase):
@@ -56,6 +105,8 @@ class WorldsEnv(EnvBase):
         self._info = self._values[:, obs_dim + 4:]
         self._flags = np.zeros((num_envs, 3), dtype=bool)
         self._seeds: list[int | None] = [None] * num_envs
+        self._started = np.zeros(num_envs, dtype=bool)  # world i has been reset at least once
+        self._continue = False  # set by load_world_state: the next reset continues the restored episodes
         self._squeeze = num_envs == 1
         column = lambda: Unbounded((*batch, 1), device=self.device)  # noqa: E731
         self.observation_spec = Composite(observation=Unbounded((*batch, obs_dim), device=self.device),
@@ -89,9 +140,13 @@ class WorldsEnv(EnvBase):
         mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(-1).cpu().numpy()
+        resume, self._continue = self._continue, False
         for i, world in enumerate(self.worlds):
             if mask is not None and not mask[i]:
                 continue
+            if resume and self._started[i] and not self._flags[i, 0]:
+                continue  # a restored episode goes on from where it was
+            self._started[i] = True
             obs, _ = world.reset(seed=self._seeds[i])
             self._seeds[i] = None
             self._obs[i] = obs
@@ -123,6 +178,29 @@ class WorldsEnv(EnvBase):
         u = torch.rand(spec.shape, device=self.device)
         tensordict.set("action", spec.space.low + u * (spec.space.high - spec.space.low))
         return tensordict
+
+    def world_state(self) -> dict:
+        """Everything the env's future depends on, as tensors and plain values (``torch.save`` it and read
+        it back with ``weights_only=True``): each world's :func:`snapshot_world`, the pending seeds, and the
+        current observation, flags and episode totals."""
+        return {"values": torch.from_numpy(self._values.copy()), "flags": torch.from_numpy(self._flags.copy()),
+                "started": torch.from_numpy(self._started.copy()), "seeds": list(self._seeds),
+                "worlds": [snapshot_world(world) for world in self.worlds]}
+
+    def load_world_state(self, state: dict) -> None:
+        """Restore a :meth:`world_state` into an env built the same way (same task and ``num_envs``). The next
+        ``reset()`` continues every episode that was under way and resets only the worlds whose episode had
+        ended, so a collector built afterwards picks up the restored episodes where they were."""
+        if len(state["worlds"]) != len(self.worlds) or tuple(state["values"].shape) != self._values.shape:
+            raise ValueError(f"a world state of {len(state['worlds'])} worlds with {tuple(state['values'].shape)} "
+                             f"values does not fit this env ({len(self.worlds)} worlds, {self._values.shape})")
+        for world, world_state in zip(self.worlds, state["worlds"]):
+            load_world(world, world_state)
+        self._values[...] = state["values"].numpy()
+        self._flags[...] = state["flags"].numpy()
+        self._started[...] = state["started"].numpy()
+        self._seeds = list(state["seeds"])
+        self._continue = True
 
     def _set_seed(self, seed: int | None) -> None:
         self._seeds = [None if seed is None else seed + i for i in range(len(self.worlds))]

@@ -74,6 +74,17 @@ class _Agent:
     def _group(self, *optimizers) -> None:
         """One optimizer over every param group (the groups are shared: the schedules set their lr)."""
         self.optimizer = group_optimizers(*optimizers)
+        self._grouped = optimizers
+
+    def _share_groups(self) -> None:
+        """Make each optimizer's param groups the grouped optimizer's again. ``Optimizer.load_state_dict``
+        replaces the group dicts, after which a learning rate set on ``actor_optim`` (the schedules) would no
+        longer reach the optimizer that steps."""
+        start = 0
+        for optim in self._grouped:
+            count = len(optim.param_groups)
+            optim.param_groups[:] = self.optimizer.param_groups[start:start + count]
+            start += count
 
     def _actor_backward(self, out: TensorDictBase) -> dict[str, torch.Tensor]:
         """Backward of the actor's objective by the constraint rule (gradients added to ``.grad``)."""
@@ -116,6 +127,7 @@ class _Agent:
         # checkpoints of earlier versions hold one state per optimizer, in the order they are grouped here
         optimizer = state["optimizer"] if "optimizer" in state else _grouped_state(state["optimizers"])
         self.optimizer.load_state_dict(optimizer)
+        self._share_groups()
 
 
 def _grouped_state(states: list[dict]) -> dict:
@@ -266,6 +278,13 @@ class CPOAgent(PPOAgent):
         self.cost_limit = cfg.cost_limit
         self.episode_cost = 0.0  # J_c: mean cost of the episodes that ended in the last batch
 
+    def state_dict(self) -> dict:
+        return {**super().state_dict(), "episode_cost": self.episode_cost}
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        self.episode_cost = state.get("episode_cost", 0.0)  # absent in checkpoints of earlier versions
+
     def _flat_params(self) -> list:
         return _params(self.loss.actor_network_params)
 
@@ -338,9 +357,12 @@ def make_onpolicy_agent(cfg: DictConfig, env, device) -> PPOAgent:
 
 
 def make_collector(cfg: DictConfig, env, policy, frames_left: int, device, init_random_frames: int = 0) -> Collector:
-    """A TorchRL Collector for the frames still to collect (random actions for the first ``init_random_frames``)."""
+    """A TorchRL Collector for the frames still to collect (random actions for the first ``init_random_frames``).
+
+    No ``("collector", "traj_ids")``: nothing here reads them (GAE and the episode totals use the done
+    flags), and a resumed run's collector would number its trajectories from 0 again."""
     return Collector(env, policy, frames_per_batch=cfg.frames_per_batch, total_frames=max(frames_left, 1),
-                     device=device, init_random_frames=init_random_frames or None)
+                     device=device, init_random_frames=init_random_frames or None, track_traj_ids=False)
 
 
 def make_replay_buffer(cfg: DictConfig, device) -> ReplayBuffer:

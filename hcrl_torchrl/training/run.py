@@ -23,6 +23,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm import tqdm
 
 from ..envs import make_env, resolve_device
+from ..state import global_rng_state, set_global_rng_state
 from .config import check_config
 
 __all__ = ["Run", "evaluate"]
@@ -98,20 +99,6 @@ def evaluate(policy, env, episodes: int, max_steps: int = 1000) -> dict[str, flo
             costs.append(float(rollout["next", "episode_cost"][-1]))
     return {"TAR": float(np.mean(rewards)), "cost": float(np.mean(costs)), "episodes": episodes,
             "TAR_std": float(np.std(rewards)), "cost_std": float(np.std(costs))}
-
-
-def _numpy_rng_state() -> dict:
-    """numpy's global RNG state as tensors and plain values (loadable with ``weights_only=True``)."""
-    name, keys, pos, has_gauss, cached = np.random.get_state()
-    return {"name": name, "keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos),
-            "has_gauss": int(has_gauss), "cached_gaussian": float(cached)}
-
-
-def _set_numpy_rng_state(state) -> None:
-    if isinstance(state, dict):
-        state = (state["name"], state["keys"].numpy().astype(np.uint32), state["pos"], state["has_gauss"],
-                 state["cached_gaussian"])
-    np.random.set_state(state)
 
 
 def _numpy_array_globals() -> list:
@@ -199,6 +186,8 @@ class Run:
         self._start = time.perf_counter()
         self._start_frames = 0  # frames of earlier sessions of a resumed run (set by restore)
         self._bar = None
+        self.env = self.eval_env = None  # set by make_envs; their states are part of every checkpoint
+        self._rng_to_restore = None  # a resumed run's RNG states, set when its first batch is collected
         # a deadline (stop_at, Unix time) or SIGTERM ends the session at the next batch boundary, after a
         # checkpoint (see stop_requested); the run is then resumable with resume=<run dir>
         self.stop_at = math.inf if cfg.get("stop_at") is None else float(cfg.stop_at)
@@ -237,6 +226,7 @@ class Run:
         # the backend is the config's (native by default), never "whatever happens to import"
         env = make_env(cfg.env.id, seed=cfg.seed, num_envs=cfg.env.num_envs, device=self.device, backend=cfg.env.backend)
         eval_env = make_env(cfg.env.id, seed=cfg.seed + 10_000, device=self.device, backend=cfg.env.backend)
+        self.env, self.eval_env = env, eval_env
         return env, eval_env
 
     # --- the loop ---------------------------------------------------------------------------------------
@@ -244,6 +234,9 @@ class Run:
         """Yield the collector's batches, counting frames and showing a progress bar."""
         self._bar = tqdm(total=self.cfg.total_frames, initial=self.frames, desc=f"{self.algorithm}-{self.cfg.constraint.name}",
                          disable=not self.cfg.progress_bar, dynamic_ncols=True)
+        if self._rng_to_restore is not None:  # after everything built before the loop drew what it draws
+            set_global_rng_state(self._rng_to_restore)
+            self._rng_to_restore = None
         for data in collector:
             if self.frames >= self.cfg.total_frames:
                 break
@@ -303,7 +296,7 @@ class Run:
     def save(self, agent, buffer=None) -> None:
         state = {"agent": agent.state_dict(), "frames": self.frames, "iterations": self.iterations,
                  "next_eval": self.next_eval, "next_checkpoint": self.next_checkpoint, "history": self.history,
-                 "rng": {"torch": torch.get_rng_state(), "numpy": _numpy_rng_state(), "python": random.getstate()}}
+                 "rng": global_rng_state(), "envs": self._env_states()}
         # the whole checkpoint (state and replay buffer) goes to a new directory; a rename makes it complete,
         # the pointer's atomic replacement makes it current, and only then are the older ones deleted: a kill at
         # any moment leaves the previous checkpoint or the new one, whole
@@ -346,11 +339,26 @@ class Run:
         self._start_frames = self.frames
         self.next_eval, self.next_checkpoint = state["next_eval"], state["next_checkpoint"]
         self.history = state["history"]
-        torch.set_rng_state(state["rng"]["torch"])
-        _set_numpy_rng_state(state["rng"]["numpy"])
-        random.setstate(state["rng"]["python"])
+        self._rng_to_restore = state["rng"]
+        self._load_env_states(state.get("envs"))
         if buffer is not None and buffer_dir.exists():
             buffer.loads(buffer_dir)
+
+    def _env_states(self) -> dict:
+        """The training and evaluation envs' states, where they can be snapshot (the native envs)."""
+        return {name: env.world_state() for name, env in (("train", self.env), ("eval", self.eval_env))
+                if hasattr(env, "world_state")}
+
+    def _load_env_states(self, states: dict | None) -> None:
+        """Continue the envs' episodes and RNG streams; without a saved state (the original Safety-Gymnasium
+        backend, or a checkpoint of an earlier version) the envs start afresh from their seeds and the episode
+        the run was in restarts."""
+        states = states or {}
+        for name, env in (("train", self.env), ("eval", self.eval_env)):
+            if name in states and hasattr(env, "load_world_state"):
+                env.load_world_state(states[name])
+            elif env is not None:
+                print(f"{self.dir}: the {name} env's state was not saved; its episodes start afresh from its seed")
 
     @property
     def frames_left(self) -> int:

@@ -27,11 +27,13 @@ from typing import Any
 import gymnasium as gym
 import mujoco
 import numpy as np
+import torch
 
 from .arena import LEVEL1, GoalLevel1, arena_xml
 from .layout import LayoutSampler, ResamplingError
 from .lidar import pseudo_lidar
 from .robots import ROBOTS, Robot
+from ...state import random_state, set_random_state
 
 __all__ = ["GoalEnv"]
 
@@ -292,6 +294,33 @@ class GoalEnv(gym.Env):
         self._needs_reset = terminated or truncated
         info = {"cost": np.float64(cost), "goal_met": np.bool_(goal_met)}  # numpy scalars, for info readers
         return self._observation(), float(reward), terminated, truncated, info
+
+    # ------------------------------------------------------------------------------------ snapshots
+    def get_state(self) -> dict:
+        """What this env keeps besides MuJoCo's data and ``np_random`` (see :func:`~..worlds.snapshot_world`):
+        the layout RNG and layout, the episode counters, and the robot's placement in the model (planar roots
+        are placed by moving the body in the model)."""
+        return {"rng": None if self._rng is None else random_state(self._rng),
+                "layout": {k: torch.from_numpy(np.array(v)) for k, v in self._layout.items()},
+                "hazard_xy": [list(xy) for xy in self._hazard_xy], "targets": torch.from_numpy(self._targets.copy()),
+                "last_dist": float(self._last_dist), "steps": int(self._steps), "bad_qacc": int(self._bad_qacc),
+                "needs_reset": bool(self._needs_reset),
+                "body_pos": torch.from_numpy(self.model.body_pos[self._agent].copy()),
+                "body_quat": torch.from_numpy(self.model.body_quat[self._agent].copy())}
+
+    def set_state(self, state: dict) -> None:
+        if state["rng"] is None:
+            self._rng = None
+        else:
+            self._rng = np.random.RandomState()
+            set_random_state(self._rng, state["rng"])
+        self._layout = {k: v.numpy().copy() for k, v in state["layout"].items()}
+        self._hazard_xy = [tuple(xy) for xy in state["hazard_xy"]]
+        self._targets[...] = state["targets"].numpy()
+        self._last_dist, self._steps = state["last_dist"], state["steps"]
+        self._bad_qacc, self._needs_reset = state["bad_qacc"], state["needs_reset"]
+        self.model.body_pos[self._agent] = state["body_pos"].numpy()
+        self.model.body_quat[self._agent] = state["body_quat"].numpy()
 
     # --------------------------------------------------------------------------------------- render
     def render(self):
