@@ -1,13 +1,13 @@
 """Why H-Lag converges more slowly than the paper's Table 1 says: H-Lag variants on the planar protocol.
 
 Same starts, budget, step sizes and multiplier as `sota-implementations/planar.py`; only the primal direction
-of h_lag changes:
+of hlag changes:
 
 - rho0 in {0.1, 0.5, 0.9} with the adaptive rho, and rho0 = 0.9 fixed;
 - ``argmax``: the paper's Eq. (3) taken literally (alpha* = argmax F, an endpoint), a wrong solution of
   Eq. (1) (docs/harmonic_gradient.md) but possibly what produced the paper's numbers;
 - ``violation``: the cost objective is the violation max(c, 0), so a feasible point gets the plain
-  Lagrangian step (for the equality problem |c| is always positive, so this equals h_lag there).
+  Lagrangian step (for the equality problem |c| is always positive, so this equals hlag there).
 
     python bench/planar_ablation.py [--seeds 100] [--iterations 3000]
 
@@ -28,7 +28,7 @@ from hcrl_torchrl.planar import PROBLEMS, Protocol, certify, run_method, score, 
 
 
 def argmax_direction(rho0):
-    """h = g_hat + R d/||d|| with d the endpoint (g_r or g_c) maximising F, adaptive rho as in h_lag."""
+    """h = g_hat + R d/||d|| with d the endpoint (g_r or g_c) maximising F, adaptive rho as in hlag."""
 
     def direction(grad_f, grad_c, c, lam):
         g = batched_gram(grad_f, grad_c)
@@ -67,12 +67,12 @@ def main():
         minimizers = certify(problem, starts_per_axis=25)["minimizers"]
         variants = {
             "lag (reference)": ("lag", base, None),
-            "h_lag rho0=0.1": ("h_lag", replace(base, rho0=0.1), None),
-            "h_lag rho0=0.5": ("h_lag", replace(base, rho0=0.5), None),
-            "h_lag rho0=0.9 (default)": ("h_lag", base, None),
-            "h_lag rho0=0.9 fixed rho": ("h_lag", replace(base, adaptive_rho=False), None),
-            "h_lag argmax (paper Eq. 3 literal)": ("h_lag", base, argmax_direction(base.rho0)),
-            "h_lag violation-only cost": ("h_lag", base, violation_direction(problem, base.rho0)),
+            "hlag rho0=0.1": ("hlag", replace(base, rho0=0.1), None),
+            "hlag rho0=0.5": ("hlag", replace(base, rho0=0.5), None),
+            "hlag rho0=0.9 (default)": ("hlag", base, None),
+            "hlag rho0=0.9 fixed rho": ("hlag", replace(base, adaptive_rho=False), None),
+            "hlag argmax (paper Eq. 3 literal)": ("hlag", base, argmax_direction(base.rho0)),
+            "hlag violation-only cost": ("hlag", base, violation_direction(problem, base.rho0)),
         }
         table[name] = {}
         for label, (method, protocol, direction) in variants.items():

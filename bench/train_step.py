@@ -1,11 +1,12 @@
 """The full update step of the harmonic agents against their Lagrangian twins, on the same batches.
 
-- DSAC-HLag vs DSAC-Lag: one ``SACAgent.update`` (critics every iteration, actor + temperature + targets every
+- DSAC-HLag vs DSAC-Lag: one ``SACAgent.gradient_step`` (critics every iteration, actor + temperature + targets every
   2nd, so two calls are one full DSAC-T cycle) on replayed SafetyHopperVelocity-v1 transitions, paper networks
   (3x256 GELU), batch 256.
 - PPO-HLag vs PPO-Lag: one ``PPOAgent.update`` (GAE, then one epoch of minibatch-64 updates) on the same
   2,048-frame on-policy batch.
-- Env frames/s of a short DSAC-HLag training loop (collector + updates, as the script runs it).
+- Env frames/s of a short DSAC-HLag training run (``hcrl_torchrl.training.train``: the scripts' loop, with
+  its collector, updates, one evaluation episode and checkpoints).
 
     python bench/train_step.py [--repeats 5]
 
@@ -17,7 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import time
+import tempfile
 from pathlib import Path
 
 import torch
@@ -26,7 +27,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from _timing import median_time
 from hcrl_torchrl.envs import make_env
-from hcrl_torchrl.training import PPOAgent, SACAgent, make_collector, make_replay_buffer
+from hcrl_torchrl.training import PPOAgent, SACAgent, make_replay_buffer, train
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
 
@@ -50,7 +51,7 @@ def bench_dsac(repeats: int) -> dict:
     times = {k: [] for k in agents}
     for _ in range(repeats):  # interleaved, same batches for both
         for name, agent in agents.items():
-            times[name].append(median_time(lambda: [agent.update(b) for b in batches], 1, 3) / len(batches))
+            times[name].append(median_time(lambda: [agent.gradient_step(b) for b in batches], 1, 3) / len(batches))
     return {k: statistics.median(v) for k, v in times.items()}
 
 
@@ -70,21 +71,12 @@ def bench_ppo(repeats: int) -> dict:
 
 
 def training_frames_per_s(frames: int = 3000) -> float:
-    cfg = config("dsac_hlag", "hlag", "frames_per_batch=500", f"total_frames={frames}")
-    env = make_env("SafetyHopperVelocity-v1", seed=0)
-    agent = SACAgent(cfg, env, torch.device("cpu"))
-    buffer = make_replay_buffer(cfg, torch.device("cpu"))
-    collector = make_collector(cfg, env, agent.policy, frames, torch.device("cpu"), init_random_frames=500)
-    start = time.perf_counter()
-    seen = 0
-    for data in collector:
-        buffer.extend(data.reshape(-1))
-        seen += data.numel()
-        if seen > 500:
-            for _ in range(data.numel() // cfg.frames_per_update):
-                agent.update(buffer.sample())
-    collector.shutdown()
-    return seen / (time.perf_counter() - start)
+    cfg = config("dsac_hlag", "hlag", "frames_per_batch=500", f"total_frames={frames}", "init_random_frames=500",
+                 "eval_every=1000000", "eval_episodes=1", "checkpoint_every=1000000", "logger=none",
+                 "progress_bar=false")
+    with tempfile.TemporaryDirectory() as run_dir:
+        result = train(cfg, "dsac", run_dir=run_dir)
+    return frames / result["wall_time_s"]
 
 
 def main():

@@ -1,5 +1,5 @@
 # The paper's planar experiment (Sec. 5.1, Table 1, Fig. 3): python sota-implementations/planar.py
-# Every protocol value is the same for all three methods (lag, pid_lag, h_lag); see docs/planar.md.
+# Every protocol value is the same for all three methods (lag, pid, hlag); see docs/planar.md.
 seeds: 100                 # number of starting points (drawn uniformly from protocol.box)
 seed: 0                    # RNG seed of the starting points
 output_dir: outputs/planar

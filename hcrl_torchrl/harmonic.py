@@ -35,11 +35,15 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from .validation import check_scalar
+
 __all__ = [
     "DEGENERATE_TOL",
     "HarmonicStats",
     "adaptive_rho",
     "batched_gram",
+    "check_rho",
+    "combine",
     "gram",
     "harmonic_gradient",
     "harmonic_weights",
@@ -78,41 +82,14 @@ def _is_concrete_cpu(x) -> bool:
     return isinstance(x, Tensor) and x.device.type == "cpu" and not torch.compiler.is_compiling()
 
 
-def _check_rho(rho, name: str = "rho") -> None:
-    if isinstance(rho, bool):
-        raise TypeError(f"{name} must be a number in [0, 1), got the bool {rho!r}")
-    if isinstance(rho, Tensor):
-        if rho.numel() != 1:
-            raise ValueError(f"{name} must be a scalar in [0, 1), got a tensor of shape {tuple(rho.shape)}")
-        if not _is_concrete_cpu(rho):
-            return  # checking an accelerator tensor would synchronise with the host
-        value = float(rho)
-    elif isinstance(rho, (int, float)):
-        value = float(rho)
-    else:
-        raise TypeError(f"{name} must be a float in [0, 1) or a scalar tensor, got {type(rho).__name__}")
-    if not (0.0 <= value < 1.0):  # also rejects NaN
-        raise ValueError(f"{name} must be in [0, 1), got {value!r}")
+def check_rho(rho, name: str = "rho") -> None:
+    """A trust-region radius: a number or scalar tensor in [0, 1) (accelerator tensors unchecked: no sync)."""
+    check_scalar(name, rho, low=0.0, high=1.0, high_open=True)
 
 
 def _check_multiplier(multiplier) -> None:
-    if isinstance(multiplier, bool):
-        raise TypeError(f"multiplier must be a number >= 0, got the bool {multiplier!r}")
-    if isinstance(multiplier, Tensor):
-        if multiplier.numel() != 1:
-            raise ValueError(
-                f"multiplier must be a scalar >= 0, got a tensor of shape {tuple(multiplier.shape)}"
-            )
-        if not _is_concrete_cpu(multiplier):
-            return
-        value = float(multiplier)
-    elif isinstance(multiplier, (int, float)):
-        value = float(multiplier)
-    else:
-        raise TypeError(f"multiplier must be a float >= 0 or a scalar tensor, got {type(multiplier).__name__}")
-    # NaN/inf multipliers are a non-finite input, handled by the NaN policy rather than rejected here.
-    if value < 0.0:
-        raise ValueError(f"multiplier must be >= 0 (the Lagrange multiplier lambda), got {value!r}")
+    # NaN/inf multipliers are a non-finite input, handled by the NaN policy rather than rejected here
+    check_scalar("multiplier", multiplier, low=0.0, allow_nonfinite=True, meaning=" (the Lagrange multiplier lambda)")
 
 
 def _check_pair(g_r: Tensor, g_c: Tensor) -> None:
@@ -313,7 +290,7 @@ def adaptive_rho(g_r: Tensor, g_c: Tensor, rho0) -> Tensor:
     gradient is zero the angle is undefined and cos is taken as 0.
     """
     _check_pair(g_r, g_c)
-    _check_rho(rho0, "rho0")
+    check_rho(rho0, "rho0")
     return harmonic_weights(gram(g_r, g_c), 0.0, rho0, adaptive=True).rho
 
 
@@ -353,7 +330,7 @@ def harmonic_gradient(
     _check_multiplier(multiplier)
     if not isinstance(adaptive, bool):
         raise TypeError(f"adaptive must be a bool, got {adaptive!r}")
-    _check_rho(rho, "rho0" if adaptive else "rho")
+    check_rho(rho, "rho0" if adaptive else "rho")
     stats = harmonic_weights(gram(g_r, g_c), multiplier, rho, adaptive=adaptive)
     h = combine(stats.w_r, stats.w_c, g_r, g_c)
     return (h, stats) if return_stats else h

@@ -1,6 +1,6 @@
-"""Lagrange multipliers for constrained RL and optimisation: one interface, ``update`` and ``value``.
+"""Lagrange multipliers for constrained RL and optimisation: one interface, :class:`Multiplier`.
 
-Both classes are ``nn.Module``s whose state lives in buffers (saved by ``state_dict``, moved by ``.to``,
+Every multiplier is an ``nn.Module`` whose state lives in buffers (saved by ``state_dict``, moved by ``.to``,
 and not returned by ``parameters()``, since no optimizer trains them: ``update`` applies the rule itself).
 Each may carry a batch ``shape`` so that many independent problems (the planar benchmark's starting
 points, several constraints) are updated at once.
@@ -8,6 +8,7 @@ points, several constraints) are updated at once.
 * :class:`LagrangeMultiplier`: projected dual ascent, lambda <- clip(lambda + lr (J_c - d), 0, max_value)
   (paper Sec. 3), with the paper's SoftPlus parametrisation as the default (Table 8).
 * :class:`PIDLagrangeMultiplier`: the PID Lagrangian of Stooke et al. (2020) with an anti-windup integral.
+* :class:`IPOBarrier`: IPO's log-barrier weight kappa / (d - J_c) (Liu, Ding and Liu, 2020).
 * :class:`ConstantMultiplier`: a lambda no update moves (unconstrained training, CPO).
 """
 
@@ -18,28 +19,17 @@ import math
 import torch
 from torch import Tensor, nn
 
-__all__ = ["ConstantMultiplier", "LagrangeMultiplier", "PIDLagrangeMultiplier"]
+from .validation import check_choice, check_number
+
+__all__ = ["ConstantMultiplier", "IPOBarrier", "LagrangeMultiplier", "Multiplier", "PIDLagrangeMultiplier",
+           "log_barrier"]
 
 _ACTIVATIONS = ("softplus", "projection")
 
 
-def _check_number(name: str, value, *, low: float, strict: bool = False, high: float | None = None,
-                  allow_inf: bool = False) -> float:
-    """``value`` as a float in [low, high] (or (low, high] when strict); a ValueError naming it otherwise."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise TypeError(f"{name} must be a number, got {value!r}")
-    value = float(value)
-    ok = (value > low if strict else value >= low) and (high is None or value <= high)
-    ok = ok and (math.isfinite(value) or (allow_inf and value == math.inf))
-    if not ok:
-        accepted = (f"> {low}" if strict else f">= {low}") + ("" if high is None else f" and <= {high}")
-        raise ValueError(f"{name} must be {accepted}, got {value!r}")
-    return value
-
-
 def _violation(cost_estimate, cost_limit, like: Tensor) -> Tensor:
     """J_c - d as a float tensor of the multiplier's shape; rejects non-finite costs and negative limits."""
-    cost_limit = _check_number("cost_limit", cost_limit, low=0.0)
+    cost_limit = check_number("cost_limit", cost_limit, low=0.0)
     cost = torch.as_tensor(cost_estimate, dtype=like.dtype, device=like.device)
     if not bool(torch.isfinite(cost).all()):  # one read per update: a NaN here would poison lambda for good
         raise ValueError(
@@ -55,7 +45,26 @@ def _violation(cost_estimate, cost_limit, like: Tensor) -> Tensor:
         ) from None
 
 
-class LagrangeMultiplier(nn.Module):
+class Multiplier(nn.Module):
+    """The multiplier interface the losses, agents and solvers use.
+
+    ``update(J_c, cost_limit)`` takes one step on the constraint J_c <= d and returns the new lambda;
+    ``value`` is the current lambda (detached, the multiplier's batch shape); ``forward()`` returns it too;
+    the state (buffers) goes through ``state_dict``. Subclasses implement ``update`` and ``value``.
+    """
+
+    @property
+    def value(self) -> Tensor:
+        raise NotImplementedError
+
+    def update(self, cost_estimate, cost_limit: float = 0.0) -> Tensor:
+        raise NotImplementedError
+
+    def forward(self) -> Tensor:
+        return self.value
+
+
+class LagrangeMultiplier(Multiplier):
     """lambda >= 0 updated by dual ascent on J_c - d (the naive Lagrangian).
 
     Args:
@@ -86,11 +95,10 @@ class LagrangeMultiplier(nn.Module):
         shape: tuple[int, ...] | torch.Size = (),
     ) -> None:
         super().__init__()
-        self.max_value = _check_number("max_value", max_value, low=0.0, strict=True, allow_inf=True)
-        initial_value = _check_number("initial_value", initial_value, low=0.0, high=self.max_value)
-        self.lr = _check_number("lr", lr, low=0.0, strict=True)
-        if activation not in _ACTIVATIONS:
-            raise ValueError(f"activation must be one of {_ACTIVATIONS}, got {activation!r}")
+        self.max_value = check_number("max_value", max_value, low=0.0, low_open=True, allow_inf=True)
+        initial_value = check_number("initial_value", initial_value, low=0.0, high=self.max_value)
+        self.lr = check_number("lr", lr, low=0.0, low_open=True)
+        check_choice("activation", activation, _ACTIVATIONS)
         if activation == "softplus" and initial_value <= 0.0:
             raise ValueError("initial_value must be > 0 with activation='softplus' (softplus never reaches 0)")
         self.activation = activation
@@ -118,14 +126,11 @@ class LagrangeMultiplier(nn.Module):
             self.raw.add_(self.lr * violation).clamp_(0.0, self.max_value)
         return self.value
 
-    def forward(self) -> Tensor:
-        return self.value
-
     def extra_repr(self) -> str:
         return f"activation={self.activation!r}, lr={self.lr}, max_value={self.max_value}, shape={tuple(self.raw.shape)}"
 
 
-class ConstantMultiplier(nn.Module):
+class ConstantMultiplier(Multiplier):
     """A fixed lambda: ``update`` checks its inputs like the others and changes nothing.
 
     For the agents whose actor update ignores the multiplier (unconstrained DSAC / PPO, CPO's own step), so
@@ -139,7 +144,7 @@ class ConstantMultiplier(nn.Module):
 
     def __init__(self, value: float = 0.0) -> None:
         super().__init__()
-        self.register_buffer("lam", torch.tensor(_check_number("value", value, low=0.0)))
+        self.register_buffer("lam", torch.tensor(check_number("value", value, low=0.0)))
 
     @property
     def value(self) -> Tensor:
@@ -150,11 +155,8 @@ class ConstantMultiplier(nn.Module):
         _violation(cost_estimate, cost_limit, self.lam)  # the same input checks as a moving multiplier
         return self.value
 
-    def forward(self) -> Tensor:
-        return self.value
 
-
-class PIDLagrangeMultiplier(nn.Module):
+class PIDLagrangeMultiplier(Multiplier):
     """PID Lagrangian multiplier (Stooke, Achiam and Abbeel, 2020).
 
     With the error e = J_c - d at each update:
@@ -182,13 +184,13 @@ class PIDLagrangeMultiplier(nn.Module):
         shape: tuple[int, ...] | torch.Size = (),
     ) -> None:
         super().__init__()
-        self.max_value = _check_number("max_value", max_value, low=0.0, strict=True, allow_inf=True)
-        initial_value = _check_number("initial_value", initial_value, low=0.0, high=self.max_value)
-        self.kp = _check_number("kp", kp, low=0.0)
-        self.ki = _check_number("ki", ki, low=0.0)
-        self.kd = _check_number("kd", kd, low=0.0)
-        self.ema_p = _check_number("ema_p", ema_p, low=0.0, high=1.0)
-        self.ema_d = _check_number("ema_d", ema_d, low=0.0, high=1.0)
+        self.max_value = check_number("max_value", max_value, low=0.0, low_open=True, allow_inf=True)
+        initial_value = check_number("initial_value", initial_value, low=0.0, high=self.max_value)
+        self.kp = check_number("kp", kp, low=0.0)
+        self.ki = check_number("ki", ki, low=0.0)
+        self.kd = check_number("kd", kd, low=0.0)
+        self.ema_p = check_number("ema_p", ema_p, low=0.0, high=1.0)
+        self.ema_d = check_number("ema_d", ema_d, low=0.0, high=1.0)
         shape = tuple(shape)
         self.register_buffer("integral", torch.full(shape, initial_value, dtype=torch.float32))
         self.register_buffer("proportional", torch.zeros(shape))
@@ -217,8 +219,49 @@ class PIDLagrangeMultiplier(nn.Module):
                                    0.0, self.max_value))
         return self.value
 
-    def forward(self) -> Tensor:
-        return self.value
-
     def extra_repr(self) -> str:
         return f"kp={self.kp}, ki={self.ki}, kd={self.kd}, max_value={self.max_value}, shape={tuple(self.lam.shape)}"
+
+
+def log_barrier(cost: Tensor, limit: float, kappa: float, max_weight: float) -> Tensor:
+    """``-kappa log(d - J_c)``, continued linearly with slope ``max_weight`` from ``J_c = d - kappa / max_weight``."""
+    knee = limit - kappa / max_weight
+    inside = -kappa * torch.log(torch.clamp(limit - cost, min=kappa / max_weight))
+    outside = -kappa * math.log(kappa / max_weight) + max_weight * (cost - knee)
+    return torch.where(cost < knee, inside, outside)
+
+
+class IPOBarrier(Multiplier):
+    """The IPO barrier weight ``kappa / (d - J_c)``, clipped to ``[0, max_weight]``, as a multiplier.
+
+    IPO maximises the clipped PPO objective minus the barrier ``kappa * -log(d - J_c)`` (``kappa = 1/t``). The
+    barrier's gradient with respect to the cost surrogate is the weight ``kappa / (d - J_c)``, so the update is
+    the Lagrangian one with lambda := that weight: :class:`IPOBarrier` exposes it through ``update`` / ``value``
+    and can be passed wherever a multiplier is expected.
+
+    Beyond the limit (J_c >= d) the barrier is infinite. Here it continues linearly from the point where its
+    slope reaches ``max_weight`` (``J_c = d - kappa / max_weight``), so value and gradient stay finite and the
+    weight saturates at ``max_weight`` (OmniSafe clips the same weight, to ``penalty_max``): a policy that is
+    already infeasible is pushed back with the largest weight instead of producing NaN.
+
+    Defaults follow OmniSafe's IPO config (kappa 0.01, penalty_max 1.0).
+    """
+
+    def __init__(self, kappa: float = 0.01, max_weight: float = 1.0) -> None:
+        super().__init__()
+        self.kappa = check_number("kappa", kappa, low=0.0, low_open=True)
+        self.max_weight = check_number("max_weight", max_weight, low=0.0, low_open=True)
+        self.register_buffer("lam", torch.zeros(()))
+
+    @property
+    def value(self) -> Tensor:
+        return self.lam.clone()
+
+    @torch.no_grad()
+    def update(self, cost_estimate, cost_limit: float = 0.0) -> Tensor:
+        """Set the weight from the current cost estimate J_c (the barrier's slope there)."""
+        gap = -_violation(cost_estimate, cost_limit, self.lam)  # d - J_c, non-finite costs rejected
+        weight = torch.where(gap > self.kappa / self.max_weight, self.kappa / gap.clamp(min=1e-12),
+                             torch.full_like(gap, self.max_weight))
+        self.lam.copy_(weight.clamp(0.0, self.max_weight))
+        return self.value

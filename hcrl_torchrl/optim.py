@@ -19,7 +19,7 @@ import torch
 from torch import Tensor
 from torch.optim import Optimizer
 
-from .harmonic import _check_rho, combine, gram, harmonic_weights
+from .harmonic import check_rho, combine, gram, harmonic_weights
 
 __all__ = ["HarmonicGradientOptimizerWrapper"]
 
@@ -137,7 +137,7 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
             raise TypeError(f"optimizer must be a torch.optim.Optimizer, got {type(optimizer).__name__}")
         if isinstance(optimizer, HarmonicGradientOptimizerWrapper):
             raise TypeError("optimizer is already a HarmonicGradientOptimizerWrapper; wrap the inner optimizer once")
-        _check_rho(rho0, "rho0")
+        check_rho(rho0, "rho0")
         if not isinstance(adaptive_rho, bool):
             raise TypeError(f"adaptive_rho must be a bool, got {adaptive_rho!r} ({type(adaptive_rho).__name__})")
         if nonfinite not in _NONFINITE_POLICIES:

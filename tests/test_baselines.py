@@ -13,8 +13,8 @@ import torch
 from tensordict import TensorDict
 from torchrl.objectives.value import GAE
 
-from hcrl_torchrl.objectives.cpo import conjugate_gradient, cpo_direction, line_search
-from hcrl_torchrl.objectives.ipo import IPOBarrier, log_barrier
+from hcrl_torchrl.cpo import conjugate_gradient, cpo_direction, line_search
+from hcrl_torchrl.multipliers import IPOBarrier, log_barrier
 from hcrl_torchrl.training.agents import penalized_reward
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -161,4 +161,4 @@ def test_tiny_end_to_end_run(tmp_path, constraint):
 def test_on_policy_baselines_are_refused_by_the_off_policy_script(tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "sota-implementations" / "dsac_hlag.py"), "constraint=cpo",
                            f"hydra.run.dir={tmp_path / 'r'}"], capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert proc.returncode != 0 and "on-policy baseline: use ppo_hlag.py" in proc.stderr
+    assert proc.returncode != 0 and "constraint=cpo does not apply to dsac (only to ppo)" in proc.stderr

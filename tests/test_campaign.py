@@ -41,8 +41,8 @@ def run_runner(tmp_path, camp, *extra, timeout=240):
 
 @pytest.mark.parametrize("grid,message", [
     ({"envs": ["hopper", "moonwalk"]}, "unknown env 'moonwalk'"),
-    ({"constraints": ["lag", "lagrange"]}, "unknown constraint 'lagrange'"),
-    ({"constraints": ["cpo"]}, "on-policy only"),
+    ({"constraints": ["lag", "lagrange"]}, "constraint must be one of .*got 'lagrange'"),
+    ({"constraints": ["cpo"]}, "applies to ppo only, not to dsac"),
     ({"algorithm": "td3"}, "algorithm must be one of"),
     ({"seeds": [0, -1]}, "seeds must be integers >= 0"),
     ({"rho0": [0.5, 1.0]}, r"rho0 values must be numbers in \[0, 1\)"),

@@ -1,5 +1,6 @@
 """Bad training config values are refused by check_config, naming the key and the value (before any file)."""
 
+import re
 from pathlib import Path
 
 import pytest
@@ -22,21 +23,34 @@ def test_shipped_configs_pass(name, preset):
 
 
 @pytest.mark.parametrize("name,override,message", [
-    ("dsac_hlag", "agent.batch_size=0", "agent.batch_size must be >= 1, got 0"),
-    ("dsac_hlag", "agent.gamma=1.5", "agent.gamma must be <= 1.0, got 1.5"),
-    ("ppo_hlag", "agent.epochs=2.5", "agent.epochs must be an integer, got 2.5"),
-    ("ppo_hlag", "agent.minibatch_size=true", "agent.minibatch_size must be an integer, got True"),
+    ("dsac_hlag", "agent.batch_size=0", "agent.batch_size must be an integer >= 1, got 0"),
+    ("dsac_hlag", "agent.gamma=1.5", "agent.gamma must be a finite number in [0, 1], got 1.5"),
+    ("ppo_hlag", "agent.epochs=2.5", "agent.epochs must be an integer >= 1, got 2.5"),
+    ("ppo_hlag", "agent.minibatch_size=true", "agent.minibatch_size must be an integer >= 1, got True"),
     ("dsac_hlag", "agent.num_cells=[64,0]", "agent.num_cells must be a non-empty list of positive integers"),
-    ("dsac_hlag", "agent.critic=td3", "agent.critic must be dsac-t or sac, got 'td3'"),
-    ("dsac_hlag", "agent.tau=0", "agent.tau must be > 0.0, got 0"),
-    ("ppo_hlag", "agent.actor_lr=-1", "agent.actor_lr must be > 0.0, got -1"),
-    ("dsac_hlag", "frames_per_update=0", "frames_per_update must be >= 1, got 0"),
+    ("dsac_hlag", "agent.critic=td3", "agent.critic must be one of ('dsac-t', 'sac'), got 'td3'"),
+    ("dsac_hlag", "agent.tau=0", "agent.tau must be a finite number in (0, 1], got 0"),
+    ("ppo_hlag", "agent.actor_lr=-1", "agent.actor_lr must be a finite number > 0, got -1"),
+    ("dsac_hlag", "frames_per_update=0", "frames_per_update must be an integer >= 1, got 0"),
     ("dsac_hlag", "multiplier_warmup=maybe", "multiplier_warmup must be true or false, got 'maybe'"),
-    ("dsac_hlag", "total_frames=-5", "total_frames must be > 0, got -5"),
+    ("dsac_hlag", "total_frames=-5", "total_frames must be an integer > 0, got -5"),
+    # the constraint method's own schema (its spec in hcrl_torchrl/constraints.py)
+    ("dsac_hlag", "constraint.lambda0=-1", "constraint.lambda0 must be a finite number >= 0, got -1"),
+    ("ppo_hlag", "constraint=pid", None),
+    ("ppo_hlag", "constraint=cpo", None),
+    ("dsac_hlag", "constraint.adaptive_rho=maybe", "constraint.adaptive_rho must be true or false, got 'maybe'"),
+    ("dsac_hlag", "+constraint.kappa=0.1", "constraint=hlag: unknown keys ['kappa']"),
+    ("dsac_hlag", "~constraint.lr_end", "constraint=hlag: missing keys ['lr_end']"),
+    ("ppo_hlag", "constraint=cpo constraint.cg_iterations=0", "constraint.cg_iterations must be an integer >= 1, got 0"),
+    ("dsac_hlag", "constraint=ipo", "constraint=ipo does not apply to dsac (only to ppo)"),
 ])
 def test_bad_values_are_named(name, override, message):
-    with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("(", r"\(")):
-        check_config(config(name, override), name.split("_")[0])
+    cfg = config(name, *override.split())
+    if message is None:  # a shipped method's config passes its schema
+        check_config(cfg, name.split("_")[0])
+        return
+    with pytest.raises(ValueError, match=re.escape(message)):
+        check_config(cfg, name.split("_")[0])
 
 
 def test_unknown_agent_keys_are_refused_by_the_schema():

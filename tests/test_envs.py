@@ -207,7 +207,7 @@ def test_velocity_cost_transform_and_info_rule_agree(planar):
     assert out.squeeze(-1).tolist() == expected
     assert expected[:4] == [0.0, 0.0, 0.0, 1.0]  # strictly above the threshold
     assert expected[5] == (1.0 if planar else 0.0)  # planar speed 2.12 > 2, x-velocity 1.5 < 2
-    with pytest.raises(ValueError, match="threshold must be > 0, got 0"):
+    with pytest.raises(ValueError, match="threshold must be a finite number > 0, got 0"):
         VelocityCost(0)
 
 

@@ -119,7 +119,7 @@ def test_sac_make_value_estimator_sets_both_discounts():
     assert loss.gamma == loss.cost_gamma == 0.9  # the cost discount follows gamma unless given
     with pytest.raises(ValueError, match="one-step TD targets"):
         sac().make_value_estimator(ValueEstimators.GAE, gamma=0.9)
-    with pytest.raises(ValueError, match="gamma must be a number in"):
+    with pytest.raises(ValueError, match="gamma must be a finite number in"):
         sac().make_value_estimator(gamma=1.5)
 
 

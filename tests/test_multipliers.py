@@ -97,19 +97,19 @@ def test_batched_multipliers_and_state_dict(cls):
 
 
 def test_bad_arguments():
-    with pytest.raises(ValueError, match="cost_limit must be >= 0.0, got -1.0"):
+    with pytest.raises(ValueError, match="cost_limit must be a finite number >= 0, got -1.0"):
         LagrangeMultiplier().update(1.0, cost_limit=-1.0)
-    with pytest.raises(ValueError, match="lr must be > 0.0, got 0.0"):
+    with pytest.raises(ValueError, match="lr must be a finite number > 0, got 0.0"):
         LagrangeMultiplier(lr=0.0)
-    with pytest.raises(ValueError, match=r"initial_value must be >= 0.0 and <= 20.0, got 30.0"):
+    with pytest.raises(ValueError, match=r"initial_value must be a finite number in \[0, 20\], got 30.0"):
         LagrangeMultiplier(30.0)
     with pytest.raises(ValueError, match="activation must be one of"):
         LagrangeMultiplier(activation="relu")
     with pytest.raises(ValueError, match="initial_value must be > 0 with activation='softplus'"):
         LagrangeMultiplier(0.0)
-    with pytest.raises(ValueError, match="kp must be >= 0.0, got -0.1"):
+    with pytest.raises(ValueError, match="kp must be a finite number >= 0, got -0.1"):
         PIDLagrangeMultiplier(kp=-0.1)
-    with pytest.raises(TypeError, match="lr must be a number"):
+    with pytest.raises(TypeError, match="lr must be a finite number > 0, got '1e-3'"):
         LagrangeMultiplier(lr="1e-3")
     assert LagrangeMultiplier(0.0, activation="projection", max_value=math.inf).max_value == math.inf
 

@@ -336,7 +336,7 @@ def test_ppo_bad_arguments():
         LagrangianPPOLoss(actor, critic, cost_critic, multiplier=LagrangeMultiplier(), cost_limit=-5)
     with pytest.raises(ValueError, match="normalize_cost_advantage must be one of"):
         LagrangianPPOLoss(actor, critic, cost_critic, multiplier=LagrangeMultiplier(), normalize_cost_advantage="z")
-    with pytest.raises(ValueError, match=r"cost_gamma must be in \[0, 1\], got 1.5"):
+    with pytest.raises(ValueError, match=r"cost_gamma must be a finite number in \[0, 1\], got 1.5"):
         LagrangianPPOLoss(actor, critic, cost_critic, multiplier=LagrangeMultiplier(), cost_gamma=1.5)
 
 

@@ -95,12 +95,12 @@ def test_all_methods_solve_the_convex_problem_from_a_feasible_start():
     protocol = Protocol(iterations=4000)
     x0 = torch.tensor([[0.0, 0.0], [1.0, 1.0]], dtype=torch.float64)
     opt = [[1.1653730430632174, 2.6419056705025588]]
-    for method in ("lag", "pid_lag", "h_lag"):
+    for method in ("lag", "pid", "hlag"):
         out = run_method(PROBLEMS["convex"], method, x0, protocol)
         assert score(PROBLEMS["convex"], out["path"], opt, protocol)["success_rate"] == 1.0, method
 
 
-def test_h_lag_decreases_both_objectives_to_first_order():
+def test_hlag_decreases_both_objectives_to_first_order():
     """Each H-Lag step has <grad f, h> >= min over the Lagrangian step's decreases (it maximises the worst)."""
     problem = PROBLEMS["nonconvex1"]
     x = starting_points(64, 1, Protocol().box)
@@ -138,12 +138,12 @@ def test_cli_small_run_writes_results(tmp_path):
     assert set(data["optima"]) == set(data["results"]) == {"convex", "nonconvex1", "nonconvex2"}
     for problem, opt in data["optima"].items():
         assert len(opt["x"]) == 2 and isinstance(opt["f"], float)
-        assert set(data["results"][problem]) == {"lag", "pid_lag", "h_lag"}
+        assert set(data["results"][problem]) == {"lag", "pid", "hlag"}
         for r in data["results"][problem].values():
             assert 0.0 <= r["success_rate"] <= 1.0
             assert r["mean_iterations"] is None or 0 <= r["mean_iterations"] <= 400
     assert data["seeds"] == 6
-    assert "| convex | h_lag |" in (out / "results.md").read_text()
+    assert "| convex | hlag |" in (out / "results.md").read_text()
     for png in ("trajectories.png", "distance.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # a second run into the same directory refuses to replace the results

@@ -105,11 +105,11 @@ def test_existing_run_is_not_overwritten(tmp_path):
 
 
 @pytest.mark.parametrize("override,message", [
-    ("rho0=1.0", "rho0 must be < 1.0, got 1.0"),
-    ("cost_limit=-1", "cost_limit must be >= 0.0, got -1"),
+    ("rho0=1.0", "rho0 must be a finite number in [0, 1), got 1.0"),
+    ("cost_limit=-1", "cost_limit must be a finite number >= 0, got -1"),
     ("env.id=SafetyCatVelocity-v1", "unknown env id 'SafetyCatVelocity-v1'"),
     ("constraint=foo", "Could not find 'constraint/foo'"),
-    ("env.backend=auto", "env.backend must be native or safety-gymnasium, got 'auto'"),
+    ("env.backend=auto", "env.backend must be one of ('native', 'safety-gymnasium'), got 'auto'"),
 ])
 def test_bad_input_fails_before_training(tmp_path, override, message):
     proc = run_script("dsac", override, f"hydra.run.dir={tmp_path / 'run'}")

@@ -2,12 +2,6 @@
 # case analysis with infeasible recovery, backtracking line search (OmniSafe's CPO config: target_kl 0.01,
 # cg_iters 15, cg_damping 0.1). Critics and GAE as in PPO.
 name: cpo
-lambda0: 0.0
-lr: 1.0
-lr_end: 1.0
-activation: projection
-max_value: 20.0
 target_kl: 0.01
 cg_iterations: 15
 cg_damping: 0.1
-adaptive_rho: true

@@ -2,10 +2,5 @@
 # cost surrogate weighted by kappa / (d - J_c), clipped to max_value (OmniSafe's IPO: kappa 0.01,
 # penalty_max 1.0). Needs cost_limit > 0 to be meaningful: at d = 0 the weight sits at max_value.
 name: ipo
-lambda0: 0.0
-lr: 1.0
-lr_end: 1.0
-activation: projection
 kappa: 0.01
 max_value: 1.0
-adaptive_rho: true

@@ -6,4 +6,3 @@ lr: 1e-5
 lr_end: 1e-6
 activation: softplus
 max_value: 20.0
-adaptive_rho: true

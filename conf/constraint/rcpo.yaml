@@ -7,4 +7,3 @@ lr: 1e-3
 lr_end: 1e-3
 activation: projection
 max_value: 100.0
-adaptive_rho: true

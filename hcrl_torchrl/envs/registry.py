@@ -8,6 +8,7 @@ from typing import Callable
 import torch
 from torchrl.envs import EnvBase, ParallelEnv, SerialEnv
 
+from ..validation import check_choice, check_number
 from .navigation import NAVIGATION_TASKS, make_navigation_env
 from .safety_gymnasium import safety_gymnasium_available, wrap_safety_gymnasium
 from .velocity import VELOCITY_TASKS, make_velocity_env
@@ -78,14 +79,11 @@ def make_env(name: str, *, seed: int | None = None, num_envs: int = 1, device="c
     """
     if not isinstance(name, str) or name not in _NATIVE:
         raise ValueError(f"unknown env id {name!r}; available: {', '.join(available_envs())}")
-    if backend not in _BACKENDS:
-        raise ValueError(f"backend must be one of {_BACKENDS}, got {backend!r}")
-    if vectorize not in _VECTORIZE:
-        raise ValueError(f"vectorize must be one of {_VECTORIZE}, got {vectorize!r}")
-    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-        raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
-        raise ValueError(f"seed must be an integer or None, got {seed!r}")
+    check_choice("backend", backend, _BACKENDS)
+    check_choice("vectorize", vectorize, _VECTORIZE)
+    check_number("num_envs", num_envs, low=1, integer=True, type_error=ValueError)
+    if seed is not None:
+        check_number("seed", seed, integer=True, type_error=ValueError)
     device = resolve_device(device)
     if backend == "auto":
         backend = "safety-gymnasium" if safety_gymnasium_available() else "native"

@@ -9,6 +9,8 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import Compose, RewardSum, Transform
 
+from ..validation import check_number
+
 __all__ = ["CostToReward", "VelocityCost", "episode_totals"]
 
 COST_KEY = "cost"
@@ -31,8 +33,7 @@ class VelocityCost(Transform):
 
     def __init__(self, threshold: float, *, planar: bool = False, x_key="x_velocity", y_key="y_velocity",
                  out_key=COST_KEY) -> None:
-        if not threshold > 0:
-            raise ValueError(f"threshold must be > 0, got {threshold!r}")
+        check_number("threshold", threshold, low=0.0, low_open=True, type_error=ValueError)
         super().__init__(in_keys=[x_key] + ([y_key] if planar else []), out_keys=[out_key])
         self.threshold = float(threshold)
         self.planar = planar

@@ -25,6 +25,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from ..state import generator_state, mujoco_state, set_generator_state, set_mujoco_state
+from ..validation import check_number
 
 __all__ = ["WorldsEnv", "load_world", "snapshot_world"]
 
@@ -85,8 +86,7 @@ class WorldsEnv(EnvBase):
 
     def __init__(self, make_world: Callable[[], gym.Env], *, cost: Callable[[dict], float],
                  info_keys: Sequence[str] = (), num_envs: int = 1, device="cpu") -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        check_number("num_envs", num_envs, low=1, integer=True, type_error=ValueError)
         batch = torch.Size([]) if num_envs == 1 else torch.Size([num_envs])
         super().__init__(device=device, batch_size=batch)
         self.worlds = [make_world() for _ in range(num_envs)]

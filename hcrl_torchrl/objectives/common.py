@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import math
-
 from tensordict import TensorDictBase
 from torch import Tensor, nn
 
-from ..multipliers import ConstantMultiplier, LagrangeMultiplier, PIDLagrangeMultiplier
+from ..multipliers import Multiplier
+from ..validation import check_number
 
-__all__ = ["LagrangianMixin", "check_cost_limit", "finished_episode_cost"]
+__all__ = ["LagrangianMixin", "finished_episode_cost"]
 
 
 def finished_episode_cost(data: TensorDictBase, episode_cost_key=("next", "episode_cost"),
@@ -31,14 +30,6 @@ def finished_episode_cost(data: TensorDictBase, episode_cost_key=("next", "episo
     return data.get(episode_cost_key).reshape(-1)[done].mean()
 
 
-def check_cost_limit(cost_limit) -> float:
-    if isinstance(cost_limit, bool) or not isinstance(cost_limit, (int, float)):
-        raise TypeError(f"cost_limit must be a number >= 0, got {cost_limit!r}")
-    if not (math.isfinite(cost_limit) and cost_limit >= 0):
-        raise ValueError(f"cost_limit must be a finite number >= 0, got {cost_limit!r}")
-    return float(cost_limit)
-
-
 class LagrangianMixin:
     """Multiplier handling for a LossModule with one reward objective and one cost objective.
 
@@ -51,16 +42,16 @@ class LagrangianMixin:
     cost_objective_key: str
 
     def _init_lagrangian(self, multiplier, cost_limit) -> None:
-        if not isinstance(multiplier, (ConstantMultiplier, LagrangeMultiplier, PIDLagrangeMultiplier)):
+        if not isinstance(multiplier, Multiplier):
             if not (isinstance(multiplier, nn.Module) and hasattr(multiplier, "update") and hasattr(multiplier, "value")):
                 raise TypeError(
-                    "multiplier must be a LagrangeMultiplier, a PIDLagrangeMultiplier or an nn.Module with "
-                    f"update(cost_estimate, cost_limit) and .value, got {type(multiplier).__name__}"
+                    "multiplier must be a LagrangeMultiplier (any hcrl_torchrl.multipliers.Multiplier) or an "
+                    f"nn.Module with update(cost_estimate, cost_limit) and .value, got {type(multiplier).__name__}"
                 )
         if tuple(multiplier.value.shape) not in ((), (1,)):
             raise ValueError(f"the loss needs a scalar multiplier, got shape {tuple(multiplier.value.shape)}")
         self.multiplier = multiplier
-        self.cost_limit = check_cost_limit(cost_limit)
+        self.cost_limit = check_number("cost_limit", cost_limit, low=0.0)
 
     def _lagrange(self, like: Tensor) -> Tensor:
         return self.multiplier.value.reshape(()).to(device=like.device, dtype=like.dtype)

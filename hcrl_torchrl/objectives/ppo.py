@@ -14,6 +14,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.utils import distance_loss
 from torchrl.objectives.value import GAE
 
+from ..validation import check_choice, check_number
 from .common import LagrangianMixin
 
 __all__ = ["LagrangianPPOLoss"]
@@ -106,11 +107,9 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
         normalize_cost_advantage: str = "center",
         **kwargs,
     ) -> None:
-        if normalize_cost_advantage not in _COST_ADV_NORM:
-            raise ValueError(f"normalize_cost_advantage must be one of {_COST_ADV_NORM}, got {normalize_cost_advantage!r}")
+        check_choice("normalize_cost_advantage", normalize_cost_advantage, _COST_ADV_NORM)
         for name, value in (("cost_gamma", cost_gamma), ("cost_lmbda", cost_lmbda)):
-            if not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+            check_number(name, value, low=0.0, high=1.0, type_error=ValueError)
         if kwargs.get("functional", True) is False:
             raise ValueError("LagrangianPPOLoss needs functional=True (the cost critic is functionalised)")
         for name, what in _UNSUPPORTED.items():

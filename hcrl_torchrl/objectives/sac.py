@@ -14,6 +14,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import ValueEstimators, _cache_values, _vmap_func, distance_loss
 
+from ..validation import check_choice, check_number
 from .common import LagrangianMixin
 
 __all__ = ["LagrangianSACLoss", "dsac_t_critic_surrogate"]
@@ -61,9 +62,7 @@ def _required(td: TensorDictBase, key, name: str, writer: str = "the environment
 
 
 def _check_discount(name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
-        raise ValueError(f"{name} must be a number in [0, 1], got {value!r}")
-    return float(value)
+    return check_number(name, value, low=0.0, high=1.0, type_error=ValueError)
 
 
 _STD_HINT = ("DSAC-T needs a Gaussian critic writing a mean and a std, e.g. TensorDictSequential(TensorDictModule("
@@ -207,23 +206,19 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         if kwargs:
             raise TypeError(f"LagrangianSACLoss got unexpected keyword arguments {sorted(kwargs)}")
         reduction = "mean" if reduction is None else reduction
-        if critic not in _CRITICS:
-            raise ValueError(f"critic must be one of {_CRITICS}, got {critic!r}")
-        if cost_reduction not in _COST_REDUCTIONS:
-            raise ValueError(f"cost_reduction must be one of {_COST_REDUCTIONS}, got {cost_reduction!r}")
-        if not isinstance(num_qvalue_nets, int) or num_qvalue_nets < 1:
-            raise ValueError(f"num_qvalue_nets must be an integer >= 1, got {num_qvalue_nets!r}")
+        check_choice("critic", critic, _CRITICS)
+        check_choice("cost_reduction", cost_reduction, _COST_REDUCTIONS)
+        check_number("num_qvalue_nets", num_qvalue_nets, low=1, integer=True, type_error=ValueError)
         cost_gamma = gamma if cost_gamma is None else cost_gamma
         for name, value in (("gamma", gamma), ("cost_gamma", cost_gamma)):
             _check_discount(name, value)
         for name, value in (("tau_b", tau_b), ("epsilon", epsilon), ("clip_z", clip_z), ("clip_bound", clip_bound)):
-            if not value > 0:
-                raise ValueError(f"{name} must be > 0, got {value!r}")
+            check_number(name, value, low=0.0, low_open=True, type_error=ValueError)
         if target_entropy != "auto" and not isinstance(target_entropy, (int, float)):
             raise ValueError(f"target_entropy must be 'auto' or a number, got {target_entropy!r}")
         for name, value in (("min_alpha", min_alpha), ("max_alpha", max_alpha)):
-            if value is not None and not value > 0:
-                raise ValueError(f"{name} must be None or > 0, got {value!r}")
+            if value is not None:
+                check_number(name, value, low=0.0, low_open=True, type_error=ValueError)
         if min_alpha is not None and max_alpha is not None and min_alpha > max_alpha:
             raise ValueError(f"min_alpha ({min_alpha!r}) must be <= max_alpha ({max_alpha!r})")
         super().__init__()

@@ -14,9 +14,9 @@ __all__ = ["PAPER_TABLE1", "markdown_table", "run_benchmark"]
 
 # The paper's Table 1: success rate (%) and mean iterations, 100 random starts.
 PAPER_TABLE1 = {
-    "convex": {"lag": (100, 228.4), "pid_lag": (100, 195.6), "h_lag": (100, 102.5)},
-    "nonconvex1": {"lag": (80, 909.7), "pid_lag": (89, 785.9), "h_lag": (98, 550.7)},
-    "nonconvex2": {"lag": (75, 1050.2), "pid_lag": (90, 850.3), "h_lag": (95, 600.4)},
+    "convex": {"lag": (100, 228.4), "pid": (100, 195.6), "hlag": (100, 102.5)},
+    "nonconvex1": {"lag": (80, 909.7), "pid": (89, 785.9), "hlag": (98, 550.7)},
+    "nonconvex2": {"lag": (75, 1050.2), "pid": (90, 850.3), "hlag": (95, 600.4)},
 }
 
 

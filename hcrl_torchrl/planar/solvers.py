@@ -2,12 +2,13 @@
 
 Per iteration, for all starting points at once (tensors of shape [N, 2]):
 
-    primal:  x <- x - lr_x * d,  d = grad f + lambda grad c          (lag, pid_lag)
-                                 d = harmonic_gradient(grad f, grad c, lambda, rho0, adaptive)   (h_lag)
+    primal:  x <- x - lr_x * d,  d = grad f + lambda grad c          (lag, pid)
+                                 d = harmonic_gradient(grad f, grad c, lambda, rho0, adaptive)   (hlag)
     dual:    lambda <- multiplier.update(c(x_old), 0)               (simultaneous GDA)
 
-``lag`` and ``h_lag`` share the naive multiplier (projected dual ascent, step ``lr_lambda``), ``pid_lag``
-uses the PID multiplier (paper planar gains). An equality c(x) = 0 is treated as the two inequalities
+The methods are the registered constraint specs that apply to ``"planar"`` (their names, multipliers and
+actor rules, :mod:`hcrl_torchrl.constraints`): ``lag`` and ``hlag`` share the naive multiplier (projected dual
+ascent, step ``lr_lambda``), ``pid`` uses the PID multiplier (paper planar gains). An equality c(x) = 0 is treated as the two inequalities
 c <= 0 and -c <= 0, each with its own non-negative multiplier (a multiplier of shape [N, 2]); the
 Lagrangian term is (lambda_1 - lambda_2) c, so for the harmonic step the cost objective is s c with
 s = sign(lambda_1 - lambda_2) and multiplier |lambda_1 - lambda_2|. All three methods see exactly this.
@@ -20,13 +21,13 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from ..constraints import CONSTRAINTS, constraint_spec
 from ..harmonic import batched_gram, harmonic_weights
-from ..multipliers import LagrangeMultiplier, PIDLagrangeMultiplier
 from .problems import PlanarProblem
 
 __all__ = ["METHODS", "Protocol", "run_method", "score"]
 
-METHODS = ("lag", "pid_lag", "h_lag")
+METHODS = tuple(name for name, spec in CONSTRAINTS.items() if "planar" in spec.algorithms)  # lag, pid, hlag
 
 
 @dataclass(frozen=True)
@@ -83,11 +84,10 @@ def starting_points(n: int, seed: int, box) -> Tensor:
 
 
 def _multiplier(method: str, protocol: Protocol, shape):
-    if method == "pid_lag":
-        return PIDLagrangeMultiplier(protocol.lambda0, kp=protocol.kp, ki=protocol.ki, kd=protocol.kd,
-                                     max_value=float("inf"), shape=shape)
-    return LagrangeMultiplier(protocol.lambda0, lr=protocol.lr_lambda, activation="projection",
-                              max_value=float("inf"), shape=shape)
+    """The method's multiplier, unbounded, with the protocol's values (projected dual ascent for Lag)."""
+    params = {"lambda0": protocol.lambda0, "lr": protocol.lr_lambda, "activation": "projection",
+              "max_value": float("inf"), "kp": protocol.kp, "ki": protocol.ki, "kd": protocol.kd}
+    return constraint_spec(method).make_multiplier(params, shape)
 
 
 def run_method(problem: PlanarProblem, method: str, x0: Tensor, protocol: Protocol, *,
@@ -95,12 +95,13 @@ def run_method(problem: PlanarProblem, method: str, x0: Tensor, protocol: Protoc
     """Run one method from every start in ``x0`` [N, 2].
 
     Returns the trajectory ``path`` [T+1, N, 2], the multiplier used ``lambda`` [T, N], cos(grad f, grad c)
-    ``cos`` [T, N] and, for h_lag, ``norm_ratio`` = ||h|| / ||g_hat|| [T, N]. ``direction``, a callable
+    ``cos`` [T, N] and, for hlag, ``norm_ratio`` = ||h|| / ||g_hat|| [T, N]. ``direction``, a callable
     ``(grad_f, grad_c, c, lam) -> d``, replaces the method's primal direction (for ablations; the
     multiplier is still the method's).
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; available: {METHODS}")
+    spec = constraint_spec(method)
     n = x0.shape[0]
     equality = problem.kind == "eq"
     multiplier = _multiplier(method, protocol, (n, 2) if equality else (n,))
@@ -114,12 +115,12 @@ def run_method(problem: PlanarProblem, method: str, x0: Tensor, protocol: Protoc
             lam, grad_c = signed.abs(), grad_c * torch.sign(signed).unsqueeze(-1)
         if direction is not None:
             step_dir = direction(grad_f, grad_c, c, lam)
-        elif method == "h_lag":
+        elif spec.harmonic:
             stats = harmonic_weights(batched_gram(grad_f, grad_c), lam, protocol.rho0, adaptive=protocol.adaptive_rho)
             step_dir = stats.w_r.unsqueeze(-1) * grad_f + stats.w_c.unsqueeze(-1) * grad_c
             ratios.append(stats.norm_ratio)
-        else:
-            step_dir = grad_f + lam.unsqueeze(-1) * grad_c
+        else:  # the method's rule on the gradients (linear: the same weights as on the objectives)
+            step_dir = spec.combine(grad_f, grad_c, lam.unsqueeze(-1))
         cosines.append(torch.nn.functional.cosine_similarity(grad_f, grad_c, dim=-1))
         x = x - protocol.lr_x * step_dir
         multiplier.update(torch.stack((c, -c), -1) if equality else c, 0.0)

@@ -1,9 +1,12 @@
-"""What the training scripts share: config checks, the run (dir, logging, eval, checkpoints), agents."""
+"""Training: the config check, the run directory (logging, evaluation, checkpoints, resume), the two agents
+(DSAC-T and PPO with any registered constraint method), the training loop both scripts share, experiment
+campaigns and reports."""
 
-from .agents import (CPOAgent, PPOAgent, SACAgent, make_collector, make_multiplier, make_onpolicy_agent,
+from .agents import (CPOAgent, PPOAgent, SACAgent, make_agent, make_collector, make_multiplier, make_onpolicy_agent,
                      make_replay_buffer)
-from .config import CONSTRAINTS, check_config
+from .config import check_config
+from .loop import train
 from .run import Run, evaluate
 
-__all__ = ["CONSTRAINTS", "CPOAgent", "PPOAgent", "make_onpolicy_agent", "Run", "SACAgent", "check_config", "evaluate", "make_collector",
-           "make_multiplier", "make_replay_buffer"]
+__all__ = ["CPOAgent", "PPOAgent", "Run", "SACAgent", "check_config", "evaluate", "make_agent", "make_collector",
+           "make_multiplier", "make_onpolicy_agent", "make_replay_buffer", "train"]

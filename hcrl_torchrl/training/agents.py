@@ -1,12 +1,17 @@
 """The two agents of the paper, assembled from the library's pieces and stepped like its Algorithm 1.
 
 Each agent owns its loss module (networks, targets, multiplier), its optimizers and the actor-update rule
-chosen by ``constraint``: ``none`` (reward objective only), ``lag`` / ``pid`` (the plain Lagrangian
-``loss_r + lambda loss_c``, with a naive or PID multiplier) or ``hlag`` (the harmonic gradient of
-:class:`~hcrl_torchrl.HarmonicGradientOptimizerWrapper` on the two objectives).
+of its constraint method's spec (:mod:`hcrl_torchrl.constraints`): a weighted sum of the two objectives
+(``none``, ``lag``, ``pid``, ``rcpo``, ``ipo``), the harmonic gradient of
+:class:`~hcrl_torchrl.HarmonicGradientOptimizerWrapper` (``hlag``) or CPO's trust-region step (``cpo``).
+Both agents have one shape: ``train_on_batch(data, frames) -> metrics`` consumes one collected batch
+(learning-rate schedules, gradient steps, the multiplier step) and returns the mean of each metric over its
+gradient steps, with ``lagrange`` the multiplier after the batch.
 """
 
 from __future__ import annotations
+
+import functools
 
 import torch
 from omegaconf import DictConfig
@@ -15,27 +20,37 @@ from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.objectives import SoftUpdate, group_optimizers
 
+from ..constraints import ConstraintSpec, constraint_spec
+from ..cpo import cpo_direction, line_search
 from ..modules import make_ppo_models, make_sac_models
-from ..multipliers import ConstantMultiplier, LagrangeMultiplier, PIDLagrangeMultiplier
+from ..multipliers import Multiplier
 from ..objectives import LagrangianPPOLoss, LagrangianSACLoss, finished_episode_cost
-from ..objectives.cpo import cpo_direction, line_search
-from ..objectives.ipo import IPOBarrier
 from ..optim import HarmonicGradientOptimizerWrapper
 
-__all__ = ["CPOAgent", "PPOAgent", "SACAgent", "make_multiplier", "make_onpolicy_agent", "penalized_reward"]
+__all__ = ["CPOAgent", "PPOAgent", "SACAgent", "make_agent", "make_collector", "make_multiplier",
+           "make_onpolicy_agent", "make_replay_buffer", "penalized_reward"]
 
 
-def make_multiplier(cfg: DictConfig):
-    """The multiplier of ``cfg.constraint`` (``none`` and ``cpo`` get a constant lambda = 0 that no update moves;
-    ``ipo`` the barrier weight)."""
-    c = cfg.constraint
-    if c.name == "pid":
-        return PIDLagrangeMultiplier(c.lambda0, kp=c.kp, ki=c.ki, kd=c.kd, max_value=c.max_value)
-    if c.name == "ipo":
-        return IPOBarrier(kappa=c.kappa, max_weight=c.max_value)
-    if c.name in ("none", "cpo"):
-        return ConstantMultiplier(0.0)
-    return LagrangeMultiplier(c.lambda0, lr=c.lr, activation=c.activation, max_value=c.max_value)
+def make_multiplier(cfg: DictConfig) -> Multiplier:
+    """The multiplier of ``cfg.constraint``, built by its spec (``none`` and ``cpo``: a constant lambda = 0
+    that no update moves; ``ipo``: the barrier weight)."""
+    return constraint_spec(cfg.constraint.name).make_multiplier(cfg.constraint, ())
+
+
+class _Mean:
+    """Per-key means of the metrics of a batch's gradient steps (tensors summed on their device: no sync)."""
+
+    def __init__(self) -> None:
+        self.sums: dict[str, torch.Tensor] = {}
+        self.counts: dict[str, int] = {}
+
+    def add(self, metrics: dict) -> None:
+        for key, value in metrics.items():
+            self.sums[key] = self.sums.get(key, 0.0) + value
+            self.counts[key] = self.counts.get(key, 0) + 1
+
+    def result(self) -> dict:
+        return {k: v / self.counts[k] for k, v in self.sums.items()}
 
 
 def _params(tdparams) -> list:
@@ -63,10 +78,10 @@ class _Agent:
     reward_keys: list[str]  # the losses summed into the reward objective (g_r)
 
     def _init_actor_update(self, cfg: DictConfig, actor_params: list, lr: float) -> None:
-        self.constraint = cfg.constraint.name
+        self.spec: ConstraintSpec = constraint_spec(cfg.constraint.name)
         self.actor_optim = torch.optim.Adam(actor_params, lr=lr)
         self.harmonic = None
-        if self.constraint == "hlag":
+        if self.spec.harmonic:
             self.harmonic = HarmonicGradientOptimizerWrapper(
                 self.actor_optim, reward_key=self.reward_keys, cost_key=self.loss.cost_objective_key, rho0=cfg.rho0,
                 adaptive_rho=cfg.constraint.adaptive_rho)
@@ -92,31 +107,23 @@ class _Agent:
             self.harmonic.backward(out)
             return {f"harmonic/{k}": v for k, v in self.harmonic.last_stats.items() if k != "finite"}
         loss_r = sum(out[k] for k in self.reward_keys)
-        loss_c, lam = out[self.loss.cost_objective_key], out["lagrange"]
-        if self.constraint in ("none", "rcpo", "cpo"):  # RCPO's penalty is inside the reward (see PPOAgent)
-            total = loss_r
-        elif self.constraint == "ipo":  # the barrier's gradient weight, normalised as in IPO / OmniSafe
-            total = (loss_r + lam * loss_c) / (1.0 + lam)
-        else:
-            total = loss_r + lam * loss_c
-        total.backward()
+        self.spec.combine(loss_r, out[self.loss.cost_objective_key], out["lagrange"]).backward()
         return {}
 
-    def update_multiplier(self, data: TensorDictBase) -> float | None:
-        """Multiplier step on J_c, the mean cost of the episodes that ended in ``data`` (skipped when none did)."""
-        if self.constraint in ("none", "cpo"):
-            return None
+    def update_multiplier(self, data: TensorDictBase) -> torch.Tensor:
+        """Multiplier step on J_c, the mean cost of the episodes that ended in ``data`` (none when no episode
+        ended); returns lambda after it."""
         episode_cost = finished_episode_cost(data)
         if episode_cost is None:
-            return None
-        return float(self.loss.update_multiplier(episode_cost))
+            return self.loss.multiplier.value
+        return self.loss.update_multiplier(episode_cost)
 
     def schedule(self, fraction: float) -> None:
         """Linear learning-rate decay of the paper's Table 8 (start -> end over the run)."""
         for optim, (start, end) in self._schedules:
             for group in optim.param_groups:
                 group["lr"] = _linear(start, end, fraction)
-        if isinstance(self.loss.multiplier, LagrangeMultiplier) and self.constraint != "none":
+        if self.spec.lr_schedule:
             self.loss.multiplier.lr = _linear(self._multiplier_lr[0], self._multiplier_lr[1], fraction)
 
     def state_dict(self) -> dict:
@@ -163,11 +170,32 @@ class SACAgent(_Agent):
         self._schedules = [(self.actor_optim, (a.actor_lr, a.actor_lr_end)),
                            (self.critic_optim, (a.critic_lr, a.critic_lr_end)),
                            (self.alpha_optim, (a.alpha_lr, a.alpha_lr))]
-        self._multiplier_lr = (cfg.constraint.lr, cfg.constraint.lr_end)
+        self._multiplier_lr = (cfg.constraint.get("lr"), cfg.constraint.get("lr_end"))
         self.policy_delay = a.policy_delay
         self.updates = 0
+        self.replay_buffer = make_replay_buffer(cfg, device)
+        self.total_frames, self.init_random_frames = cfg.total_frames, cfg.init_random_frames
+        self.frames_per_update, self.multiplier_warmup = cfg.frames_per_update, cfg.multiplier_warmup
 
-    def update(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
+    def random_frames(self, frames: int) -> int:
+        """Random-action frames still to collect after ``frames`` (the warm-up; none once it is done)."""
+        return max(self.init_random_frames - frames, 0)
+
+    def train_on_batch(self, data: TensorDictBase, frames: int) -> dict[str, torch.Tensor]:
+        """Store the batch; after the warm-up, one gradient step per ``frames_per_update`` frames of it; then
+        the multiplier step (during the warm-up too with ``multiplier_warmup``). ``frames``: the run's total
+        after this batch."""
+        self.replay_buffer.extend(data.reshape(-1))
+        metrics = _Mean()
+        warm = frames >= self.init_random_frames
+        if warm:
+            self.schedule(frames / self.total_frames)
+            for _ in range(max(data.numel() // self.frames_per_update, 1)):
+                metrics.add(self.gradient_step(self.replay_buffer.sample()))
+        lam = self.update_multiplier(data) if warm or self.multiplier_warmup else self.loss.multiplier.value
+        return {**metrics.result(), "lagrange": lam}
+
+    def gradient_step(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
         """One iteration: critics always; actor, temperature and targets every ``policy_delay``-th.
 
         Parameters whose loss is not computed this iteration keep ``.grad = None``, so the grouped Adam
@@ -213,7 +241,7 @@ class PPOAgent(_Agent):
                                       entropy_coeff=a.entropy_coeff, cost_gamma=a.gamma, cost_lmbda=a.lmbda,
                                       normalize_advantage=True).to(device)
         self.loss.make_value_estimator(gamma=a.gamma, lmbda=a.lmbda)
-        if cfg.constraint.name == "rcpo":  # RCPO: the reward critic and advantage see r - lambda c
+        if constraint_spec(cfg.constraint.name).penalized_reward:  # RCPO: the critic and advantage see r - lambda c
             self.loss.set_keys(reward=PENALIZED_REWARD)
         self.policy = self.loss.actor_network
         # the entropy bonus is part of the reward objective (as the entropy term is for SAC)
@@ -224,25 +252,36 @@ class PPOAgent(_Agent):
         self._group(self.actor_optim, self.critic_optim)
         self._schedules = [(self.actor_optim, (a.actor_lr, a.actor_lr_end)),
                            (self.critic_optim, (a.critic_lr, a.critic_lr_end))]
-        self._multiplier_lr = (cfg.constraint.lr, cfg.constraint.lr_end)
+        self._multiplier_lr = (cfg.constraint.get("lr"), cfg.constraint.get("lr_end"))
         self.epochs, self.minibatch = a.epochs, a.minibatch_size
+        self.total_frames = cfg.total_frames
+        self.replay_buffer = None  # on-policy: nothing is kept between batches
+
+    def random_frames(self, frames: int) -> int:
+        return 0
+
+    def train_on_batch(self, data: TensorDictBase, frames: int) -> dict[str, torch.Tensor]:
+        """Schedules, then ``epochs`` passes of minibatch updates over the batch (advantages computed once),
+        then the multiplier step."""
+        self.schedule(frames / self.total_frames)
+        metrics = self.update(data)
+        return {**metrics, "lagrange": self.update_multiplier(data)}
 
     def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
-        """``epochs`` passes of minibatch updates over one on-policy batch (advantages computed once)."""
+        """The policy and critic updates of one on-policy batch (no schedule, no multiplier step)."""
         self._advantages(data)
-        return self._fit(data.reshape(-1), actor=True)
+        return self._fit(data.reshape(-1), actor=not self.spec.trust_region)
 
     @torch.no_grad()
     def _advantages(self, data: TensorDictBase) -> None:
         """Reward and cost GAE on the whole batch (RCPO: the reward is the penalised one)."""
-        if self.constraint == "rcpo":
+        if self.spec.penalized_reward:
             data.set(("next", PENALIZED_REWARD), penalized_reward(data, self.loss.multiplier.value))
         self.loss.compute_advantages(data)
 
     def _fit(self, flat: TensorDictBase, *, actor: bool) -> dict[str, torch.Tensor]:
         """Minibatch epochs: both critics, and the actor by the constraint rule when ``actor``."""
-        sums: dict[str, torch.Tensor] = {}
-        count = 0
+        metrics = _Mean()
         for _ in range(self.epochs):
             for idx in torch.randperm(flat.shape[0], device=flat.device).split(self.minibatch):
                 self.optimizer.zero_grad(set_to_none=True)
@@ -250,12 +289,10 @@ class PPOAgent(_Agent):
                 (out["loss_critic"] + out["loss_critic_cost"]).backward()
                 stats = self._actor_backward(out) if actor else {}
                 self.optimizer.step()  # after every backward (one grouped Adam step)
-                for key in ("loss_objective", "loss_objective_cost", "loss_critic", "loss_critic_cost", "kl_approx"):
-                    sums[key] = sums.get(key, 0.0) + out[key].detach()
-                for key, value in stats.items():
-                    sums[key] = sums.get(key, 0.0) + value
-                count += 1
-        return {k: v / count for k, v in sums.items()}
+                metrics.add({key: out[key].detach() for key in ("loss_objective", "loss_objective_cost", "loss_critic",
+                                                                "loss_critic_cost", "kl_approx")})
+                metrics.add(stats)
+        return metrics.result()
 
 
 PENALIZED_REWARD = "penalized_reward"
@@ -298,8 +335,33 @@ class CPOAgent(PPOAgent):
         return metrics
 
     def cpo_step(self, flat: TensorDictBase) -> dict:
-        loss, params = self.loss, self._flat_params()
-        keys = loss.tensor_keys
+        """One CPO actor step on the batch: g, b, the Fisher-vector product, the CPO direction, the line search."""
+        params = self._flat_params()
+        surrogates = self._surrogates(flat)
+        reward_s, cost_s, _ = surrogates(True)
+        g = _flat(torch.autograd.grad(reward_s, params, retain_graph=True))
+        b = _flat(torch.autograd.grad(cost_s, params))
+
+        def fvp(v: torch.Tensor) -> torch.Tensor:
+            grads = _flat(torch.autograd.grad(surrogates(True)[2], params, create_graph=True))
+            return _flat(torch.autograd.grad(grads @ v, params)) + self.damping * v
+
+        c = self.episode_cost - self.cost_limit
+        direction = cpo_direction(g, b, fvp, c, self.target_kl, self.cg_iterations)
+
+        def evaluate():
+            r, cs, kl = surrogates(False)
+            return float(r), float(cs), float(kl)
+
+        theta = _flat([p.detach() for p in params])
+        accepted, stats = line_search(functools.partial(_set_flat, params), theta, direction, evaluate, c,
+                                      self.target_kl)
+        return {"cpo/case": float(direction.case), "cpo/accepted_step": float(accepted), "cpo/kl": stats["kl"],
+                "cpo/nu": direction.nu}
+
+    def _surrogates(self, flat: TensorDictBase):
+        """``surrogates(with_grad) -> (reward surrogate, cost surrogate, mean KL)`` against the batch's policy."""
+        keys = self.loss.tensor_keys
         adv = flat.get(keys.advantage)
         adv = (adv - adv.mean()) / adv.std().clamp_min(1e-8)
         cost_adv = flat.get(keys.cost_advantage)
@@ -307,53 +369,42 @@ class CPOAgent(PPOAgent):
         old_log_prob = flat.get(keys.sample_log_prob).detach()
         with torch.no_grad():
             old = self._dist(flat)
-            old_loc, old_scale = old.loc.detach(), old.scale.detach()
+            old = torch.distributions.Normal(old.loc.detach(), old.scale.detach())
 
         def surrogates(with_grad: bool):
             with torch.set_grad_enabled(with_grad):
                 dist = self._dist(flat)
                 ratio = (dist.log_prob(flat.get(keys.action)) - old_log_prob).exp().unsqueeze(-1)
-                kl = torch.distributions.kl_divergence(torch.distributions.Normal(old_loc, old_scale),
-                                                       torch.distributions.Normal(dist.loc, dist.scale)).sum(-1).mean()
-                return (ratio * adv).mean(), (ratio * cost_adv).mean(), kl
+                kl = torch.distributions.kl_divergence(old, torch.distributions.Normal(dist.loc, dist.scale)).sum(-1)
+                return (ratio * adv).mean(), (ratio * cost_adv).mean(), kl.mean()
 
-        reward_s, cost_s, _ = surrogates(True)
-        g = torch.cat([x.reshape(-1) for x in torch.autograd.grad(reward_s, params, retain_graph=True)])
-        b = torch.cat([x.reshape(-1) for x in torch.autograd.grad(cost_s, params)])
-
-        def fvp(v: torch.Tensor) -> torch.Tensor:
-            _, _, kl = surrogates(True)
-            grads = torch.autograd.grad(kl, params, create_graph=True)
-            flat_grad = torch.cat([x.reshape(-1) for x in grads])
-            hv = torch.autograd.grad(flat_grad @ v, params)
-            return torch.cat([x.reshape(-1) for x in hv]) + self.damping * v
-
-        c = self.episode_cost - self.cost_limit
-        direction = cpo_direction(g, b, fvp, c, self.target_kl, self.cg_iterations)
-        theta = torch.cat([p.detach().reshape(-1) for p in params])
-
-        def set_params(vector: torch.Tensor) -> None:
-            offset = 0
-            for p in params:
-                p.data.copy_(vector[offset:offset + p.numel()].view_as(p))
-                offset += p.numel()
-
-        def evaluate():
-            r, cs, kl = surrogates(False)
-            return float(r), float(cs), float(kl)
-
-        accepted, stats = line_search(set_params, theta, direction, evaluate, c, self.target_kl)
-        return {"cpo/case": float(direction.case), "cpo/accepted_step": float(accepted), "cpo/kl": stats["kl"],
-                "cpo/nu": direction.nu}
+        return surrogates
 
     def _dist(self, td: TensorDictBase):
         with self.loss.actor_network_params.to_module(self.loss.actor_network, preserve_module_state=False):
             return self.loss.actor_network.get_dist(td.select(*self.loss.actor_network.in_keys, strict=False))
 
 
+def _flat(tensors) -> torch.Tensor:
+    return torch.cat([t.reshape(-1) for t in tensors])
+
+
+def _set_flat(params: list, vector: torch.Tensor) -> None:
+    """Write the flat ``vector`` into ``params`` (in order)."""
+    offset = 0
+    for p in params:
+        p.data.copy_(vector[offset:offset + p.numel()].view_as(p))
+        offset += p.numel()
+
+
 def make_onpolicy_agent(cfg: DictConfig, env, device) -> PPOAgent:
-    """PPOAgent for none / lag / pid / hlag / rcpo / ipo, CPOAgent for cpo."""
-    return (CPOAgent if cfg.constraint.name == "cpo" else PPOAgent)(cfg, env, device)
+    """CPOAgent for a trust-region method (cpo), PPOAgent for the others."""
+    return (CPOAgent if constraint_spec(cfg.constraint.name).trust_region else PPOAgent)(cfg, env, device)
+
+
+def make_agent(cfg: DictConfig, algorithm: str, env, device) -> SACAgent | PPOAgent:
+    """The agent of ``algorithm`` (``"dsac"`` or ``"ppo"``) for ``cfg``."""
+    return SACAgent(cfg, env, device) if algorithm == "dsac" else make_onpolicy_agent(cfg, env, device)
 
 
 def make_collector(cfg: DictConfig, env, policy, frames_left: int, device, init_random_frames: int = 0) -> Collector:

@@ -24,7 +24,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from .config import CONSTRAINTS, ON_POLICY_ONLY
+from ..constraints import constraint_spec
+from ..validation import check_number
 from .run import has_checkpoint
 
 __all__ = ["CampaignError", "Job", "build_jobs", "run_campaign", "slurm_commands", "status_table"]
@@ -55,8 +56,12 @@ class Job:
 
     @property
     def name(self) -> str:
-        rho = f"_rho{self.rho0:g}" if self.constraint == "hlag" else ""
-        return f"{self.algorithm}_{self.constraint}{rho}_seed{self.seed}"
+        return f"{self.algorithm}_{self.constraint}{self.rho_suffix}_seed{self.seed}"
+
+    @property
+    def rho_suffix(self) -> str:
+        """``_rho<rho0>`` for the methods with a trust region rho0 (the harmonic ones), else empty."""
+        return f"_rho{self.rho0:g}" if constraint_spec(self.constraint).harmonic else ""
 
     def command(self, *, stop_at: float | None, resume: bool) -> list[str]:
         args = [sys.executable, str(ROOT / "sota-implementations" / SCRIPTS[self.algorithm]),
@@ -93,37 +98,45 @@ def build_jobs(campaign: DictConfig, root: Path, conf_dir: Path = ROOT / "conf")
         raise CampaignError(f"campaign {campaign.name!r} declares no grids")
     jobs, seen = [], set()
     for i, grid in enumerate(grids):
-        unknown = set(grid) - _GRID_KEYS
-        if unknown:
-            raise CampaignError(f"grids[{i}] has unknown keys {sorted(unknown)}; accepted: {sorted(_GRID_KEYS)}")
-        algorithm = grid.get("algorithm")
-        if algorithm not in SCRIPTS:
-            raise CampaignError(f"grids[{i}].algorithm must be one of {sorted(SCRIPTS)}, got {algorithm!r}")
-        total = grid.get("total_frames")
-        if isinstance(total, bool) or not isinstance(total, int) or total <= 0:
-            raise CampaignError(f"grids[{i}].total_frames must be a positive integer, got {total!r}")
-        overrides = [str(o) for o in grid.get("overrides", [])]
-        for env in _as_list(grid.get("envs"), "envs", i):
-            if env not in env_ids:
-                raise CampaignError(f"grids[{i}]: unknown env {env!r}; env configs: {', '.join(env_ids)}")
-            for constraint in _as_list(grid.get("constraints"), "constraints", i):
-                if constraint not in CONSTRAINTS:
-                    raise CampaignError(f"grids[{i}]: unknown constraint {constraint!r}; one of {CONSTRAINTS}")
-                if algorithm == "dsac" and constraint in ON_POLICY_ONLY:
-                    raise CampaignError(f"grids[{i}]: constraint {constraint!r} is on-policy only (algorithm: ppo)")
-                rhos = _as_list(grid.get("rho0", 0.9), "rho0", i) if constraint == "hlag" else [0.9]
-                for rho0 in rhos:
-                    if isinstance(rho0, bool) or not isinstance(rho0, (int, float)) or not 0 <= rho0 < 1:
-                        raise CampaignError(f"grids[{i}].rho0 values must be numbers in [0, 1), got {rho0!r}")
-                    for seed in _as_list(grid.get("seeds"), "seeds", i):
-                        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-                            raise CampaignError(f"grids[{i}].seeds must be integers >= 0, got {seed!r}")
-                        job = Job(algorithm, env, env_ids[env], constraint, seed, float(rho0), total, overrides)
-                        job.run_dir = Path(root) / str(campaign.name) / job.env_id / job.name
-                        if job.run_dir in seen:
-                            continue  # the same run declared by two grids (e.g. rho0=0.9 in both)
-                        seen.add(job.run_dir)
-                        jobs.append(job)
+        for job in _grid_jobs(grid, i, env_ids):
+            job.run_dir = Path(root) / str(campaign.name) / job.env_id / job.name
+            if job.run_dir not in seen:  # the same run may be declared by two grids (e.g. rho0=0.9 in both)
+                seen.add(job.run_dir)
+                jobs.append(job)
+    return jobs
+
+
+def _grid_jobs(grid, i: int, env_ids: dict[str, str]) -> list[Job]:
+    unknown = set(grid) - _GRID_KEYS
+    if unknown:
+        raise CampaignError(f"grids[{i}] has unknown keys {sorted(unknown)}; accepted: {sorted(_GRID_KEYS)}")
+    algorithm = grid.get("algorithm")
+    if algorithm not in SCRIPTS:
+        raise CampaignError(f"grids[{i}].algorithm must be one of {sorted(SCRIPTS)}, got {algorithm!r}")
+    total = grid.get("total_frames")
+    if isinstance(total, bool) or not isinstance(total, int) or total <= 0:
+        raise CampaignError(f"grids[{i}].total_frames must be a positive integer, got {total!r}")
+    overrides = [str(o) for o in grid.get("overrides", [])]
+    seeds = _as_list(grid.get("seeds"), "seeds", i)
+    if any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
+        raise CampaignError(f"grids[{i}].seeds must be integers >= 0, got {list(seeds)!r}")
+    jobs = []
+    for env in _as_list(grid.get("envs"), "envs", i):
+        if env not in env_ids:
+            raise CampaignError(f"grids[{i}]: unknown env {env!r}; env configs: {', '.join(env_ids)}")
+        for constraint in _as_list(grid.get("constraints"), "constraints", i):
+            try:
+                spec = constraint_spec(constraint)
+            except ValueError as err:
+                raise CampaignError(f"grids[{i}]: {err}") from None
+            if algorithm not in spec.algorithms:
+                raise CampaignError(f"grids[{i}]: constraint {constraint!r} applies to {' and '.join(spec.algorithms)} "
+                                    f"only, not to {algorithm}")
+            rhos = _as_list(grid.get("rho0", 0.9), "rho0", i) if spec.harmonic else [0.9]
+            if any(isinstance(r, bool) or not isinstance(r, (int, float)) or not 0 <= r < 1 for r in rhos):
+                raise CampaignError(f"grids[{i}].rho0 values must be numbers in [0, 1), got {list(rhos)!r}")
+            jobs += [Job(algorithm, env, env_ids[env], constraint, seed, float(rho0), total, overrides)
+                     for rho0 in rhos for seed in seeds]
     return jobs
 
 
@@ -188,69 +201,84 @@ def _order(jobs: list[Job]) -> list[Job]:
 
 def run_campaign(cfg: DictConfig, *, log=print) -> dict:
     """Advance the campaign ``cfg.campaign`` for at most ``cfg.hours`` (see the module docstring)."""
-    hours = cfg.get("hours")
-    if isinstance(hours, bool) or not isinstance(hours, (int, float)) or not hours > 0:
-        raise CampaignError(f"hours must be a number > 0, got {hours!r}")
-    for key in ("jobs", "threads"):
-        value = cfg.get(key)
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise CampaignError(f"{key} must be an integer >= 1, got {value!r}")
+    try:
+        check_number("hours", cfg.get("hours"), low=0.0, low_open=True, type_error=ValueError)
+        for key in ("jobs", "threads"):
+            check_number(key, cfg.get(key), low=1, integer=True, type_error=ValueError)
+    except ValueError as err:
+        raise CampaignError(str(err)) from None
     root, results = Path(cfg.root).absolute(), Path(cfg.results).absolute()
     jobs = build_jobs(cfg.campaign, root)
     deadline = time.time() + float(cfg.hours) * 3600
     log(f"campaign {cfg.campaign.name}: {len(jobs)} runs, {cfg.jobs} at a time, until "
         f"{time.strftime('%H:%M:%S', time.localtime(deadline))}\n" + status_table(jobs))
-    queue = _order(jobs)
-    running: dict[int, tuple[Job, subprocess.Popen]] = {}
-    failed: list[str] = []
-    env = {**os.environ, "OMP_NUM_THREADS": str(cfg.threads), "MKL_NUM_THREADS": str(cfg.threads)}
-    stopping = False
-
-    def stop(signum, frame):  # forward a stop to the runs: each checkpoints and exits
-        nonlocal stopping
-        stopping = True
-        for _, proc in running.values():
-            proc.send_signal(signal.SIGTERM)
-
-    previous = signal.signal(signal.SIGTERM, stop), signal.signal(signal.SIGINT, stop)
+    session = _Session(cfg, jobs, deadline, root, results, log)
+    previous = signal.signal(signal.SIGTERM, session.stop), signal.signal(signal.SIGINT, session.stop)
     try:
-        while queue or running:
-            while (queue and len(running) < cfg.jobs and not stopping
-                   and time.time() < deadline - float(cfg.min_start_s)):
-                job = queue.pop(0)
-                if job_state(job)[0] not in ("partial", "pending"):
-                    continue  # finished or taken by another process since the queue was made
-                job.run_dir.mkdir(parents=True, exist_ok=True)
-                resume = has_checkpoint(job.run_dir)
-                out = open(job.run_dir / "train.log", "a")
-                proc = subprocess.Popen(job.command(stop_at=deadline, resume=resume), stdout=out,
-                                        stderr=subprocess.STDOUT, cwd=ROOT, env=env)
-                out.close()
-                running[proc.pid] = (job, proc)
-                log(f"{'resumed' if resume else 'started'} {job.env_id}/{job.name} (pid {proc.pid})")
-            if not running and (stopping or time.time() >= deadline - float(cfg.min_start_s)):
-                break
-            time.sleep(float(cfg.poll_s))
-            for pid, (job, proc) in list(running.items()):
-                if proc.poll() is None:
-                    if time.time() > deadline + float(cfg.grace_s):  # past the deadline and its grace: stop it
-                        proc.send_signal(signal.SIGTERM)
-                    continue
-                del running[pid]
-                state, frames = job_state(job)
-                if proc.returncode != 0:
-                    failed.append(f"{job.env_id}/{job.name} (exit {proc.returncode}, log {job.run_dir / 'train.log'})")
-                log(f"{job.env_id}/{job.name}: {state} at {frames:,} frames (exit {proc.returncode})")
-                sync_results([job], root, results)
+        session.run()
     finally:
         signal.signal(signal.SIGTERM, previous[0])
         signal.signal(signal.SIGINT, previous[1])
+    failed = session.failed
     sync_results(jobs, root, results)
     table = status_table(jobs)
     log(table + ("\nfailed: " + "; ".join(failed) if failed else ""))
     states = [job_state(j)[0] for j in jobs]
     return {"runs": len(jobs), "done": states.count("done"), "partial": states.count("partial"),
             "pending": states.count("pending"), "running": states.count("running"), "failed": failed}
+
+
+class _Session:
+    """One session of a campaign: start queued runs while slots and time remain, reap the ones that end."""
+
+    def __init__(self, cfg: DictConfig, jobs: list[Job], deadline: float, root: Path, results: Path, log) -> None:
+        self.cfg, self.deadline, self.root, self.results, self.log = cfg, deadline, root, results, log
+        self.queue = _order(jobs)
+        self.running: dict[int, tuple[Job, subprocess.Popen]] = {}
+        self.failed: list[str] = []
+        self.stopping = False
+        self.env = {**os.environ, "OMP_NUM_THREADS": str(cfg.threads), "MKL_NUM_THREADS": str(cfg.threads)}
+
+    def stop(self, signum, frame) -> None:  # forward a stop to the runs: each checkpoints and exits
+        self.stopping = True
+        for _, proc in self.running.values():
+            proc.send_signal(signal.SIGTERM)
+
+    def _time_left(self) -> bool:
+        return time.time() < self.deadline - float(self.cfg.min_start_s)
+
+    def run(self) -> None:
+        while self.queue or self.running:
+            while self.queue and len(self.running) < self.cfg.jobs and not self.stopping and self._time_left():
+                self._launch(self.queue.pop(0))
+            if not self.running and (self.stopping or not self._time_left()):
+                break
+            time.sleep(float(self.cfg.poll_s))
+            self._reap()
+
+    def _launch(self, job: Job) -> None:
+        if job_state(job)[0] not in ("partial", "pending"):
+            return  # finished or taken by another process since the queue was made
+        job.run_dir.mkdir(parents=True, exist_ok=True)
+        resume = has_checkpoint(job.run_dir)
+        with open(job.run_dir / "train.log", "a") as out:
+            proc = subprocess.Popen(job.command(stop_at=self.deadline, resume=resume), stdout=out,
+                                    stderr=subprocess.STDOUT, cwd=ROOT, env=self.env)
+        self.running[proc.pid] = (job, proc)
+        self.log(f"{'resumed' if resume else 'started'} {job.env_id}/{job.name} (pid {proc.pid})")
+
+    def _reap(self) -> None:
+        for pid, (job, proc) in list(self.running.items()):
+            if proc.poll() is None:
+                if time.time() > self.deadline + float(self.cfg.grace_s):  # past the deadline and its grace
+                    proc.send_signal(signal.SIGTERM)
+                continue
+            del self.running[pid]
+            state, frames = job_state(job)
+            if proc.returncode != 0:
+                self.failed.append(f"{job.env_id}/{job.name} (exit {proc.returncode}, log {job.run_dir / 'train.log'})")
+            self.log(f"{job.env_id}/{job.name}: {state} at {frames:,} frames (exit {proc.returncode})")
+            sync_results([job], self.root, self.results)
 
 
 def slurm_commands(cfg: DictConfig) -> list[list[str]]:
@@ -265,12 +293,11 @@ def slurm_commands(cfg: DictConfig) -> list[list[str]]:
         first.setdefault(key, job)
     commands = []
     for key, job in first.items():
-        rho = f"_rho{job.rho0:g}" if job.constraint == "hlag" else ""
         commands.append([
             sys.executable, str(ROOT / "sota-implementations" / SCRIPTS[job.algorithm]), "-m",
             "hydra/launcher=submitit_slurm", f"env={job.env}", f"constraint={job.constraint}", f"rho0={job.rho0}",
             f"seed={','.join(map(str, sorted(seeds[key])))}", f"total_frames={job.total_frames}",
             "progress_bar=false", f"hydra.sweep.dir={job.run_dir.parent}",
-            f"hydra.sweep.subdir={job.algorithm}_{job.constraint}{rho}_seed${{seed}}", *job.overrides,
+            f"hydra.sweep.subdir={job.algorithm}_{job.constraint}{job.rho_suffix}_seed${{seed}}", *job.overrides,
         ])
     return commands

@@ -2,31 +2,20 @@
 
 from __future__ import annotations
 
-import math
-
 from omegaconf import DictConfig
 
+from ..constraints import constraint_spec
 from ..envs import available_envs
+from ..validation import check_bool, check_choice, check_number
 
-__all__ = ["CONSTRAINTS", "check_config"]
-
-#: constraint handling: none (unconstrained), lag (naive Lagrangian), pid (PID Lagrangian), hlag (harmonic);
-#: on-policy only: rcpo (reward penalty), ipo (log barrier), cpo (trust-region projection)
-CONSTRAINTS = ("none", "lag", "pid", "hlag", "rcpo", "ipo", "cpo")
-ON_POLICY_ONLY = ("rcpo", "ipo", "cpo")
+__all__ = ["check_config"]
 
 
 def _number(cfg, key, *, low=None, high=None, low_open=False, high_open=False, integer=False):
     value = cfg[key] if not isinstance(key, tuple) else cfg[key[0]][key[1]]
     name = key if isinstance(key, str) else ".".join(key)
-    ok_type = isinstance(value, int) if integer else isinstance(value, (int, float))
-    if isinstance(value, bool) or not ok_type or (not integer and not math.isfinite(value)):
-        raise ValueError(f"{name} must be {'an integer' if integer else 'a finite number'}, got {value!r}")
-    if low is not None and (value <= low if low_open else value < low):
-        raise ValueError(f"{name} must be {'>' if low_open else '>='} {low}, got {value!r}")
-    if high is not None and (value >= high if high_open else value > high):
-        raise ValueError(f"{name} must be {'<' if high_open else '<='} {high}, got {value!r}")
-    return value
+    return check_number(name, value, low=low, high=high, low_open=low_open, high_open=high_open, integer=integer,
+                        type_error=ValueError)
 
 
 def check_config(cfg: DictConfig, algorithm: str | None = None) -> None:
@@ -35,23 +24,14 @@ def check_config(cfg: DictConfig, algorithm: str | None = None) -> None:
     _number(cfg, "cost_limit", low=0.0)
     _number(cfg, "seed", low=0, integer=True)
     _number(cfg, "total_frames", low=0, low_open=True, integer=True)
-    if cfg.constraint.name not in CONSTRAINTS:
-        raise ValueError(f"constraint must be one of {CONSTRAINTS}, got {cfg.constraint.name!r}")
-    if algorithm == "dsac" and cfg.constraint.name in ON_POLICY_ONLY:
-        raise ValueError(f"constraint={cfg.constraint.name} is an on-policy baseline: use ppo_hlag.py")
+    constraint_spec(cfg.constraint.name).check(cfg.constraint, algorithm)
     if cfg.env.id not in available_envs():
         raise ValueError(f"unknown env id {cfg.env.id!r}; available: {', '.join(available_envs())}")
     _number(cfg, ("env", "num_envs"), low=1, integer=True)
-    if cfg.env.get("backend", "native") not in ("native", "safety-gymnasium"):
-        raise ValueError(f"env.backend must be native or safety-gymnasium, got {cfg.env.backend!r}")
-    _number(cfg, ("constraint", "lambda0"), low=0.0)
-    _number(cfg, ("constraint", "lr"), low=0.0, low_open=True)
-    if not isinstance(cfg.constraint.adaptive_rho, bool):
-        raise ValueError(f"constraint.adaptive_rho must be true or false, got {cfg.constraint.adaptive_rho!r}")
-    if cfg.logger.backend not in ("csv", "wandb", "none"):
-        raise ValueError(f"logger.backend must be csv, wandb or none, got {cfg.logger.backend!r}")
-    if cfg.logger.backend == "wandb" and cfg.logger.mode not in ("offline", "online", "disabled"):
-        raise ValueError(f"logger.mode must be offline, online or disabled, got {cfg.logger.mode!r}")
+    check_choice("env.backend", cfg.env.get("backend", "native"), ("native", "safety-gymnasium"))
+    check_choice("logger.backend", cfg.logger.backend, ("csv", "wandb", "none"))
+    if cfg.logger.backend == "wandb":
+        check_choice("logger.mode", cfg.logger.mode, ("offline", "online", "disabled"))
     for key in ("eval_every", "checkpoint_every", "frames_per_batch"):
         _number(cfg, key, low=0, low_open=True, integer=True)
     _number(cfg, "eval_episodes", low=1, integer=True)
@@ -59,8 +39,8 @@ def check_config(cfg: DictConfig, algorithm: str | None = None) -> None:
     for key in ("frames_per_update", "init_random_frames"):
         if key in cfg:
             _number(cfg, key, low=1 if key == "frames_per_update" else 0, integer=True)
-    if "multiplier_warmup" in cfg and not isinstance(cfg.multiplier_warmup, bool):
-        raise ValueError(f"multiplier_warmup must be true or false, got {cfg.multiplier_warmup!r}")
+    if "multiplier_warmup" in cfg:
+        check_bool("multiplier_warmup", cfg.multiplier_warmup, type_error=ValueError)
     if cfg.get("stop_at") is not None:
         _number(cfg, "stop_at", low=0)
 
@@ -85,5 +65,5 @@ def _check_agent(cfg: DictConfig) -> None:
     if cells is not None and (isinstance(cells, (str, int)) or not len(cells)
                               or any(isinstance(c, bool) or not isinstance(c, int) or c < 1 for c in cells)):
         raise ValueError(f"agent.num_cells must be a non-empty list of positive integers, got {cells!r}")
-    if "critic" in cfg.agent and cfg.agent.critic not in ("dsac-t", "sac"):
-        raise ValueError(f"agent.critic must be dsac-t or sac, got {cfg.agent.critic!r}")
+    if "critic" in cfg.agent:
+        check_choice("agent.critic", cfg.agent.critic, ("dsac-t", "sac"))

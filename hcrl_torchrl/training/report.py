@@ -24,9 +24,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
+from ..constraints import constraint_spec  # noqa: E402
+
 __all__ = ["PAPER", "find_runs", "method_name", "write_report"]
 
-_SUFFIX = {"none": "", "lag": "-Lag", "pid": "-PIDLag", "hlag": "-HLag"}
 PAPER = json.loads((Path(__file__).parent / "data" / "paper_results.json").read_text())
 
 
@@ -67,10 +68,9 @@ def find_runs(paths) -> list[dict]:
 
 
 def method_name(run: dict, show_rho: bool) -> str:
-    if run["constraint"] in ("rcpo", "ipo", "cpo"):  # baselines with names of their own
-        return run["constraint"].upper()
-    name = run["algorithm"].upper() + _SUFFIX[run["constraint"]]
-    if show_rho and run["constraint"] == "hlag":
+    spec = constraint_spec(run["constraint"])
+    name = spec.display(run["algorithm"])
+    if show_rho and spec.harmonic:
         name += f" (rho0={run['rho0']:g})"
     return name
 
@@ -90,7 +90,7 @@ def _paper_cell(method: str) -> str:
 
 
 def _cells(runs: list[dict]) -> tuple[dict, list[str], list[str]]:
-    show_rho = len({r["rho0"] for r in runs if r["constraint"] == "hlag"}) > 1
+    show_rho = len({r["rho0"] for r in runs if constraint_spec(r["constraint"]).harmonic}) > 1
     cells: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for run in runs:
         cells[(run["env"], method_name(run, show_rho))].append(run)
@@ -120,8 +120,22 @@ def write_report(paths, out_dir) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     cells, envs, methods = _cells(runs)
     rows = [_row(env, m, cells[(env, m)]) for env in envs for m in methods if (env, m) in cells]
-    by_cell = {(r["task"], r["method"]): r for r in rows}
+    lines = _task_table(rows, envs, methods) + _mean_table(rows, methods)
+    missing = [f"{env} × {m}" for env in envs for m in methods if (env, m) not in cells]
+    if missing:
+        lines += ["", "Missing cells (no run with an evaluation yet): " + ", ".join(missing) + "."]
+    (out_dir / "report.md").write_text("\n".join(lines) + "\n")
+    with open(out_dir / "report.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    _plane(rows, methods, out_dir / "tar_cost.png")
+    _curves(cells, envs, methods, out_dir / "curves.png")
+    return {"methods": methods, "envs": envs, "rows": rows, "missing": missing}
 
+
+def _task_table(rows: list[dict], envs: list[str], methods: list[str]) -> list[str]:
+    by_cell = {(r["task"], r["method"]): r for r in rows}
     lines = ["## Per task (layout of the paper's Tables 6 and 7)", "",
              "TAR / episode cost, mean ± std over seeds, deterministic policy; under each cell the seeds, the "
              "env steps reached (the smallest over seeds) and their share of the paper's budget. The paper's "
@@ -134,7 +148,11 @@ def write_report(paths, out_dir) -> dict:
             row.append("–" if r is None else f"{_pm(r['TAR_mean'], r['TAR_std'])} / {_pm(r['cost_mean'], r['cost_std'])}"
                        f"<br>n={r['seeds']}, {_budget(r)}")
         lines.append("| " + " | ".join(row) + " |")
-    lines += ["", "## Mean over tasks (layout of the paper's Table 2)", "",
+    return lines
+
+
+def _mean_table(rows: list[dict], methods: list[str]) -> list[str]:
+    lines = ["", "## Mean over tasks (layout of the paper's Table 2)", "",
               "Ours: the mean over the tasks we ran of the per-task means (tasks listed); paper: its mean over "
               "its 10 tasks at its full budget, 5 seeds ('–': not in our sources).", "",
               "| method | ours: TAR / cost | tasks | budget | paper: TAR / cost |", "|---|---|---|---|---|"]
@@ -144,17 +162,7 @@ def write_report(paths, out_dir) -> dict:
         cost = np.mean([r["cost_mean"] for r in per_env])
         budget = min(per_env, key=lambda r: r["frames"])
         lines.append(f"| {m} | {tar:.1f} / {cost:.1f} | {len(per_env)} | {_budget(budget)} | {_paper_cell(m)} |")
-    missing = [f"{env} × {m}" for env in envs for m in methods if (env, m) not in cells]
-    if missing:
-        lines += ["", "Missing cells (no run with an evaluation yet): " + ", ".join(missing) + "."]
-    (out_dir / "report.md").write_text("\n".join(lines) + "\n")
-    with open(out_dir / "report.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    _plane(rows, methods, out_dir / "tar_cost.png")
-    _curves(cells, envs, methods, out_dir / "curves.png")
-    return {"methods": methods, "envs": envs, "rows": rows, "missing": missing}
+    return lines
 
 
 def _plane(rows, methods, path) -> None:

@@ -22,6 +22,7 @@ from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm import tqdm
 
+from ..constraints import constraint_spec
 from ..envs import make_env, resolve_device
 from ..state import global_rng_state, set_global_rng_state
 from .config import check_config
@@ -67,11 +68,16 @@ def _write_synced(path: Path, data: bytes) -> None:
 
 def _config_changes(old: DictConfig, new: DictConfig) -> list[str]:
     """``key: old -> new`` for every leaf that differs, other than the budget, logging and run control. Keys the
-    run's config does not have (added by a later version of the library) take their defaults and pass."""
+    run's config does not have (added by a later version of the library) take their defaults and pass, and so
+    do the keys an earlier version carried under ``constraint`` that the method does not take (its spec's
+    schema: nothing reads them)."""
     flat_old, flat_new = _flatten(OmegaConf.to_container(old)), _flatten(OmegaConf.to_container(new))
+    schema = constraint_spec(new.constraint.name).schema
     changes = []
     for key in sorted(flat_old):
         if any(key == k or (k.endswith(".") and key.startswith(k)) for k in _RESUMABLE_CHANGES):
+            continue
+        if key not in flat_new and key.startswith("constraint.") and key.split(".", 1)[1] not in schema:
             continue
         if flat_old.get(key, "<absent>") != flat_new.get(key, "<absent>"):
             changes.append(f"{key}: {flat_old.get(key, '<absent>')!r} -> {flat_new.get(key, '<absent>')!r}")
@@ -151,27 +157,19 @@ class Run:
     counters, networks, optimizers, multiplier, replay buffer and RNG states.
     """
 
-    def __init__(self, cfg: DictConfig, algorithm: str) -> None:
+    def __init__(self, cfg: DictConfig, algorithm: str, run_dir: Path | str | None = None) -> None:
         check_config(cfg, algorithm)
         self.cfg, self.algorithm = cfg, algorithm
         self.device = resolve_device(cfg.device)
         self.resumed = cfg.resume is not None
-        self.dir = Path(cfg.resume) if self.resumed else Path(HydraConfig.get().runtime.output_dir)
-        if self.resumed and not has_checkpoint(self.dir):
-            raise FileNotFoundError(f"resume={cfg.resume!r}: no checkpoint there ({POINTER} or {CHECKPOINT})")
-        if not self.resumed and (has_checkpoint(self.dir) or (self.dir / "eval.json").exists()):
-            raise FileExistsError(f"{self.dir} already holds a run; pass resume={self.dir} or another hydra.run.dir")
-        self.finished = False
         if self.resumed:
-            changes = _config_changes(OmegaConf.load(self.dir / "config.yaml"), cfg)
-            if changes:
-                raise ValueError(f"resume={cfg.resume!r} with a config that differs from the run's (only total_frames, "
-                                 f"logging and run control may change): " + "; ".join(changes))
-            done = self.dir / "eval.json"
-            if done.exists() and json.loads(done.read_text()).get("frames", 0) >= cfg.total_frames:
-                self.finished = True  # nothing to do: the scripts return at once (exit status 0)
-                print(f"{self.dir} already finished its {cfg.total_frames} frames (eval.json); nothing to do")
-                return
+            self.dir = Path(cfg.resume)
+        else:  # Hydra's output dir, unless given (a config composed outside @hydra.main has none)
+            self.dir = Path(run_dir) if run_dir is not None else Path(HydraConfig.get().runtime.output_dir)
+        self.finished = self._check_dir()
+        if self.finished:  # nothing to do: the scripts return at once (exit status 0)
+            print(f"{self.dir} already finished its {cfg.total_frames} frames (eval.json); nothing to do")
+            return
         self.dir.mkdir(parents=True, exist_ok=True)
         self._lock = _lock_run_dir(self.dir)  # held until the process ends: one process per run directory
         # a resumed run keeps its original config.yaml; the config it was resumed with is written beside it
@@ -193,6 +191,23 @@ class Run:
         self.stop_at = math.inf if cfg.get("stop_at") is None else float(cfg.stop_at)
         self._terminated = False
         signal.signal(signal.SIGTERM, self._on_sigterm)
+
+    def _check_dir(self) -> bool:
+        """Refuse a fresh run in a used directory, and a resume without a checkpoint or with another config;
+        True when the resumed run has already finished its budget."""
+        cfg = self.cfg
+        if self.resumed and not has_checkpoint(self.dir):
+            raise FileNotFoundError(f"resume={cfg.resume!r}: no checkpoint there ({POINTER} or {CHECKPOINT})")
+        if not self.resumed:
+            if has_checkpoint(self.dir) or (self.dir / "eval.json").exists():
+                raise FileExistsError(f"{self.dir} already holds a run; pass resume={self.dir} or another hydra.run.dir")
+            return False
+        changes = _config_changes(OmegaConf.load(self.dir / "config.yaml"), cfg)
+        if changes:
+            raise ValueError(f"resume={cfg.resume!r} with a config that differs from the run's (only total_frames, "
+                             f"logging and run control may change): " + "; ".join(changes))
+        done = self.dir / "eval.json"
+        return done.exists() and json.loads(done.read_text()).get("frames", 0) >= cfg.total_frames
 
     def _on_sigterm(self, signum, frame) -> None:
         self._terminated = True
@@ -293,7 +308,9 @@ class Run:
         return out
 
     # --- checkpoints ------------------------------------------------------------------------------------
-    def save(self, agent, buffer=None) -> None:
+    def save(self, agent) -> None:
+        """Checkpoint the agent (with its replay buffer, if it has one), the counters, RNGs and envs."""
+        buffer = getattr(agent, "replay_buffer", None)
         state = {"agent": agent.state_dict(), "frames": self.frames, "iterations": self.iterations,
                  "next_eval": self.next_eval, "next_checkpoint": self.next_checkpoint, "history": self.history,
                  "rng": global_rng_state(), "envs": self._env_states()}
@@ -328,8 +345,9 @@ class Run:
         tmp.write_text(json.dumps(progress))
         tmp.replace(self.dir / PROGRESS)
 
-    def restore(self, agent, buffer=None) -> None:
-        """Load the checkpoint of a resumed run (no-op for a fresh one)."""
+    def restore(self, agent) -> None:
+        """Load the checkpoint of a resumed run into the agent (and its replay buffer) and the envs (no-op for
+        a fresh run)."""
         if not self.resumed:
             return
         state_file, buffer_dir = latest_checkpoint(self.dir)
@@ -341,6 +359,7 @@ class Run:
         self.history = state["history"]
         self._rng_to_restore = state["rng"]
         self._load_env_states(state.get("envs"))
+        buffer = getattr(agent, "replay_buffer", None)
         if buffer is not None and buffer_dir.exists():
             buffer.loads(buffer_dir)
 
