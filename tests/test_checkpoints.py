@@ -142,3 +142,21 @@ def test_learning_rate_schedules_still_reach_the_optimizer_after_a_checkpoint_lo
         expected = cfg.agent.actor_lr + 0.75 * (cfg.agent.actor_lr_end - cfg.agent.actor_lr)
         assert resumed.optimizer.param_groups[0]["lr"] == pytest.approx(expected), name
         assert resumed.actor_optim.param_groups[0] is resumed.optimizer.param_groups[0]
+
+
+def test_resume_ignores_keys_an_earlier_version_carried_for_a_method_that_does_not_take_them():
+    """Constraint configs of earlier versions had dummy keys (adaptive_rho for lag, lr for pid, ...): a run
+    made then resumes; a key the method does take still has to match."""
+    from omegaconf import OmegaConf
+
+    from hcrl_torchrl.training.run import _config_changes
+
+    new = OmegaConf.create({"constraint": {"name": "pid", "lambda0": 0.1, "kp": 0.1, "ki": 0.005, "kd": 0.001,
+                                           "max_value": 20.0}, "seed": 0})
+    old = OmegaConf.merge(new, {"constraint": {"lr": 1e-5, "lr_end": 1e-6, "activation": "softplus",
+                                               "adaptive_rho": True}})
+    assert _config_changes(old, new) == []
+    changed = OmegaConf.merge(old, {"constraint": {"kp": 0.2}, "seed": 1})
+    assert _config_changes(changed, new) == ["constraint.kp: 0.2 -> 0.1", "seed: 1 -> 0"]
+    dropped = OmegaConf.create({"constraint": {k: v for k, v in new.constraint.items() if k != "kd"}, "seed": 0})
+    assert _config_changes(new, dropped) == ["constraint.kd: 0.001 -> '<absent>'"]
