@@ -35,7 +35,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from .validation import check_scalar
+from .validation import check_bool, check_scalar
 
 __all__ = [
     "DEGENERATE_TOL",
@@ -328,8 +328,7 @@ def harmonic_gradient(
     """
     _check_pair(g_r, g_c)
     _check_multiplier(multiplier)
-    if not isinstance(adaptive, bool):
-        raise TypeError(f"adaptive must be a bool, got {adaptive!r}")
+    check_bool("adaptive", adaptive)
     check_rho(rho, "rho0" if adaptive else "rho")
     stats = harmonic_weights(gram(g_r, g_c), multiplier, rho, adaptive=adaptive)
     h = combine(stats.w_r, stats.w_c, g_r, g_c)

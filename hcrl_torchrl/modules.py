@@ -15,6 +15,8 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
+from .validation import check_choice
+
 __all__ = ["GaussianParams", "make_ppo_models", "make_sac_models"]
 
 
@@ -23,9 +25,7 @@ class GaussianParams(nn.Module):
 
     def __init__(self, scale_mapping: str = "exp", log_std_bounds: tuple[float, float] = (-20.0, 0.5)) -> None:
         super().__init__()
-        if scale_mapping not in ("exp", "softplus"):
-            raise ValueError(f"scale_mapping must be 'exp' or 'softplus', got {scale_mapping!r}")
-        self.scale_mapping = scale_mapping
+        self.scale_mapping = check_choice("scale_mapping", scale_mapping, ("exp", "softplus"))
         self.log_std_bounds = log_std_bounds
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

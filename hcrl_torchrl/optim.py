@@ -20,6 +20,7 @@ from torch import Tensor
 from torch.optim import Optimizer
 
 from .harmonic import check_rho, combine, gram, harmonic_weights
+from .validation import check_bool, check_choice
 
 __all__ = ["HarmonicGradientOptimizerWrapper"]
 
@@ -138,12 +139,9 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         if isinstance(optimizer, HarmonicGradientOptimizerWrapper):
             raise TypeError("optimizer is already a HarmonicGradientOptimizerWrapper; wrap the inner optimizer once")
         check_rho(rho0, "rho0")
-        if not isinstance(adaptive_rho, bool):
-            raise TypeError(f"adaptive_rho must be a bool, got {adaptive_rho!r} ({type(adaptive_rho).__name__})")
-        if nonfinite not in _NONFINITE_POLICIES:
-            raise ValueError(f"nonfinite must be one of {_NONFINITE_POLICIES}, got {nonfinite!r}")
-        if backward not in _BACKWARD_MODES:
-            raise ValueError(f"backward must be one of {_BACKWARD_MODES}, got {backward!r}")
+        check_bool("adaptive_rho", adaptive_rho)
+        check_choice("nonfinite", nonfinite, _NONFINITE_POLICIES)
+        check_choice("backward", backward, _BACKWARD_MODES)
         for name, key in (("reward_key", reward_key), ("cost_key", cost_key)):
             if isinstance(key, list) and not key:
                 raise ValueError(f"{name} must be a key or a non-empty list of keys, got []")

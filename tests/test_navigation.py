@@ -299,7 +299,7 @@ def test_passes_gymnasiums_env_checker_and_is_registered(robot):
 def test_bad_arguments():
     with pytest.raises(ValueError, match="unknown robot 'Racecar'"):
         GoalEnv("Racecar")
-    with pytest.raises(ValueError, match="render_mode must be None or 'rgb_array', got 'human'"):
+    with pytest.raises(ValueError, match=r"render_mode must be one of \(None, 'rgb_array'\), got 'human'"):
         GoalEnv("Point", render_mode="human")
     with pytest.raises(ValueError, match="camera must be"):
         GoalEnv("Point", camera="vision")

@@ -403,7 +403,7 @@ def test_bad_arguments():
     inner = torch.optim.SGD(model.parameters(), lr=0.1)
     with pytest.raises(ValueError, match=r"rho0 must be in \[0, 1\), got 1.0"):
         HarmonicGradientOptimizerWrapper(inner, rho0=1.0)
-    with pytest.raises(TypeError, match="adaptive_rho must be a bool, got 'false'"):
+    with pytest.raises(TypeError, match="adaptive_rho must be true or false, got 'false'"):
         HarmonicGradientOptimizerWrapper(inner, adaptive_rho="false")
     with pytest.raises(ValueError, match="nonfinite must be one of"):
         HarmonicGradientOptimizerWrapper(inner, nonfinite="ignore")

@@ -117,9 +117,9 @@ def test_hlag_decreases_both_objectives_to_first_order():
 
 
 def test_protocol_rejects_bad_values():
-    with pytest.raises(ValueError, match=r"rho0 must be in \[0, 1\), got 1.5"):
+    with pytest.raises(ValueError, match=r"rho0 must be a finite number in \[0, 1\), got 1.5"):
         Protocol(rho0=1.5)
-    with pytest.raises(ValueError, match="lr_x must be > 0"):
+    with pytest.raises(ValueError, match="lr_x must be a finite number > 0"):
         Protocol(lr_x=0.0)
     with pytest.raises(ValueError, match="unknown protocol keys"):
         Protocol.from_dict({"lr": 1.0})
@@ -156,4 +156,4 @@ def test_cli_bad_input_fails_before_work(tmp_path):
     proc = run_cli("seeds=0", f"output_dir={tmp_path / 'x'}")
     assert proc.returncode != 0 and "seeds (the number of starting points) must be an integer >= 1, got 0" in proc.stderr
     proc = run_cli("protocol.rho0=1.0", f"output_dir={tmp_path / 'y'}")
-    assert proc.returncode != 0 and "rho0 must be in [0, 1), got 1.0" in proc.stderr
+    assert proc.returncode != 0 and "rho0 must be a finite number in [0, 1), got 1.0" in proc.stderr

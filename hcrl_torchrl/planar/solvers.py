@@ -23,6 +23,7 @@ from torch import Tensor
 
 from ..constraints import CONSTRAINTS, constraint_spec
 from ..harmonic import batched_gram, harmonic_weights
+from ..validation import check_bool, check_number
 from .problems import PlanarProblem
 
 __all__ = ["METHODS", "Protocol", "run_method", "score"]
@@ -48,18 +49,13 @@ class Protocol:
     box: tuple[tuple[float, float], tuple[float, float]] = ((-1.0, 4.0), (-1.0, 4.0))
 
     def __post_init__(self) -> None:
-        if not isinstance(self.iterations, int) or self.iterations < 1:
-            raise ValueError(f"iterations must be an integer >= 1, got {self.iterations!r}")
+        check_number("iterations", self.iterations, low=1, integer=True, type_error=ValueError)
         for name in ("lr_x", "lr_lambda", "tol_x", "tol_c"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+            check_number(name, getattr(self, name), low=0.0, low_open=True, type_error=ValueError)
         for name in ("lambda0", "kp", "ki", "kd"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
-        if not 0.0 <= self.rho0 < 1.0:
-            raise ValueError(f"rho0 must be in [0, 1), got {self.rho0!r}")
-        if not isinstance(self.adaptive_rho, bool):
-            raise TypeError(f"adaptive_rho must be a bool, got {self.adaptive_rho!r}")
+            check_number(name, getattr(self, name), low=0.0, type_error=ValueError)
+        check_number("rho0", self.rho0, low=0.0, high=1.0, high_open=True, type_error=ValueError)
+        check_bool("adaptive_rho", self.adaptive_rho)
         box = tuple(tuple(float(v) for v in axis) for axis in self.box)
         if len(box) != 2 or any(len(a) != 2 or not a[0] < a[1] for a in box):
             raise ValueError(f"box must be [[x_lo, x_hi], [y_lo, y_hi]] with lo < hi, got {self.box!r}")

@@ -34,6 +34,7 @@ from .layout import LayoutSampler, ResamplingError
 from .lidar import pseudo_lidar
 from .robots import ROBOTS, Robot
 from ...state import random_state, set_random_state
+from ...validation import check_choice, check_number
 
 __all__ = ["GoalEnv"]
 
@@ -63,13 +64,10 @@ class GoalEnv(gym.Env):
             if robot not in ROBOTS:
                 raise ValueError(f"unknown robot {robot!r}; choose one of {sorted(ROBOTS)}")
             robot = ROBOTS[robot]
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        check_choice("render_mode", render_mode, (None, "rgb_array"))
         for name, size in (("width", width), ("height", height)):
-            if isinstance(size, bool) or not isinstance(size, int) or not 16 <= size <= 1024:
-                raise ValueError(f"{name} must be an integer in [16, 1024], got {size!r}")
-        if camera not in ("overhead", "track", "fixedfar"):
-            raise ValueError(f"camera must be 'overhead', 'track' or 'fixedfar', got {camera!r}")
+            check_number(name, size, low=16, high=1024, integer=True, type_error=ValueError)
+        check_choice("camera", camera, ("overhead", "track", "fixedfar"))
         if level.hazards < 1 or level.vases < 1:
             raise ValueError(f"a Goal level 1 world needs hazards and vases, got {level.hazards} and {level.vases}")
         self.robot, self.level = robot, level
