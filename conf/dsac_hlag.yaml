@@ -28,6 +28,7 @@ progress_bar: true
 agent:
   critic: dsac-t           # or sac (twin Q)
   num_cells: [256, 256, 256]
+  activation: gelu         # hidden layers: gelu (paper), tanh or relu
   gamma: 0.99
   tau: 0.005
   policy_delay: 2          # actor, alpha and targets every 2nd iteration

@@ -23,6 +23,7 @@ checkpoint_every: 1000000
 progress_bar: true
 agent:
   num_cells: [256, 256, 256]
+  activation: gelu         # hidden layers: gelu (paper), tanh or relu
   gamma: 0.99
   lmbda: 0.95
   clip_epsilon: 0.2

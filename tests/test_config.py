@@ -28,6 +28,7 @@ def test_shipped_configs_pass(name, preset):
     ("ppo_hlag", "agent.epochs=2.5", "agent.epochs must be an integer >= 1, got 2.5"),
     ("ppo_hlag", "agent.minibatch_size=true", "agent.minibatch_size must be an integer >= 1, got True"),
     ("dsac_hlag", "agent.num_cells=[64,0]", "agent.num_cells must be a non-empty list of positive integers"),
+    ("ppo_hlag", "agent.activation=swish", "agent.activation must be one of ('gelu', 'tanh', 'relu'), got 'swish'"),
     ("dsac_hlag", "agent.critic=td3", "agent.critic must be one of ('dsac-t', 'sac'), got 'td3'"),
     ("dsac_hlag", "agent.tau=0", "agent.tau must be a finite number in (0, 1], got 0"),
     ("ppo_hlag", "agent.actor_lr=-1", "agent.actor_lr must be a finite number > 0, got -1"),

@@ -62,6 +62,14 @@ def _dims(env) -> tuple[int, int]:
     return env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
 
 
+_ACTIVATIONS = {"gelu": torch.nn.GELU, "tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}
+
+
+def _activation(agent_cfg) -> type:
+    """The hidden-layer activation of ``agent.activation`` (GELU, the paper's, when the key is absent)."""
+    return _ACTIVATIONS[agent_cfg.get("activation", "gelu")]
+
+
 def _linear(start: float, end: float, fraction: float) -> float:
     return start + (end - start) * min(max(fraction, 0.0), 1.0)
 
@@ -156,6 +164,7 @@ class SACAgent(_Agent):
         a = cfg.agent
         obs_dim, act_dim = _dims(env)
         actor, critic, cost_critic = make_sac_models(obs_dim, act_dim, num_cells=list(a.num_cells),
+                                                     activation=_activation(a),
                                                      distributional=a.critic == "dsac-t")
         self.loss = LagrangianSACLoss(actor, critic, cost_critic, multiplier=make_multiplier(cfg),
                                       cost_limit=cfg.cost_limit, critic=a.critic, gamma=a.gamma).to(device)
@@ -235,7 +244,8 @@ class PPOAgent(_Agent):
     def __init__(self, cfg: DictConfig, env, device) -> None:
         a = cfg.agent
         obs_dim, act_dim = _dims(env)
-        actor, critic, cost_critic = make_ppo_models(obs_dim, act_dim, num_cells=list(a.num_cells))
+        actor, critic, cost_critic = make_ppo_models(obs_dim, act_dim, num_cells=list(a.num_cells),
+                                                     activation=_activation(a))
         self.loss = LagrangianPPOLoss(actor, critic, cost_critic, multiplier=make_multiplier(cfg),
                                       cost_limit=cfg.cost_limit, clip_epsilon=a.clip_epsilon,
                                       entropy_coeff=a.entropy_coeff, cost_gamma=a.gamma, cost_lmbda=a.lmbda,

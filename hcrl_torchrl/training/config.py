@@ -67,3 +67,5 @@ def _check_agent(cfg: DictConfig) -> None:
         raise ValueError(f"agent.num_cells must be a non-empty list of positive integers, got {cells!r}")
     if "critic" in cfg.agent:
         check_choice("agent.critic", cfg.agent.critic, ("dsac-t", "sac"))
+    if "activation" in cfg.agent:
+        check_choice("agent.activation", cfg.agent.activation, ("gelu", "tanh", "relu"))

@@ -1,0 +1,161 @@
+"""Ours against OmniSafe at equal work: PPO-Lag on SafetyHopperVelocity-v1, side by side in one run.
+
+    python bench/peer.py [--steps 40000] [--repeats 3] [--venv /tmp/omnisafe310]
+
+Both sides: the same networks (``--hidden``, ``--activation``; actor and the two critics), env steps per
+batch (``--batch``), passes over each batch (``--epochs``), minibatch size, one torch thread, one env, cost
+limit 0; OmniSafe without its KL early stop and observation normaliser, so that both do every minibatch
+update of every batch (the update counts are printed). OmniSafe 0.5.0 runs on the original Safety-Gymnasium
+1.0.0 in a Python 3.10 venv that this script builds at ``--venv`` when it is missing (several GB: PyPI's
+torch for Linux is a CUDA build); when it cannot be built the OmniSafe side is skipped with the reason.
+
+Per side and repeat: collection time (OmniSafe's Time/Rollout; ours: the loop's time outside
+``train_on_batch``), update time (OmniSafe's Time/Update; ours: ``train_on_batch``: GAE, the epochs of
+minibatch updates, the multiplier), end-to-end = collection + update (set-up and evaluation excluded on both
+sides). Medians over repeats, sides alternating. The last line is a JSON object of the ratios ours /
+OmniSafe (> 1: ours faster).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+_VENV_STEPS = [
+    ["-m", "pip", "install", "-q", "numpy<2", "torch==2.5.1"],
+    ["-m", "pip", "install", "-q", "gymnasium==0.28.1", "mujoco==2.3.3", "jinja2", "markupsafe", "xmltodict", "pyyaml",
+     "imageio", "tensorboard", "wandb", "moviepy<2", "typer", "seaborn", "pandas==2.0.3", "matplotlib", "gdown"],
+    ["-m", "pip", "install", "-q", "--no-deps", "gymnasium-robotics==1.2.2", "safety-gymnasium==1.0.0",
+     "pettingzoo==1.23.1", "omnisafe==0.5.0"],
+]
+
+
+def omnisafe_python(venv: Path) -> tuple[Path | None, str]:
+    """The venv's python with OmniSafe importable, building the venv if needed; (None, why) when it fails."""
+    python = venv / "bin" / "python"
+    if not python.exists():
+        env = {**os.environ, "PYENV_VERSION": "3.10.13"}
+        made = subprocess.run(["python3.10", "-m", "venv", str(venv)], env=env, capture_output=True, text=True)
+        if made.returncode != 0:
+            return None, f"cannot make a Python 3.10 venv: {made.stderr.strip()[-300:]}"
+    probe = [str(python), "-c", "import omnisafe"]
+    if subprocess.run(probe, capture_output=True).returncode != 0:
+        for step in _VENV_STEPS:
+            done = subprocess.run([str(python), *step], capture_output=True, text=True)
+            if done.returncode != 0:
+                return None, f"pip {' '.join(step[2:])} failed: {done.stderr.strip()[-300:]}"
+        probe_run = subprocess.run(probe, capture_output=True, text=True)
+        if probe_run.returncode != 0:
+            return None, f"omnisafe does not import: {probe_run.stderr.strip()[-300:]}"
+    return python, ""
+
+
+def run_omnisafe(python: Path, args) -> dict:
+    with tempfile.TemporaryDirectory() as out:
+        cmd = [str(python), str(ROOT / "bench" / "peer_omnisafe.py"), "--steps", str(args.steps), "--batch",
+               str(args.batch), "--epochs", str(args.epochs), "--minibatch", str(args.minibatch), "--hidden",
+               *map(str, args.hidden), "--activation", args.activation, "--out", out]
+        proc = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+        if proc.returncode != 0:
+            raise RuntimeError(f"OmniSafe run failed: {proc.stderr[-2000:]}")
+        r = json.loads(proc.stdout.strip().splitlines()[-1])
+    return {"collect_s": r["rollout_s"], "update_s": r["update_s"], "env_steps": r["env_steps"],
+            "updates": r["minibatch_updates"]}
+
+
+def run_ours(args) -> dict:
+    """Our ppo_hlag.py's loop (hcrl_torchrl.training.train) with the train_on_batch calls timed."""
+    code = f"""
+import json, time, tempfile, torch
+torch.set_num_threads(1)
+from hydra import compose, initialize_config_dir
+from hcrl_torchrl.training import agents, loop, train
+from hcrl_torchrl.training.run import Run
+times = {{"update": 0.0, "eval": 0.0, "loop_start": None}}
+inner = agents.PPOAgent.train_on_batch
+def timed(self, data, frames):
+    start = time.perf_counter(); out = inner(self, data, frames); times["update"] += time.perf_counter() - start
+    return out
+agents.PPOAgent.train_on_batch = timed
+make = loop.make_collector
+def collector(*a, **k):
+    c = make(*a, **k); times["loop_start"] = time.perf_counter(); return c
+loop.make_collector = collector
+finish = Run.finish
+def timed_finish(self, *a):
+    times["loop_end"] = time.perf_counter(); return finish(self, *a)
+Run.finish = timed_finish
+with initialize_config_dir({str(ROOT / 'conf')!r}, version_base="1.3"):
+    cfg = compose("ppo_hlag", overrides=["constraint=lag", "env=hopper", "device=cpu", "logger=none",
+        "progress_bar=false", "total_frames={args.steps}", "frames_per_batch={args.batch}", "agent.epochs={args.epochs}",
+        "agent.minibatch_size={args.minibatch}", "agent.num_cells=[{','.join(map(str, args.hidden))}]",
+        "agent.activation={args.activation}", "eval_every=1000000000", "eval_episodes=1",
+        "checkpoint_every=1000000000"])
+with tempfile.TemporaryDirectory() as run_dir:
+    train(cfg, "ppo", run_dir=run_dir)
+loop_s = times["loop_end"] - times["loop_start"]
+minibatches = {args.epochs} * -(-{args.batch} // {args.minibatch}) * ({args.steps} // {args.batch})
+print(json.dumps({{"collect_s": loop_s - times["update"], "update_s": times["update"], "env_steps": {args.steps},
+                  "updates": minibatches}}))
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    if proc.returncode != 0:
+        raise RuntimeError(f"our run failed: {proc.stderr[-2000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def rates(r: dict) -> dict:
+    return {"collect_steps_per_s": r["env_steps"] / r["collect_s"], "updates_per_s": r["updates"] / r["update_s"],
+            "steps_per_s": r["env_steps"] / (r["collect_s"] + r["update_s"]), "updates": r["updates"]}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=40_000)
+    parser.add_argument("--batch", type=int, default=4000)
+    parser.add_argument("--epochs", type=int, default=10)
+    parser.add_argument("--minibatch", type=int, default=64)
+    parser.add_argument("--hidden", type=int, nargs="+", default=[64, 64])
+    parser.add_argument("--activation", default="tanh", choices=["tanh", "relu"])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--venv", type=Path, default=Path("/tmp/omnisafe310"))
+    args = parser.parse_args()
+    python, why = omnisafe_python(args.venv)
+    if python is None:
+        print(f"OmniSafe side skipped: {why}")
+    sides = {"ours": [], "omnisafe": []}
+    for i in range(args.repeats):
+        order = ["ours", "omnisafe"] if i % 2 == 0 else ["omnisafe", "ours"]
+        for side in order:
+            if side == "omnisafe" and python is None:
+                continue
+            start = time.perf_counter()
+            r = rates(run_ours(args) if side == "ours" else run_omnisafe(python, args))
+            sides[side].append(r)
+            print(f"{side:8s} repeat {i}: collection {r['collect_steps_per_s']:.0f} steps/s, updates "
+                  f"{r['updates_per_s']:.0f}/s ({r['updates']} minibatch updates), end to end {r['steps_per_s']:.0f} "
+                  f"steps/s  ({time.perf_counter() - start:.0f} s)", flush=True)
+    med = {s: {k: statistics.median(r[k] for r in rs) for k in rs[0]} for s, rs in sides.items() if rs}
+    for side, m in med.items():
+        print(f"{side:8s} median: collection {m['collect_steps_per_s']:.0f} steps/s, updates {m['updates_per_s']:.0f}/s, "
+              f"end to end {m['steps_per_s']:.0f} steps/s")
+    out = {f"{side}_{k}": round(v, 1) for side, m in med.items() for k, v in m.items()}
+    if "omnisafe" in med:
+        for k in ("collect_steps_per_s", "updates_per_s", "steps_per_s"):
+            out[f"ratio_{k}"] = round(med["ours"][k] / med["omnisafe"][k], 3)
+    print(json.dumps({"config": {"steps": args.steps, "batch": args.batch, "epochs": args.epochs,
+                                 "minibatch": args.minibatch, "hidden": args.hidden, "activation": args.activation},
+                      **out}))
+
+
+if __name__ == "__main__":
+    main()
