@@ -8,16 +8,18 @@ state-value critics. Any TorchRL modules with the same keys work with the losses
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
-from tensordict.nn import TensorDictModule
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import nn
+from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
 from .validation import check_choice
 
-__all__ = ["GaussianParams", "make_ppo_models", "make_sac_models"]
+__all__ = ["GaussianParams", "TanhNormalSampler", "make_ppo_models", "make_sac_models"]
 
 
 class GaussianParams(nn.Module):
@@ -84,3 +86,39 @@ def make_ppo_models(obs_dim: int, action_dim: int, *, num_cells: Sequence[int] =
 
     return (_actor(obs_dim, action_dim, num_cells, activation, low, high, obs_key),
             critic("state_value"), critic("state_cost_value"))
+
+
+class TanhNormalSampler(TensorDictModuleBase):
+    """The exploration forward of an actor built by :func:`make_sac_models` / :func:`make_ppo_models`, without
+    TorchRL's distribution objects: the same network and parameters, the same random draw and the same
+    arithmetic as ``TanhNormal.rsample_and_log_prob`` (bit-for-bit equal ``loc``, ``scale``, ``action`` and
+    ``action_log_prob``; tests/test_objectives.py), at a fraction of the per-call cost that dominates
+    collection at batch 1. For exploration types other than RANDOM, and for action bounds other than
+    [-1, 1], it calls the actor itself. Pass it to the collector; keep the actor for the losses.
+    """
+
+    def __init__(self, actor: ProbabilisticActor) -> None:
+        super().__init__()
+        params, probabilistic = actor.module[0], actor.module[1]
+        kwargs = probabilistic.distribution_kwargs
+        self.actor, self.net = actor, params.module
+        self.in_keys, self.out_keys = list(params.in_keys), list(actor.out_keys)
+        self._loc_key, self._scale_key = params.out_keys
+        self._action_key, self._log_prob_key = probabilistic.out_keys[0], probabilistic.log_prob_key
+        self._fast = (probabilistic.distribution_class is TanhNormal and kwargs.get("low", -1.0) == -1.0
+                      and kwargs.get("high", 1.0) == 1.0 and not kwargs.get("tanh_loc", False))
+
+    def forward(self, tensordict):
+        if not self._fast or exploration_type() != ExplorationType.RANDOM:
+            return self.actor(tensordict)
+        loc, scale = self.net(tensordict.get(self.in_keys[0]))
+        preimage = loc + torch.empty(loc.shape, dtype=loc.dtype, device=loc.device).normal_() * scale
+        lim = 1.0 - torch.finfo(preimage.dtype).resolution
+        action = preimage.tanh().clamp(-lim, lim)  # TorchRL's safe tanh
+        log_normal = -((preimage - loc) ** 2) / (2 * scale ** 2) - scale.log() - math.log(math.sqrt(2 * math.pi))
+        log_det = 2.0 * (math.log(2.0) - preimage - nn.functional.softplus(-2.0 * preimage))
+        tensordict.set(self._loc_key, loc)
+        tensordict.set(self._scale_key, scale)
+        tensordict.set(self._action_key, action)
+        tensordict.set(self._log_prob_key, log_normal.sum(-1) - log_det.sum(-1))
+        return tensordict

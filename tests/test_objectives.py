@@ -358,3 +358,29 @@ def test_actor_loss_sees_in_place_critic_updates():
     expected, _, _ = fresh.actor_loss(td.clone())
     assert not torch.allclose(before, after)
     torch.testing.assert_close(after, expected)
+
+
+@pytest.mark.parametrize("make", ["sac", "ppo"])
+def test_tanh_normal_sampler_equals_the_actor_bit_for_bit(make):
+    """The collector's fast exploration forward: the actor's outputs, bit for bit, from the same RNG state;
+    in deterministic mode it is the actor."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from hcrl_torchrl.envs import make_env
+    from hcrl_torchrl.modules import TanhNormalSampler, make_ppo_models, make_sac_models
+
+    actor = (make_sac_models if make == "sac" else make_ppo_models)(11, 3, num_cells=[32, 32])[0]
+    sampler = TanhNormalSampler(actor)
+    td = make_env("SafetyHopperVelocity-v1", seed=0, num_envs=5).reset()
+    td["observation"] = td["observation"] * 40.0  # large inputs: saturated tanh, the clamp matters
+    for mode in (ExplorationType.RANDOM, ExplorationType.DETERMINISTIC):
+        with torch.no_grad(), set_exploration_type(mode):
+            torch.manual_seed(7)
+            expected = actor(td.clone())
+            torch.manual_seed(7)
+            got = sampler(td.clone())
+        assert set(got.keys()) == set(expected.keys())
+        for key in expected.keys():
+            assert torch.equal(got[key], expected[key]), (mode, key)
+    assert sampler.actor is actor and not list(sampler.parameters()) == []  # shares the actor's parameters
+    assert all(a is b for a, b in zip(sampler.net.parameters(), actor.module[0].module.parameters()))

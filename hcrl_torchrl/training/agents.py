@@ -22,7 +22,7 @@ from torchrl.objectives import SoftUpdate, group_optimizers
 
 from ..constraints import ConstraintSpec, constraint_spec
 from ..cpo import cpo_direction, line_search
-from ..modules import make_ppo_models, make_sac_models
+from ..modules import TanhNormalSampler, make_ppo_models, make_sac_models
 from ..multipliers import Multiplier
 from ..objectives import LagrangianPPOLoss, LagrangianSACLoss, finished_episode_cost
 from ..optim import HarmonicGradientOptimizerWrapper
@@ -169,6 +169,7 @@ class SACAgent(_Agent):
         self.loss = LagrangianSACLoss(actor, critic, cost_critic, multiplier=make_multiplier(cfg),
                                       cost_limit=cfg.cost_limit, critic=a.critic, gamma=a.gamma).to(device)
         self.policy = self.loss.actor_network
+        self.exploration_policy = TanhNormalSampler(self.policy)  # the collector's: same outputs, less overhead
         self.target_updater = SoftUpdate(self.loss, tau=a.tau)
         self.reward_keys = [self.loss.reward_objective_key]
         self._init_actor_update(cfg, _params(self.loss.actor_network_params), a.actor_lr)
@@ -254,6 +255,7 @@ class PPOAgent(_Agent):
         if constraint_spec(cfg.constraint.name).penalized_reward:  # RCPO: the critic and advantage see r - lambda c
             self.loss.set_keys(reward=PENALIZED_REWARD)
         self.policy = self.loss.actor_network
+        self.exploration_policy = TanhNormalSampler(self.policy)  # the collector's: same outputs, less overhead
         # the entropy bonus is part of the reward objective (as the entropy term is for SAC)
         self.reward_keys = ["loss_objective"] + (["loss_entropy"] if self.loss.entropy_bonus else [])
         self._init_actor_update(cfg, _params(self.loss.actor_network_params), a.actor_lr)

@@ -24,7 +24,7 @@ def train(cfg: DictConfig, algorithm: str, run_dir=None) -> dict | None:
     env, eval_env = run.make_envs()
     agent = make_agent(cfg, algorithm, env, run.device)  # networks, losses, optimizers, multiplier, buffer
     run.restore(agent)
-    collector = make_collector(cfg, env, agent.policy, run.frames_left, run.device,
+    collector = make_collector(cfg, env, agent.exploration_policy, run.frames_left, run.device,
                                init_random_frames=agent.random_frames(run.frames))  # no second warm-up
     for data in run.iterate(collector):
         run.log(agent.train_on_batch(data, run.frames), data)
