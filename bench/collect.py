@@ -21,9 +21,7 @@ import torch
 from torchrl.collectors import Collector
 
 from hcrl_torchrl.envs import make_env
-from hcrl_torchrl.modules import TanhNormalSampler, make_ppo_models
-
-_ACT = {"gelu": torch.nn.GELU, "tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}
+from hcrl_torchrl.modules import ACTIVATIONS, TanhNormalSampler, make_ppo_models
 
 
 def rate(policy, num_envs: int, frames: int) -> float:
@@ -47,10 +45,10 @@ def main() -> None:
     parser.add_argument("--num-envs", type=int, default=16)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--hidden", type=int, nargs="+", default=[256, 256, 256])
-    parser.add_argument("--activation", default="gelu", choices=sorted(_ACT))
+    parser.add_argument("--activation", default="gelu", choices=sorted(ACTIVATIONS))
     args = parser.parse_args()
     torch.set_num_threads(1)
-    actor = make_ppo_models(11, 3, num_cells=args.hidden, activation=_ACT[args.activation])[0]
+    actor = make_ppo_models(11, 3, num_cells=args.hidden, activation=ACTIVATIONS[args.activation])[0]
     policies = {"actor": actor, "sampler": TanhNormalSampler(actor)}
     configs = [(p, n) for n in (1, args.num_envs) for p in policies]
     rates = {c: [] for c in configs}

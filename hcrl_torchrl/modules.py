@@ -19,7 +19,10 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
 from .validation import check_choice
 
-__all__ = ["GaussianParams", "TanhNormalSampler", "make_ppo_models", "make_sac_models"]
+__all__ = ["ACTIVATIONS", "GaussianParams", "TanhNormalSampler", "make_ppo_models", "make_sac_models"]
+
+#: the hidden-layer activations the configs name (``agent.activation``); GELU is the paper's
+ACTIVATIONS = {"gelu": nn.GELU, "tanh": nn.Tanh, "relu": nn.ReLU}
 
 
 class GaussianParams(nn.Module):

@@ -22,7 +22,7 @@ from torchrl.objectives import SoftUpdate, group_optimizers
 
 from ..constraints import ConstraintSpec, constraint_spec
 from ..cpo import cpo_direction, line_search
-from ..modules import TanhNormalSampler, make_ppo_models, make_sac_models
+from ..modules import ACTIVATIONS, TanhNormalSampler, make_ppo_models, make_sac_models
 from ..multipliers import Multiplier
 from ..objectives import LagrangianPPOLoss, LagrangianSACLoss, finished_episode_cost
 from ..optim import HarmonicGradientOptimizerWrapper
@@ -62,12 +62,9 @@ def _dims(env) -> tuple[int, int]:
     return env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
 
 
-_ACTIVATIONS = {"gelu": torch.nn.GELU, "tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}
-
-
 def _activation(agent_cfg) -> type:
     """The hidden-layer activation of ``agent.activation`` (GELU, the paper's, when the key is absent)."""
-    return _ACTIVATIONS[agent_cfg.get("activation", "gelu")]
+    return ACTIVATIONS[agent_cfg.get("activation", "gelu")]
 
 
 def _linear(start: float, end: float, fraction: float) -> float:
@@ -87,6 +84,7 @@ class _Agent:
 
     def _init_actor_update(self, cfg: DictConfig, actor_params: list, lr: float) -> None:
         self.spec: ConstraintSpec = constraint_spec(cfg.constraint.name)
+        self._multiplier_lr = (cfg.constraint.get("lr"), cfg.constraint.get("lr_end"))  # read when spec.lr_schedule
         self.actor_optim = torch.optim.Adam(actor_params, lr=lr)
         self.harmonic = None
         if self.spec.harmonic:
@@ -180,7 +178,6 @@ class SACAgent(_Agent):
         self._schedules = [(self.actor_optim, (a.actor_lr, a.actor_lr_end)),
                            (self.critic_optim, (a.critic_lr, a.critic_lr_end)),
                            (self.alpha_optim, (a.alpha_lr, a.alpha_lr))]
-        self._multiplier_lr = (cfg.constraint.get("lr"), cfg.constraint.get("lr_end"))
         self.policy_delay = a.policy_delay
         self.updates = 0
         self.replay_buffer = make_replay_buffer(cfg, device)
@@ -264,7 +261,6 @@ class PPOAgent(_Agent):
         self._group(self.actor_optim, self.critic_optim)
         self._schedules = [(self.actor_optim, (a.actor_lr, a.actor_lr_end)),
                            (self.critic_optim, (a.critic_lr, a.critic_lr_end))]
-        self._multiplier_lr = (cfg.constraint.get("lr"), cfg.constraint.get("lr_end"))
         self.epochs, self.minibatch = a.epochs, a.minibatch_size
         self.total_frames = cfg.total_frames
         self.replay_buffer = None  # on-policy: nothing is kept between batches
@@ -282,7 +278,7 @@ class PPOAgent(_Agent):
     def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
         """The policy and critic updates of one on-policy batch (no schedule, no multiplier step)."""
         self._advantages(data)
-        return self._fit(data.reshape(-1), actor=not self.spec.trust_region)
+        return self._fit(data.reshape(-1), actor=True)  # CPOAgent overrides update: critics only, then its step
 
     @torch.no_grad()
     def _advantages(self, data: TensorDictBase) -> None:

@@ -6,6 +6,7 @@ from omegaconf import DictConfig
 
 from ..constraints import constraint_spec
 from ..envs import available_envs
+from ..modules import ACTIVATIONS
 from ..validation import check_bool, check_choice, check_number
 
 __all__ = ["check_config"]
@@ -68,4 +69,4 @@ def _check_agent(cfg: DictConfig) -> None:
     if "critic" in cfg.agent:
         check_choice("agent.critic", cfg.agent.critic, ("dsac-t", "sac"))
     if "activation" in cfg.agent:
-        check_choice("agent.activation", cfg.agent.activation, ("gelu", "tanh", "relu"))
+        check_choice("agent.activation", cfg.agent.activation, tuple(ACTIVATIONS))
