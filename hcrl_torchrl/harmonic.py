@@ -45,6 +45,7 @@ __all__ = [
     "check_rho",
     "combine",
     "gram",
+    "gram_sum",
     "harmonic_gradient",
     "harmonic_weights",
 ]
@@ -109,25 +110,63 @@ def _check_pair(g_r: Tensor, g_c: Tensor) -> None:
         raise ValueError(f"g_r and g_c must be floating point, got {g_r.dtype}")
 
 
-_GRAM_CHUNK = 1 << 16  # CPU: float64 copies of this many entries at a time stay in cache
+_GRAM_CHUNK = 1 << 16  # CPU: a float64 [2, chunk] buffer (1 MiB) stays in cache
 
 
 def gram(g_r: Tensor, g_c: Tensor) -> Tensor:
     """The Gram scalars ``(<g_r, g_r>, <g_r, g_c>, <g_c, g_c>)`` as a float64 tensor of shape ``[3]``.
 
     Inputs of any shape are flattened. Products of float32 (or lower) values are exact in float64, so
-    the only rounding is the float64 accumulation. On the CPU, long gradients are cast chunk by chunk
-    (no float64 copy of the whole gradient); on accelerators in one pass (no per-chunk launches).
+    the only rounding is the float64 accumulation. See :func:`gram_sum` for how it is computed.
     """
-    a, b = g_r.reshape(-1), g_c.reshape(-1)
-    if a.device.type != "cpu" or a.numel() <= _GRAM_CHUNK or torch.compiler.is_compiling():
-        a, b = a.to(torch.float64), b.to(torch.float64)
-        return torch.stack((a @ a, a @ b, b @ b))
-    total = torch.zeros(3, dtype=torch.float64)
-    for x, y in zip(a.split(_GRAM_CHUNK), b.split(_GRAM_CHUNK)):
-        x, y = x.to(torch.float64), y.to(torch.float64)
-        total += torch.stack((x @ x, x @ y, y @ y))
-    return total
+    return gram_sum((g_r,), (g_c,))
+
+
+def gram_sum(grads_r, grads_c) -> Tensor:
+    """The Gram scalars of the concatenations of two paired lists of tensors, without concatenating them.
+
+    ``grads_r[i]`` and ``grads_c[i]`` have equal shapes (e.g. one parameter tensor's two gradients); the
+    result, float64 of shape ``[3]``, is ``gram(cat(grads_r), cat(grads_c))``. On the CPU the entries are
+    copied, as float64, into one cache-sized ``[2, chunk]`` buffer and each full buffer ``B`` adds ``B B^T``
+    (one BLAS call): three float64 dot products per chunk for the price of one pass, and no float64 copy of
+    a whole gradient. On accelerators (and under torch.compile) each pair is cast in one pass, no per-chunk
+    launches.
+    """
+    pairs = [(a.reshape(-1), b.reshape(-1)) for a, b in zip(grads_r, grads_c) if a.numel()]
+    if not pairs:
+        device = grads_r[0].device if len(grads_r) else None
+        return torch.zeros(3, dtype=torch.float64, device=device)
+    if pairs[0][0].device.type != "cpu" or torch.compiler.is_compiling():
+        parts = []
+        for a, b in pairs:
+            a, b = a.to(torch.float64), b.to(torch.float64)
+            parts.append(torch.stack((a @ a, a @ b, b @ b)))
+        return parts[0] if len(parts) == 1 else torch.stack(parts).sum(0)
+    total_n = sum(a.numel() for a, _ in pairs)
+    if total_n <= _GRAM_CHUNK and len(pairs) == 1:
+        m = torch.stack(pairs[0]).to(torch.float64)
+        return (m @ m.T).view(-1)[_GRAM_ENTRIES]
+    buf = torch.empty(2, min(total_n, _GRAM_CHUNK), dtype=torch.float64)
+    total = torch.zeros(2, 2, dtype=torch.float64)
+    fill = 0
+    for a, b in pairs:
+        n, start = a.numel(), 0
+        while start < n:
+            take = min(buf.shape[1] - fill, n - start)
+            part_a, part_b = (a, b) if take == n else (a[start:start + take], b[start:start + take])
+            buf[0, fill:fill + take].copy_(part_a)
+            buf[1, fill:fill + take].copy_(part_b)
+            fill, start = fill + take, start + take
+            if fill == buf.shape[1]:
+                total.addmm_(buf, buf.T)
+                fill = 0
+    if fill:
+        rest = buf[:, :fill]
+        total.addmm_(rest, rest.T)
+    return total.view(-1)[_GRAM_ENTRIES]
+
+
+_GRAM_ENTRIES = torch.tensor([0, 1, 3])  # (g_rr, g_rc, g_cc) in a flattened 2x2 Gram matrix
 
 
 def batched_gram(g_r: Tensor, g_c: Tensor) -> Tensor:

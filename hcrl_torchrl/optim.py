@@ -19,7 +19,7 @@ import torch
 from torch import Tensor
 from torch.optim import Optimizer
 
-from .harmonic import check_rho, combine, gram, harmonic_weights
+from .harmonic import check_rho, combine, gram_sum, harmonic_weights
 from .validation import check_bool, check_choice
 
 __all__ = ["HarmonicGradientOptimizerWrapper"]
@@ -50,6 +50,14 @@ def _graph(loss: Tensor) -> tuple[set, set[int]]:
         nodes.add(fn)
         stack.extend(next_fn for next_fn, _ in fn.next_functions)
     return nodes, leaves
+
+
+def _unseeded(loss: Tensor) -> Tensor:
+    """A private alias of ``loss`` whose backward passes an undefined gradient on: a backward from it visits
+    (and, without ``retain_graph``, frees) ``loss``'s graph without computing anything."""
+    alias = loss.view_as(loss)
+    alias.grad_fn.register_prehook(lambda grad_outputs: (None,) * len(grad_outputs))
+    return alias
 
 
 def _reached_leaves(loss: Tensor) -> set[int]:
@@ -311,18 +319,15 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
                 grads_r = [g[0] if g is not None and id(p) in reached_r else None for p, g in zip(params, both)]
                 grads_c = [g[1] if g is not None and id(p) in reached_c else None for p, g in zip(params, both)]
                 return grads_r, grads_c
-        nodes_r, _ = _graph(loss_r)
-        nodes_c, reached_c = _graph(loss_c)
-        if nodes_r.isdisjoint(nodes_c):  # e.g. two forwards (PPO's surrogates): each backward frees its own graph
-            grads_r = torch.autograd.grad(loss_r, params, allow_unused=True)
-            return list(grads_r), list(torch.autograd.grad(loss_c, params, allow_unused=True))
+        # Two passes. The first keeps the graph, as the second needs the shared part (e.g. SAC's actor forward);
+        # the second differentiates loss_c and sends an *undefined* gradient into loss_r's graph: autograd skips
+        # the arithmetic of nodes that receive only undefined gradients but still frees their saved tensors, so
+        # every saved tensor of both graphs is released and the reward-only part (SAC's reward critics) is not
+        # differentiated a second time. A custom autograd.Function turns an undefined gradient into zeros, which
+        # would then reach parameters that loss_c does not: those are told apart by a walk of loss_c's graph.
+        reached_c = _reached_leaves(loss_c)
         grads_r = torch.autograd.grad(loss_r, params, retain_graph=True, allow_unused=True)
-        # A shared forward (SAC's actor): differentiating both losses (the reward one with a zero seed) frees
-        # the union of the two graphs; a plain backward of loss_c alone would leave the reward-only part alive.
-        grads_c = torch.autograd.grad(
-            (loss_r, loss_c), params, grad_outputs=(torch.zeros_like(loss_r), torch.ones_like(loss_c)),
-            allow_unused=True,
-        )
+        grads_c = torch.autograd.grad((_unseeded(loss_r), loss_c), params, allow_unused=True)
         return list(grads_r), [g if id(p) in reached_c else None for p, g in zip(params, grads_c)]
 
     def _write_grads(self, params, loss_r, loss_c, grads_r, grads_c, multiplier: Tensor, *, check: bool) -> bool:
@@ -333,10 +338,9 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         finite_flags = []
         self.last_stats = {}  # no stale diagnostics when no parameter is reached by both losses
         if shared:
-            # per parameter tensor: no concatenated copy of the gradients; h is never materialised whole
-            gram_sum = torch.stack([gram(grads_r[i], grads_c[i]) for i in shared]).sum(0)
-            stats = harmonic_weights(gram_sum, multiplier, self.rho0, adaptive=self.adaptive_rho)
-            weights = (stats.w_r, stats.w_c)
+            # the Gram over all shared parameter tensors without concatenating them; h never materialised whole
+            gram = gram_sum([grads_r[i] for i in shared], [grads_c[i] for i in shared])
+            stats = harmonic_weights(gram, multiplier, self.rho0, adaptive=self.adaptive_rho)
             self.last_stats = {name: getattr(stats, name).detach() for name in
                                ("alpha", "cos", "rho", "norm_ratio", "dot_r", "dot_c", "finite")}
             finite_flags.append(stats.finite)
@@ -354,20 +358,11 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
                 )
             self.skipped_steps += 1
             return False
-        if shared:  # h = w_r g_r + w_c g_c, added into .grad in place where .grad already exists
-            w_r, w_c = (w.to(shared_dtype([params[i] for i in shared])) for w in weights)
-            for i in shared:
-                p, g_r, g_c = params[i], grads_r[i], grads_c[i]
-                if p.grad is not None and p.grad.dtype == g_r.dtype == w_r.dtype:
-                    p.grad.addcmul_(g_r, w_r).addcmul_(g_c, w_c)
-                else:
-                    new_grads[i] = combine(w_r, w_c, g_r, g_c).to(p.dtype)
-        for i, grad in new_grads.items():  # accumulate, as autograd's backward does
-            p = params[i]
-            if p.grad is None:
-                p.grad = grad if grad.is_contiguous() else grad.contiguous()
-            else:
-                p.grad.add_(grad)
+        if shared:
+            _add_combination([params[i] for i in shared], [grads_r[i] for i in shared],
+                             [grads_c[i] for i in shared], stats.w_r, stats.w_c)
+        for i, grad in new_grads.items():
+            _accumulate(params[i], grad)
         return True
 
     def _nonfinite_source(self, loss_r, loss_c, grads_r, grads_c, multiplier: Tensor) -> str:
@@ -384,6 +379,52 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         ]
         # a batched backward spreads a NaN of one loss's graph to both rows, so several may be named
         return "gradient of " + " and of ".join(bad) if bad else "harmonic solve"
+
+
+def _add_combination(params: list[Tensor], grads_r: list[Tensor], grads_c: list[Tensor], w_r: Tensor, w_c: Tensor):
+    """``p.grad += w_r g_r + w_c g_c`` for every parameter (``p.grad = ...`` where it is None), with one fused
+    multi-tensor op per term; mixed dtypes take the per-tensor path (computed in at least float32)."""
+    dtype = grads_r[0].dtype
+    if dtype not in (torch.float32, torch.float64) or any(
+        t.dtype != dtype for group in (params, grads_r, grads_c) for t in group
+    ):
+        work = shared_dtype(params)
+        w_r, w_c = w_r.to(work), w_c.to(work)
+        for p, g_r, g_c in zip(params, grads_r, grads_c):
+            grad = combine(w_r, w_c, g_r, g_c).to(p.dtype)
+            _accumulate(p, grad)
+        return
+    if w_r.device.type == "cpu":  # Python scalars: no 0-d tensor broadcast, and reading them costs no sync
+        w_r, w_c = float(w_r), float(w_c)
+    else:
+        w_r, w_c = w_r.to(dtype), w_c.to(dtype)
+    fresh = [j for j, p in enumerate(params) if p.grad is None]
+    held = [j for j, p in enumerate(params) if p.grad is not None]
+    if fresh:
+        h = torch._foreach_mul([grads_r[j] for j in fresh], w_r)
+        _foreach_add_scaled(h, [grads_c[j] for j in fresh], w_c)
+        for j, grad in zip(fresh, h):
+            params[j].grad = grad if grad.is_contiguous() else grad.contiguous()
+    if held:
+        into = [params[j].grad for j in held]
+        _foreach_add_scaled(into, [grads_r[j] for j in held], w_r)
+        _foreach_add_scaled(into, [grads_c[j] for j in held], w_c)
+
+
+def _foreach_add_scaled(into: list[Tensor], xs: list[Tensor], w) -> None:
+    """``into[k] += w * xs[k]`` for a Python-number or 0-d tensor ``w``."""
+    if isinstance(w, float):
+        torch._foreach_add_(into, xs, alpha=w)
+    else:
+        torch._foreach_add_(into, torch._foreach_mul(xs, w))
+
+
+def _accumulate(p: Tensor, grad: Tensor) -> None:
+    """Add ``grad`` to ``p.grad`` as autograd's backward does (set it when there is none)."""
+    if p.grad is None:
+        p.grad = grad if grad.is_contiguous() else grad.contiguous()
+    else:
+        p.grad.add_(grad)
 
 
 def shared_dtype(params: list[Tensor]) -> torch.dtype:
