@@ -30,6 +30,7 @@ Degenerate cases (all documented in docs/harmonic_gradient.md and tested):
 from __future__ import annotations
 
 import math
+import threading
 from typing import NamedTuple
 
 import torch
@@ -126,53 +127,49 @@ def gram_sum(grads_r, grads_c) -> Tensor:
     """The Gram scalars of the concatenations of two paired lists of tensors, without concatenating them.
 
     ``grads_r[i]`` and ``grads_c[i]`` have equal shapes (e.g. one parameter tensor's two gradients); the
-    result, float64 of shape ``[3]``, is ``gram(cat(grads_r), cat(grads_c))``. On the CPU the entries are
-    copied, as float64, into one cache-sized ``[2, chunk]`` buffer and each full buffer ``B`` adds ``B B^T``
-    (one BLAS call): three float64 dot products per chunk for the price of one pass, and no float64 copy of
-    a whole gradient. On accelerators (and under torch.compile) each pair is cast in one pass, no per-chunk
-    launches.
+    result, float64 of shape ``[3]``, is ``gram(cat(grads_r), cat(grads_c))``. Each pair is cast to float64
+    and reduced by three dot products; on the CPU a pair longer than a cache-sized chunk goes through one
+    cached float64 ``[2, chunk]`` buffer, each full buffer ``B`` adding ``B B^T`` (one BLAS call), so that no
+    float64 copy of a whole gradient is made. On accelerators (and under torch.compile) every pair is cast
+    in one pass (no per-chunk launches).
     """
-    pairs = [(a.reshape(-1), b.reshape(-1)) for a, b in zip(grads_r, grads_c) if a.numel()]
-    if not pairs:
-        device = grads_r[0].device if len(grads_r) else None
-        return torch.zeros(3, dtype=torch.float64, device=device)
-    if pairs[0][0].device.type != "cpu" or torch.compiler.is_compiling():
-        parts = []
-        for a, b in pairs:
+    parts = []
+    for a, b in zip(grads_r, grads_c):
+        a, b = a.reshape(-1), b.reshape(-1)
+        if a.numel() > _GRAM_CHUNK and a.device.type == "cpu" and not torch.compiler.is_compiling():
+            parts.append(_chunked_gram(a, b))
+        elif a.numel():
             a, b = a.to(torch.float64), b.to(torch.float64)
             parts.append(torch.stack((a @ a, a @ b, b @ b)))
-        return parts[0] if len(parts) == 1 else torch.stack(parts).sum(0)
-    total_n = sum(a.numel() for a, _ in pairs)
-    if total_n <= _GRAM_CHUNK and len(pairs) == 1:
-        m = torch.stack(pairs[0]).to(torch.float64)
-        return (m @ m.T).view(-1)[_GRAM_ENTRIES]
-    buf = torch.empty(2, min(total_n, _GRAM_CHUNK), dtype=torch.float64)
+    if not parts:
+        return torch.zeros(3, dtype=torch.float64, device=grads_r[0].device if len(grads_r) else None)
+    return parts[0] if len(parts) == 1 else torch.stack(parts).sum(0)
+
+
+def _chunked_gram(a: Tensor, b: Tensor) -> Tensor:
+    """:func:`gram` of two long flat CPU tensors, chunk by chunk through the cached float64 buffer."""
+    buf = _gram_buffer()
     total = torch.zeros(2, 2, dtype=torch.float64)
-    fill = 0
-    for a, b in pairs:
-        n, start = a.numel(), 0
-        while start < n:
-            take = min(buf.shape[1] - fill, n - start)
-            part_a, part_b = (a, b) if take == n else (a[start:start + take], b[start:start + take])
-            buf[0, fill:fill + take].copy_(part_a)
-            buf[1, fill:fill + take].copy_(part_b)
-            fill, start = fill + take, start + take
-            if fill == buf.shape[1]:
-                total.addmm_(buf, buf.T)
-                fill = 0
-    if fill:
-        rest = buf[:, :fill]
-        total.addmm_(rest, rest.T)
+    n = a.numel()
+    for start in range(0, n, _GRAM_CHUNK):
+        width = min(_GRAM_CHUNK, n - start)
+        view = buf[:, :width]
+        view[0].copy_(a[start:start + width])
+        view[1].copy_(b[start:start + width])
+        total.addmm_(view, view.T)
     return total.view(-1)[_GRAM_ENTRIES]
 
 
 _GRAM_ENTRIES = torch.tensor([0, 1, 3])  # (g_rr, g_rc, g_cc) in a flattened 2x2 Gram matrix
+_GRAM_BUFFERS = threading.local()
 
 
-def batched_gram(g_r: Tensor, g_c: Tensor) -> Tensor:
-    """Gram scalars over the last dimension, shape ``[..., 3]`` (float64): many independent solves at once."""
-    a, b = g_r.to(torch.float64), g_c.to(torch.float64)
-    return torch.stack(((a * a).sum(-1), (a * b).sum(-1), (b * b).sum(-1)), dim=-1)
+def _gram_buffer() -> Tensor:
+    """This thread's cached ``[2, chunk]`` float64 buffer (a fresh 1 MiB buffer per call costs page faults)."""
+    buf = getattr(_GRAM_BUFFERS, "buf", None)
+    if buf is None:
+        buf = _GRAM_BUFFERS.buf = torch.empty(2, _GRAM_CHUNK, dtype=torch.float64)
+    return buf
 
 
 class _TensorOps:
