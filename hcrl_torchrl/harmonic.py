@@ -172,6 +172,12 @@ def _gram_buffer() -> Tensor:
     return buf
 
 
+def batched_gram(g_r: Tensor, g_c: Tensor) -> Tensor:
+    """Gram scalars over the last dimension, shape ``[..., 3]`` (float64): many independent solves at once."""
+    a, b = g_r.to(torch.float64), g_c.to(torch.float64)
+    return torch.stack(((a * a).sum(-1), (a * b).sum(-1), (b * b).sum(-1)), dim=-1)
+
+
 class _TensorOps:
     """Scalar arithmetic on 0-d device tensors: no host synchronisation, traceable by torch.compile."""
 
