@@ -4,8 +4,10 @@
    arithmetic on the device) and for the way reference CAGrad code solves the same dual: the Gram matrix
    read back to the host, then a bounded scalar minimisation (scipy) of F(a) = <d(a), g_hat> + R ||d(a)||.
    Both include the Gram computation and assembling h, so the ratio is what a training step would see.
-2. The solve against reading both gradients once (one float32 dot product), n = 1e5, 1e6, 1e7.
-3. One HarmonicGradientOptimizerWrapper step against ``(L_r + lambda L_c).backward(); optimizer.step()`` on
+2. The solve (Gram scalars and weights) against reading both gradients once (one float32 dot product),
+   and assembling h against assembling g_r + lambda g_c, n = 1e5, 1e6, 1e7.
+3. Both gradients of the actor by two backward passes against one batched (vmap) backward, batch 64 to 2,048.
+4. One HarmonicGradientOptimizerWrapper step against ``(L_r + lambda L_c).backward(); optimizer.step()`` on
    the paper's actor (3x256 GELU MLP, tanh-Gaussian head) with frozen reward and cost critics (3x256), batch
    256, Adam; the two losses share the actor forward.
 
@@ -28,7 +30,7 @@ from torch import nn
 
 from _timing import median_time
 from hcrl_torchrl import HarmonicGradientOptimizerWrapper, harmonic_gradient
-from hcrl_torchrl.harmonic import gram
+from hcrl_torchrl.harmonic import combine, gram, harmonic_weights
 
 
 def iterative_harmonic(g_r, g_c, lam, rho):
@@ -68,19 +70,56 @@ def bench_solve(sizes, repeats):
 
 
 def bench_solve_vs_read(sizes, repeats):
-    """The closed-form solve (Gram scalars, weights, h) against reading both gradients once: one dot
-    product <g_r, g_c> in float32, the least any method combining two gradients must pay."""
+    """The harmonic solve against reading both gradients once (one float32 dot product <g_r, g_c>, the least
+    any method combining two gradients must pay), and assembling h against assembling the Lagrangian
+    direction g_r + lambda g_c (which every Lagrangian step writes too)."""
     rows = []
     gen = torch.Generator().manual_seed(1)
     for n in sizes:
         g_r = torch.randn(n, generator=gen)
         g_c = -0.5 * g_r + torch.randn(n, generator=gen)
         inner = max(1, int(2e6 // n))
-        t_solve = median_time(lambda: harmonic_gradient(g_r, g_c, 0.8, 0.7), repeats, inner)
+        stats = harmonic_weights(gram(g_r, g_c), 0.8, 0.7)
+        t_solve = median_time(lambda: harmonic_weights(gram(g_r, g_c), 0.8, 0.7), repeats, inner)
         t_read = median_time(lambda: torch.dot(g_r, g_c), repeats, inner)
-        rows.append({"n": n, "solve_ms": t_solve * 1e3, "dot_ms": t_read * 1e3, "ratio": t_solve / t_read})
-        print(f"n={n:>9,d}  solve {t_solve * 1e3:9.4f} ms  one dot product {t_read * 1e3:9.4f} ms  "
-              f"ratio {t_solve / t_read:6.1f}x")
+        t_h = median_time(lambda: combine(stats.w_r, stats.w_c, g_r, g_c), repeats, inner)
+        t_ghat = median_time(lambda: torch.add(g_r, g_c, alpha=0.8), repeats, inner)
+        t_all = median_time(lambda: harmonic_gradient(g_r, g_c, 0.8, 0.7), repeats, inner)
+        rows.append({"n": n, "solve_ms": t_solve * 1e3, "dot_ms": t_read * 1e3, "ratio": t_solve / t_read,
+                     "assemble_h_ms": t_h * 1e3, "assemble_ghat_ms": t_ghat * 1e3, "harmonic_gradient_ms": t_all * 1e3})
+        print(f"n={n:>9,d}  solve (Gram + weights) {t_solve * 1e3:8.4f} ms  one dot product {t_read * 1e3:8.4f} ms  "
+              f"ratio {t_solve / t_read:5.1f}x | h {t_h * 1e3:8.4f} ms  g_r + lambda g_c {t_ghat * 1e3:8.4f} ms | "
+              f"harmonic_gradient {t_all * 1e3:8.4f} ms")
+    return rows
+
+
+def bench_backward_modes(batches, repeats):
+    """Both gradients of the paper's actor (3x256 GELU) by two backward passes against one vmap'd batched
+    backward, by batch size (PPO's minibatch 64, SAC's batch 256, a 2,048 full batch): the measurement behind
+    the wrapper's ``backward="auto"`` choice on this device."""
+    torch.manual_seed(2)
+    actor = mlp(17, 12)
+    params = list(actor.parameters())
+    rows = []
+    for batch in batches:
+        obs, cot = torch.randn(batch, 17), torch.randn(2, batch, 12)
+
+        def two_passes():
+            out = actor(obs)
+            torch.autograd.grad(out, params, cot[0], retain_graph=True)
+            torch.autograd.grad(out, params, cot[1])
+
+        def batched():
+            torch.autograd.grad(actor(obs), params, cot, is_grads_batched=True)
+
+        t_seq, t_vmap = [], []
+        for _ in range(repeats):  # interleaved
+            t_seq.append(median_time(two_passes, 1, 10))
+            t_vmap.append(median_time(batched, 1, 10))
+        seq, vmap = statistics.median(t_seq), statistics.median(t_vmap)
+        rows.append({"batch": batch, "two_passes_ms": seq * 1e3, "batched_ms": vmap * 1e3, "batched_over_two": vmap / seq})
+        print(f"batch {batch:5d}: forward + two backward passes {seq * 1e3:8.3f} ms, forward + one batched (vmap) "
+              f"backward {vmap * 1e3:8.3f} ms ({vmap / seq:.2f}x)")
     return rows
 
 
@@ -158,6 +197,7 @@ def main():
     sizes = [10**3, 10**4, 10**5, 10**6] + ([] if args.quick else [10**7])
     solve = bench_solve(sizes, repeats=3 if args.quick else 7)
     read = bench_solve_vs_read([10**5, 10**6] + ([] if args.quick else [10**7]), repeats=3 if args.quick else 7)
+    modes = bench_backward_modes([64, 256, 2048], repeats=3 if args.quick else 7)
     step = bench_wrapper(repeats=3 if args.quick else 15)
     by_n = {row["n"]: row for row in solve}
     print(json.dumps({
@@ -166,6 +206,8 @@ def main():
         "wrapper_step_ratio": round(step["auto"] / step["plain"], 3),
         "wrapper_step_ratio_batched": round(step["batched"] / step["plain"], 3),
         "solve_over_one_dot": {f"{row['n']:.0e}": round(row["ratio"], 2) for row in read},
+        "h_over_ghat": {f"{row['n']:.0e}": round(row["assemble_h_ms"] / row["assemble_ghat_ms"], 2) for row in read},
+        "batched_over_two_passes": {str(row["batch"]): round(row["batched_over_two"], 2) for row in modes},
     }))
 
 

@@ -320,8 +320,12 @@ def harmonic_weights(g: Tensor, multiplier, rho, *, adaptive: bool = False) -> H
 def combine(w_r: Tensor, w_c: Tensor, g_r: Tensor, g_c: Tensor) -> Tensor:
     """``w_r g_r + w_c g_c`` computed in at least float32 and returned in the gradients' dtype."""
     work = torch.promote_types(g_r.dtype, torch.float32)
-    h = g_r.to(work) * w_r.to(work)
-    h.addcmul_(g_c.to(work), w_c.to(work))  # in place: one n-vector written, not three
+    if w_r.device.type == "cpu" and not torch.compiler.is_compiling():  # Python scalars: no 0-d broadcasts
+        h = g_r.to(work) * float(w_r)
+        h.add_(g_c.to(work), alpha=float(w_c))  # in place: one n-vector written, not three
+    else:
+        h = g_r.to(work) * w_r.to(work)
+        h.addcmul_(g_c.to(work), w_c.to(work))
     return h.to(g_r.dtype)
 
 
