@@ -5,10 +5,12 @@
   (3x256 GELU), batch 256.
 - PPO-HLag vs PPO-Lag: one ``PPOAgent.update`` (GAE, then one epoch of minibatch-64 updates) on the same
   2,048-frame on-policy batch.
+- With ``--compile``: the same DSAC-T steps with ``agent.compile=true`` (the critic loss compiled), and the
+  twin-Q SAC at 2x256 ReLU (bench/peer.py's SAC-Lag), eager and compiled, with the compile time.
 - Env frames/s of a short DSAC-HLag training run (``hcrl_torchrl.training.train``: the scripts' loop, with
   its collector, updates, one evaluation episode and checkpoints).
 
-    python bench/train_step.py [--repeats 5]
+    python bench/train_step.py [--repeats 5] [--compile]
 
 The last line is a JSON object ``{"dsac_hlag_over_lag": ..., "ppo_hlag_over_lag": ..., ...}``.
 """
@@ -19,6 +21,7 @@ import argparse
 import json
 import statistics
 import tempfile
+import time
 from pathlib import Path
 
 import torch
@@ -37,22 +40,38 @@ def config(name: str, constraint: str, *overrides):
         return compose(config_name=name, overrides=[f"constraint={constraint}", "device=cpu", *overrides])
 
 
-def bench_dsac(repeats: int) -> dict:
+def bench_dsac(repeats: int, variants: dict | None = None) -> tuple[dict, dict]:
+    """Seconds per ``SACAgent.gradient_step`` of each variant ``{name: (constraint, overrides)}`` on the same
+    batches, interleaved, and the seconds its first two steps took (with ``agent.compile=true``: compiling)."""
+    variants = variants or {"lag": ("lag", ()), "hlag": ("hlag", ())}
     env = make_env("SafetyHopperVelocity-v1", seed=0, num_envs=4)
     data = env.rollout(500, break_when_any_done=False).reshape(-1)  # 2,000 random transitions
-    agents = {}
-    for constraint in ("lag", "hlag"):
-        torch.manual_seed(0)
-        cfg = config("dsac_hlag", constraint)
-        agents[constraint] = SACAgent(cfg, env, torch.device("cpu"))
     buffer = make_replay_buffer(config("dsac_hlag", "lag"), torch.device("cpu"))
     buffer.extend(data)
     batches = [buffer.sample() for _ in range(8)]
+    agents, first_steps = {}, {}
+    for name, (constraint, overrides) in variants.items():
+        torch.manual_seed(0)
+        agents[name] = SACAgent(config("dsac_hlag", constraint, *overrides), env, torch.device("cpu"))
+        start = time.perf_counter()
+        agents[name].gradient_step(batches[0])  # an actor turn, then a critic-only one
+        agents[name].gradient_step(batches[1])
+        first_steps[name] = time.perf_counter() - start
     times = {k: [] for k in agents}
-    for _ in range(repeats):  # interleaved, same batches for both
+    for _ in range(repeats):  # interleaved, same batches for all
         for name, agent in agents.items():
             times[name].append(median_time(lambda: [agent.gradient_step(b) for b in batches], 1, 3) / len(batches))
-    return {k: statistics.median(v) for k, v in times.items()}
+    return {k: statistics.median(v) for k, v in times.items()}, first_steps
+
+
+# --compile: the DSAC-T agents with agent.compile=true, and the twin-Q SAC of bench/peer.py's comparison
+COMPILE_VARIANTS = {
+    "lag": ("lag", ()), "hlag": ("hlag", ()),
+    "lag_compiled": ("lag", ("agent.compile=true",)), "hlag_compiled": ("hlag", ("agent.compile=true",)),
+    "sac_lag_2x256": ("lag", ("agent.critic=sac", "agent.num_cells=[256,256]", "agent.activation=relu")),
+    "sac_lag_2x256_compiled": ("lag", ("agent.critic=sac", "agent.num_cells=[256,256]", "agent.activation=relu",
+                                       "agent.compile=true")),
+}
 
 
 def bench_ppo(repeats: int) -> dict:
@@ -83,11 +102,23 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=11)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1: less scheduling noise)")
+    parser.add_argument("--compile", action="store_true",
+                        help="also time agent.compile=true and the twin-Q SAC at 2x256 (about 3 minutes of compiling)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    dsac = bench_dsac(args.repeats)
+    dsac, first_steps = bench_dsac(args.repeats, COMPILE_VARIANTS if args.compile else None)
     print(f"DSAC update (3x256, batch 256): Lag {dsac['lag'] * 1e3:.2f} ms, HLag {dsac['hlag'] * 1e3:.2f} ms "
           f"-> {dsac['hlag'] / dsac['lag']:.3f}x", flush=True)
+    compiled = {}
+    if args.compile:
+        for name in ("lag", "hlag", "sac_lag_2x256"):
+            eager, fast = dsac[name], dsac[f"{name}_compiled"]
+            compiled[name] = {"eager_ms": round(eager * 1e3, 2), "compiled_ms": round(fast * 1e3, 2),
+                              "speedup": round(eager / fast, 3),
+                              "first_two_steps_s": round(first_steps[f"{name}_compiled"], 1)}
+            print(f"  {name}: eager {eager * 1e3:.2f} ms, agent.compile=true {fast * 1e3:.2f} ms "
+                  f"({eager / fast:.2f}x; first two steps incl. compiling {first_steps[f'{name}_compiled']:.1f} s)",
+                  flush=True)
     ppo = bench_ppo(args.repeats)
     print(f"PPO update (2,048 frames, 1 epoch, minibatch 64): Lag {ppo['lag'] * 1e3:.1f} ms, "
           f"HLag {ppo['hlag'] * 1e3:.1f} ms -> {ppo['hlag'] / ppo['lag']:.3f}x", flush=True)
@@ -97,7 +128,8 @@ def main():
                       "ppo_hlag_over_lag": round(ppo["hlag"] / ppo["lag"], 3),
                       "dsac_update_ms": {k: round(v * 1e3, 3) for k, v in dsac.items()},
                       "ppo_update_ms": {k: round(v * 1e3, 2) for k, v in ppo.items()},
-                      "dsac_hlag_training_frames_per_s": round(fps, 1)}))
+                      "dsac_hlag_training_frames_per_s": round(fps, 1),
+                      **({"compile": compiled} if compiled else {})}))
 
 
 if __name__ == "__main__":

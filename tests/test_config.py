@@ -34,6 +34,7 @@ def test_shipped_configs_pass(name, preset):
     ("ppo_hlag", "agent.actor_lr=-1", "agent.actor_lr must be a finite number > 0, got -1"),
     ("dsac_hlag", "frames_per_update=0", "frames_per_update must be an integer >= 1, got 0"),
     ("dsac_hlag", "multiplier_warmup=maybe", "multiplier_warmup must be true or false, got 'maybe'"),
+    ("dsac_hlag", "agent.compile=1", "agent.compile must be true or false, got 1"),
     ("dsac_hlag", "total_frames=-5", "total_frames must be an integer > 0, got -5"),
     # the constraint method's own schema (its spec in hcrl_torchrl/constraints.py)
     ("dsac_hlag", "constraint.lambda0=-1", "constraint.lambda0 must be a finite number >= 0, got -1"),
@@ -57,3 +58,50 @@ def test_bad_values_are_named(name, override, message):
 def test_unknown_agent_keys_are_refused_by_the_schema():
     with pytest.raises(Exception, match="agent_lr"):
         config("dsac_hlag", "agent.agent_lr=1e-3")
+
+
+@pytest.mark.slow  # compiling takes 20-40 s per critic kind on 2 cores
+@pytest.mark.parametrize("critic", ["dsac-t", "sac"])
+def test_compiled_critic_loss_matches_eager(critic):
+    """agent.compile=true: the compiled critic loss gives eager's losses, gradients and DSAC-T's sigma-bar
+    update (inductor told to draw random numbers as eager does)."""
+    import torch
+    import torch._inductor.config as inductor_config
+
+    from hcrl_torchrl.envs import make_env
+    from hcrl_torchrl.training import make_replay_buffer
+
+    env = make_env("SafetyHopperVelocity-v1", seed=0)
+    cfg = config("dsac_hlag", f"agent.critic={critic}", "agent.num_cells=[32,32]", "agent.batch_size=64",
+                 "agent.buffer_size=1000", "device=cpu")
+    buffer = make_replay_buffer(cfg, torch.device("cpu"))
+    buffer.extend(env.rollout(300, break_when_any_done=False))
+    batch = buffer.sample()
+    results = []
+    for compiled in (False, True):
+        with inductor_config.patch(fallback_random=True):
+            results.append(_critic_loss_and_grads(cfg, env, batch, compiled))
+    (q_e, qc_e, g_e, b_e), (q_c, qc_c, g_c, b_c) = results
+    torch.testing.assert_close(q_c, q_e, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(qc_c, qc_e, rtol=1e-5, atol=1e-6)
+    for a, b in zip(g_e, g_c):
+        assert (a is None) == (b is None)
+        if a is not None:
+            torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-6)
+    for a, b in zip(b_e, b_c):
+        torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-6, equal_nan=True)
+
+
+def _critic_loss_and_grads(cfg, env, batch, compiled: bool):
+    import torch
+
+    from hcrl_torchrl.training import SACAgent
+
+    torch.manual_seed(0)
+    cfg.agent.compile = compiled
+    loss = SACAgent(cfg, env, torch.device("cpu")).loss
+    params = [p for p in loss.parameters() if p.requires_grad]
+    torch.manual_seed(1)
+    loss_q, loss_qc, _ = loss.qvalue_loss(batch.clone())
+    grads = torch.autograd.grad(loss_q + loss_qc, params, allow_unused=True)
+    return loss_q.detach(), loss_qc.detach(), grads, [b.clone() for b in loss.buffers()]

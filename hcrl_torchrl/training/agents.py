@@ -67,6 +67,14 @@ def _activation(agent_cfg) -> type:
     return ACTIVATIONS[agent_cfg.get("activation", "gelu")]
 
 
+def _adam(params: list, lr: float) -> torch.optim.Adam:
+    """Adam with the fused multi-tensor kernel where the parameters' device has one (CPU and CUDA): one
+    kernel over all tensors instead of a Python loop of per-tensor ops (bench/train_step.py)."""
+    fused_devices = torch.utils._foreach_utils._get_fused_kernels_supported_devices()
+    fused = all(p.device.type in fused_devices and p.is_floating_point() for p in params)
+    return torch.optim.Adam(params, lr=lr, fused=fused or None)
+
+
 def _linear(start: float, end: float, fraction: float) -> float:
     return start + (end - start) * min(max(fraction, 0.0), 1.0)
 
@@ -85,7 +93,7 @@ class _Agent:
     def _init_actor_update(self, cfg: DictConfig, actor_params: list, lr: float) -> None:
         self.spec: ConstraintSpec = constraint_spec(cfg.constraint.name)
         self._multiplier_lr = (cfg.constraint.get("lr"), cfg.constraint.get("lr_end"))  # read when spec.lr_schedule
-        self.actor_optim = torch.optim.Adam(actor_params, lr=lr)
+        self.actor_optim = _adam(actor_params, lr)
         self.harmonic = None
         if self.spec.harmonic:
             self.harmonic = HarmonicGradientOptimizerWrapper(
@@ -171,13 +179,18 @@ class SACAgent(_Agent):
         self.target_updater = SoftUpdate(self.loss, tau=a.tau)
         self.reward_keys = [self.loss.reward_objective_key]
         self._init_actor_update(cfg, _params(self.loss.actor_network_params), a.actor_lr)
-        self.critic_optim = torch.optim.Adam(
-            _params(self.loss.qvalue_network_params) + _params(self.loss.cost_qvalue_network_params), lr=a.critic_lr)
-        self.alpha_optim = torch.optim.Adam([self.loss.log_alpha], lr=a.alpha_lr)
+        self.critic_optim = _adam(
+            _params(self.loss.qvalue_network_params) + _params(self.loss.cost_qvalue_network_params), a.critic_lr)
+        self.alpha_optim = _adam([self.loss.log_alpha], a.alpha_lr)
         self._group(self.actor_optim, self.critic_optim, self.alpha_optim)
         self._schedules = [(self.actor_optim, (a.actor_lr, a.actor_lr_end)),
                            (self.critic_optim, (a.critic_lr, a.critic_lr_end)),
                            (self.alpha_optim, (a.alpha_lr, a.alpha_lr))]
+        if a.get("compile", False):
+            # the critics' loss (every iteration, most of the update) as one compiled graph; forward() looks the
+            # method up on the instance, so the actor turns use it too. The actor's losses stay eager: the
+            # harmonic step differentiates them twice, which a compiled backward would redo in full.
+            self.loss.qvalue_loss = torch.compile(self.loss.qvalue_loss)
         self.policy_delay = a.policy_delay
         self.updates = 0
         self.replay_buffer = make_replay_buffer(cfg, device)
@@ -256,8 +269,8 @@ class PPOAgent(_Agent):
         # the entropy bonus is part of the reward objective (as the entropy term is for SAC)
         self.reward_keys = ["loss_objective"] + (["loss_entropy"] if self.loss.entropy_bonus else [])
         self._init_actor_update(cfg, _params(self.loss.actor_network_params), a.actor_lr)
-        self.critic_optim = torch.optim.Adam(
-            _params(self.loss.critic_network_params) + _params(self.loss.cost_critic_network_params), lr=a.critic_lr)
+        self.critic_optim = _adam(
+            _params(self.loss.critic_network_params) + _params(self.loss.cost_critic_network_params), a.critic_lr)
         self._group(self.actor_optim, self.critic_optim)
         self._schedules = [(self.actor_optim, (a.actor_lr, a.actor_lr_end)),
                            (self.critic_optim, (a.critic_lr, a.critic_lr_end))]

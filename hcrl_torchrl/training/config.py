@@ -68,5 +68,7 @@ def _check_agent(cfg: DictConfig) -> None:
         raise ValueError(f"agent.num_cells must be a non-empty list of positive integers, got {cells!r}")
     if "critic" in cfg.agent:
         check_choice("agent.critic", cfg.agent.critic, ("dsac-t", "sac"))
+    if "compile" in cfg.agent:
+        check_bool("agent.compile", cfg.agent.compile, type_error=ValueError)
     if "activation" in cfg.agent:
         check_choice("agent.activation", cfg.agent.activation, tuple(ACTIVATIONS))

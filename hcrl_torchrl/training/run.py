@@ -34,7 +34,8 @@ POINTER = "checkpoint.json"  # {"latest": "checkpoints/<name>"}: replaced atomic
 CHECKPOINT = "checkpoint.pt"  # the layout of earlier versions (state file and replay_buffer/ in the run dir)
 PROGRESS = "progress.json"  # frames reached and the eval history so far, written with every checkpoint
 # keys a resumed run may change: the budget, logging and run control
-_RESUMABLE_CHANGES = ("total_frames", "resume", "stop_at", "progress_bar", "logger.")
+# budget, run control, logging, and how the same computation is executed (agent.compile)
+_RESUMABLE_CHANGES = ("total_frames", "resume", "stop_at", "progress_bar", "logger.", "agent.compile")
 
 
 def has_checkpoint(run_dir: Path) -> bool:
