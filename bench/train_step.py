@@ -42,7 +42,8 @@ def config(name: str, constraint: str, *overrides):
 
 def bench_dsac(repeats: int, variants: dict | None = None) -> tuple[dict, dict]:
     """Seconds per ``SACAgent.gradient_step`` of each variant ``{name: (constraint, overrides)}`` on the same
-    batches, interleaved, and the seconds its first two steps took (with ``agent.compile=true``: compiling)."""
+    batches, interleaved, and the seconds its first four steps took (with ``agent.compile=true``: compiling,
+    once per context the critic loss is called in)."""
     variants = variants or {"lag": ("lag", ()), "hlag": ("hlag", ())}
     env = make_env("SafetyHopperVelocity-v1", seed=0, num_envs=4)
     data = env.rollout(500, break_when_any_done=False).reshape(-1)  # 2,000 random transitions
@@ -54,8 +55,8 @@ def bench_dsac(repeats: int, variants: dict | None = None) -> tuple[dict, dict]:
         torch.manual_seed(0)
         agents[name] = SACAgent(config("dsac_hlag", constraint, *overrides), env, torch.device("cpu"))
         start = time.perf_counter()
-        agents[name].gradient_step(batches[0])  # an actor turn, then a critic-only one
-        agents[name].gradient_step(batches[1])
+        for batch in batches[:4]:  # actor and critic-only turns, twice
+            agents[name].gradient_step(batch)
         first_steps[name] = time.perf_counter() - start
     times = {k: [] for k in agents}
     for _ in range(repeats):  # interleaved, same batches for all
@@ -64,14 +65,30 @@ def bench_dsac(repeats: int, variants: dict | None = None) -> tuple[dict, dict]:
     return {k: statistics.median(v) for k, v in times.items()}, first_steps
 
 
-# --compile: the DSAC-T agents with agent.compile=true, and the twin-Q SAC of bench/peer.py's comparison
-COMPILE_VARIANTS = {
+# --compile: each DSAC-T agent eager and with agent.compile=true, and the twin-Q SAC of bench/peer.py's SAC-Lag
+COMPILE_PAIRS = {
     "lag": ("lag", ()), "hlag": ("hlag", ()),
-    "lag_compiled": ("lag", ("agent.compile=true",)), "hlag_compiled": ("hlag", ("agent.compile=true",)),
     "sac_lag_2x256": ("lag", ("agent.critic=sac", "agent.num_cells=[256,256]", "agent.activation=relu")),
-    "sac_lag_2x256_compiled": ("lag", ("agent.critic=sac", "agent.num_cells=[256,256]", "agent.activation=relu",
-                                       "agent.compile=true")),
 }
+
+
+def bench_compile(repeats: int) -> dict:
+    """Eager against ``agent.compile=true`` for each of COMPILE_PAIRS, interleaved; dynamo's caches reset
+    between pairs, so that each compiled agent is alone in its process's caches as in a training run."""
+    import torch._dynamo
+
+    result = {}
+    for name, (constraint, overrides) in COMPILE_PAIRS.items():
+        torch._dynamo.reset()
+        times, first = bench_dsac(repeats, {"eager": (constraint, overrides),
+                                            "compiled": (constraint, (*overrides, "agent.compile=true"))})
+        result[name] = {"eager_ms": round(times["eager"] * 1e3, 2), "compiled_ms": round(times["compiled"] * 1e3, 2),
+                        "speedup": round(times["eager"] / times["compiled"], 3),
+                        "first_four_steps_s": round(first["compiled"], 1)}
+        print(f"  {name}: eager {times['eager'] * 1e3:.2f} ms, agent.compile=true {times['compiled'] * 1e3:.2f} ms "
+              f"({times['eager'] / times['compiled']:.2f}x; its first four steps, compiling included, "
+              f"{first['compiled']:.1f} s)", flush=True)
+    return result
 
 
 def bench_ppo(repeats: int) -> dict:
@@ -106,19 +123,10 @@ def main():
                         help="also time agent.compile=true and the twin-Q SAC at 2x256 (about 3 minutes of compiling)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    dsac, first_steps = bench_dsac(args.repeats, COMPILE_VARIANTS if args.compile else None)
+    dsac, _ = bench_dsac(args.repeats)
     print(f"DSAC update (3x256, batch 256): Lag {dsac['lag'] * 1e3:.2f} ms, HLag {dsac['hlag'] * 1e3:.2f} ms "
           f"-> {dsac['hlag'] / dsac['lag']:.3f}x", flush=True)
-    compiled = {}
-    if args.compile:
-        for name in ("lag", "hlag", "sac_lag_2x256"):
-            eager, fast = dsac[name], dsac[f"{name}_compiled"]
-            compiled[name] = {"eager_ms": round(eager * 1e3, 2), "compiled_ms": round(fast * 1e3, 2),
-                              "speedup": round(eager / fast, 3),
-                              "first_two_steps_s": round(first_steps[f"{name}_compiled"], 1)}
-            print(f"  {name}: eager {eager * 1e3:.2f} ms, agent.compile=true {fast * 1e3:.2f} ms "
-                  f"({eager / fast:.2f}x; first two steps incl. compiling {first_steps[f'{name}_compiled']:.1f} s)",
-                  flush=True)
+    compiled = bench_compile(args.repeats) if args.compile else {}
     ppo = bench_ppo(args.repeats)
     print(f"PPO update (2,048 frames, 1 epoch, minibatch 64): Lag {ppo['lag'] * 1e3:.1f} ms, "
           f"HLag {ppo['hlag'] * 1e3:.1f} ms -> {ppo['hlag'] / ppo['lag']:.3f}x", flush=True)
