@@ -1,8 +1,9 @@
 """Where the harmonic actor step's time goes, piece by piece, on bench/harmonic.py's SAC-style actor step.
 
 The paper's actor (3x256 GELU, tanh-Gaussian head) with frozen 3x256 reward and cost critics, batch 256:
-the losses' forward, forward + one backward (the plain Lagrangian step before the optimizer), forward + the
-wrapper's two gradients, the wrapper's Gram / solve / write into ``.grad``, and the Adam step.
+the losses' forward, then the pieces of ``HarmonicGradientOptimizerWrapper.backward`` as it runs them (the walk
+of the cost loss's graph, the two gradient passes, the Gram scalars, the solve, the write into ``.grad``), the
+Adam step, and for comparison the plain Lagrangian step's one backward.
 
     python bench/profile_wrapper.py [--calls 100]
 
@@ -19,15 +20,8 @@ import torch
 
 from harmonic import sac_actor_step  # bench/harmonic.py's actor step
 from hcrl_torchrl import HarmonicGradientOptimizerWrapper
-
-
-def per_call_ms(fn, calls: int) -> float:
-    for _ in range(5):
-        fn()
-    start = time.perf_counter()
-    for _ in range(calls):
-        fn()
-    return (time.perf_counter() - start) / calls * 1e3
+from hcrl_torchrl.harmonic import gram_sum, harmonic_weights
+from hcrl_torchrl.optim import _add_combination, _reached_leaves, _unseeded
 
 
 def main():
@@ -35,33 +29,46 @@ def main():
     parser.add_argument("--calls", type=int, default=100)
     args = parser.parse_args()
     actor, losses, lam = sac_actor_step()
-
-    wrapper = HarmonicGradientOptimizerWrapper(torch.optim.Adam(actor.parameters(), lr=1e-4))
     params = list(actor.parameters())
+    wrapper = HarmonicGradientOptimizerWrapper(torch.optim.Adam(params, lr=1e-4))
+    totals: dict[str, float] = {}
 
-    def plain_backward():
+    def clock(name: str, start: float) -> float:
+        now = time.perf_counter()
+        totals[name] = totals.get(name, 0.0) + now - start
+        return now
+
+    for call in range(args.calls + 5):  # the wrapper's pieces in turn, as backward() runs them; then a plain step
+        if call == 5:
+            totals.clear()  # warm-up
+        t = time.perf_counter()
         loss_r, loss_c = losses()
+        t = clock("forward", t)
+        reached_c = _reached_leaves(loss_c)
+        t = clock("graph_walk", t)
+        grads_r = torch.autograd.grad(loss_r, params, retain_graph=True, allow_unused=True)
+        t = clock("first_gradient_pass", t)
+        grads_c = torch.autograd.grad((_unseeded(loss_r), loss_c), params, allow_unused=True)
+        t = clock("second_gradient_pass", t)
+        assert all(id(p) in reached_c for p in params)
+        with torch.no_grad():
+            gram = gram_sum(grads_r, grads_c)
+            t = clock("gram", t)
+            stats = harmonic_weights(gram, lam, wrapper.rho0, adaptive=True)
+            t = clock("solve", t)
+            for p in params:
+                p.grad = None
+            _add_combination(params, list(grads_r), list(grads_c), stats.w_r, stats.w_c)
+            t = clock("write_grad", t)
+        wrapper.optimizer.step()
+        t = clock("adam_step", t)
+        loss_r, loss_c = losses()
+        t = time.perf_counter()  # the plain step's forward is the one timed above
         (loss_r + lam * loss_c).backward()
-
-    def two_gradients():
-        loss_r, loss_c = losses()
-        return wrapper._gradients(loss_r, loss_c, params)
-
-    loss_r, loss_c = losses()
-    grads_r, grads_c = wrapper._gradients(loss_r, loss_c, params)
-
-    def write():
+        clock("plain_backward", t)
         for p in params:
             p.grad = None
-        with torch.no_grad():
-            wrapper._write_grads(params, loss_r, loss_c, grads_r, grads_c, lam, check=True)
-
-    pieces = {"forward": per_call_ms(losses, args.calls),
-              "forward_and_one_backward": per_call_ms(plain_backward, args.calls),
-              "forward_and_two_gradients": per_call_ms(two_gradients, args.calls),
-              "gram_solve_write": per_call_ms(write, args.calls),
-              "adam_step": per_call_ms(wrapper.optimizer.step, args.calls)}
-    pieces["second_gradient_pass"] = pieces["forward_and_two_gradients"] - pieces["forward_and_one_backward"]
+    pieces = {k: v / args.calls * 1e3 for k, v in totals.items()}
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {sum(p.numel() for p in params):,d} "
           f"actor parameters, batch 256")
     for name, ms in pieces.items():

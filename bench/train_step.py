@@ -7,10 +7,11 @@
   2,048-frame on-policy batch.
 - With ``--compile``: the same DSAC-T steps with ``agent.compile=true`` (the critic loss compiled), and the
   twin-Q SAC at 2x256 ReLU (bench/peer.py's SAC-Lag), eager and compiled, with the compile time.
+- With ``--adam``: the DSAC and PPO steps above with the agents' fused Adam against the for-loop Adam.
 - Env frames/s of a short DSAC-HLag training run (``hcrl_torchrl.training.train``: the scripts' loop, with
   its collector, updates, one evaluation episode and checkpoints).
 
-    python bench/train_step.py [--repeats 5] [--compile]
+    python bench/train_step.py [--repeats 5] [--compile] [--adam]
 
 The last line is a JSON object ``{"dsac_hlag_over_lag": ..., "ppo_hlag_over_lag": ..., ...}``.
 """
@@ -18,6 +19,7 @@ The last line is a JSON object ``{"dsac_hlag_over_lag": ..., "ppo_hlag_over_lag"
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import statistics
 import tempfile
@@ -51,9 +53,10 @@ def bench_dsac(repeats: int, variants: dict | None = None) -> tuple[dict, dict]:
     buffer.extend(data)
     batches = [buffer.sample() for _ in range(8)]
     agents, first_steps = {}, {}
-    for name, (constraint, overrides) in variants.items():
+    for name, (constraint, overrides, *adam) in variants.items():
         torch.manual_seed(0)
-        agents[name] = SACAgent(config("dsac_hlag", constraint, *overrides), env, torch.device("cpu"))
+        with _adam_factory(*adam):
+            agents[name] = SACAgent(config("dsac_hlag", constraint, *overrides), env, torch.device("cpu"))
         start = time.perf_counter()
         for batch in batches[:4]:  # actor and critic-only turns, twice
             agents[name].gradient_step(batch)
@@ -70,6 +73,40 @@ COMPILE_PAIRS = {
     "lag": ("lag", ()), "hlag": ("hlag", ()),
     "sac_lag_2x256": ("lag", ("agent.critic=sac", "agent.num_cells=[256,256]", "agent.activation=relu")),
 }
+
+
+@contextlib.contextmanager
+def _adam_factory(factory=None):
+    """Build agents with ``factory(params, lr)`` as their Adam (default: the agents' own, fused)."""
+    import hcrl_torchrl.training.agents as agents_module
+
+    own = agents_module._adam
+    agents_module._adam = factory or own
+    try:
+        yield
+    finally:
+        agents_module._adam = own
+
+
+def _for_loop_adam(params, lr):
+    return torch.optim.Adam(params, lr=lr)  # torch's default on the CPU
+
+
+def bench_adam(repeats: int) -> dict:
+    """The agents' fused Adam against the for-loop one, same batches, interleaved: DSAC-T ``gradient_step`` and
+    PPO's one-epoch update, Lag and HLag; fused / for-loop time ratios."""
+    dsac, _ = bench_dsac(repeats, {f"{c}_{label}": (c, (), factory) for c in ("lag", "hlag")
+                                   for label, factory in (("for_loop", _for_loop_adam), ("fused", None))})
+    ppo = bench_ppo(repeats, {f"{c}_{label}": (c, factory) for c in ("lag", "hlag")
+                              for label, factory in (("for_loop", _for_loop_adam), ("fused", None))})
+    ratios = {}
+    for algo, times in (("dsac", dsac), ("ppo", ppo)):
+        for c in ("lag", "hlag"):
+            loop, fused = times[f"{c}_for_loop"], times[f"{c}_fused"]
+            ratios[f"{algo}_{c}"] = round(fused / loop, 3)
+            print(f"  {algo} {c}: for-loop Adam {loop * 1e3:.1f} ms, fused {fused * 1e3:.1f} ms ({fused / loop:.3f}x)",
+                  flush=True)
+    return ratios
 
 
 def bench_compile(repeats: int) -> dict:
@@ -91,14 +128,17 @@ def bench_compile(repeats: int) -> dict:
     return result
 
 
-def bench_ppo(repeats: int) -> dict:
+def bench_ppo(repeats: int, variants: dict | None = None) -> dict:
+    """Seconds per ``PPOAgent.update`` (one epoch) of each variant ``{name: (constraint[, adam factory])}``."""
+    variants = variants or {"lag": ("lag",), "hlag": ("hlag",)}
     env = make_env("SafetyHopperVelocity-v1", seed=0, num_envs=4)
     agents = {}
-    for constraint in ("lag", "hlag"):
+    for name, (constraint, *adam) in variants.items():
         torch.manual_seed(0)
-        agents[constraint] = PPOAgent(config("ppo_hlag", constraint, "agent.epochs=1"), env, torch.device("cpu"))
+        with _adam_factory(*adam):
+            agents[name] = PPOAgent(config("ppo_hlag", constraint, "agent.epochs=1"), env, torch.device("cpu"))
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):  # on-policy data with log-probs
-        data = env.rollout(512, agents["lag"].policy, break_when_any_done=False)  # [4, 512]: 2,048 frames
+        data = env.rollout(512, next(iter(agents.values())).policy, break_when_any_done=False)  # [4, 512]: 2,048 frames
     times = {k: [] for k in agents}
     for _ in range(repeats):
         for name, agent in agents.items():
@@ -121,12 +161,14 @@ def main():
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1: less scheduling noise)")
     parser.add_argument("--compile", action="store_true",
                         help="also time agent.compile=true and the twin-Q SAC at 2x256 (about 3 minutes of compiling)")
+    parser.add_argument("--adam", action="store_true", help="also time the agents' fused Adam against the for-loop one")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     dsac, _ = bench_dsac(args.repeats)
     print(f"DSAC update (3x256, batch 256): Lag {dsac['lag'] * 1e3:.2f} ms, HLag {dsac['hlag'] * 1e3:.2f} ms "
           f"-> {dsac['hlag'] / dsac['lag']:.3f}x", flush=True)
     compiled = bench_compile(args.repeats) if args.compile else {}
+    adam = bench_adam(args.repeats) if args.adam else {}
     ppo = bench_ppo(args.repeats)
     print(f"PPO update (2,048 frames, 1 epoch, minibatch 64): Lag {ppo['lag'] * 1e3:.1f} ms, "
           f"HLag {ppo['hlag'] * 1e3:.1f} ms -> {ppo['hlag'] / ppo['lag']:.3f}x", flush=True)
@@ -137,7 +179,8 @@ def main():
                       "dsac_update_ms": {k: round(v * 1e3, 3) for k, v in dsac.items()},
                       "ppo_update_ms": {k: round(v * 1e3, 2) for k, v in ppo.items()},
                       "dsac_hlag_training_frames_per_s": round(fps, 1),
-                      **({"compile": compiled} if compiled else {})}))
+                      **({"compile": compiled} if compiled else {}),
+                      **({"fused_over_for_loop_adam": adam} if adam else {})}))
 
 
 if __name__ == "__main__":
