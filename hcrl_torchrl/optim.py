@@ -108,7 +108,8 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         backward: how the two gradients are computed. ``"batched"``: one backward over both losses with
             ``is_grads_batched`` (vmap), falling back to sequential with a warning on the first step if vmap
             cannot handle the graph; ``"sequential"``: two backward passes, the second one over both
-            graphs with a zero seed for the reward loss so that every saved tensor is freed; ``"auto"``
+            graphs with an undefined seed for the reward loss, which frees its saved tensors without
+            differentiating the reward-only part again; ``"auto"``
             (default) is sequential on the CPU, where it measures faster, and batched on accelerators.
 
     Attributes:
