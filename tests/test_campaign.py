@@ -47,6 +47,7 @@ def run_runner(tmp_path, camp, *extra, timeout=240):
     ({"seeds": [0, -1]}, "seeds must be integers >= 0"),
     ({"rho0": [0.5, 1.0]}, r"rho0 values must be numbers in \[0, 1\)"),
     ({"total_frames": 0}, "total_frames must be a positive integer"),
+    ({"num_envs": [1, 0]}, "num_envs values must be integers >= 1, got \\[1, 0\\]"),
     ({"budget": 3}, "unknown keys"),
 ])
 def test_grid_errors_are_refused_before_anything_starts(tmp_path, grid, message):
@@ -68,6 +69,22 @@ def test_status_table_and_names(tmp_path):
     assert table.count("| pending |") == 6 and table.endswith("6 pending")
     commands = slurm_commands(OmegaConf.create({"campaign": campaign(seeds=[0, 1]), "root": str(tmp_path)}))
     assert len(commands) == 2 and all("hydra/launcher=submitit_slurm" in c and "seed=0,1" in c for c in commands)
+
+
+def test_batched_collection_runs_are_runs_of_their_own(tmp_path):
+    """num_envs in a grid: its own run names and directories (single-env names unchanged), env.num_envs in the
+    command and the Slurm sweep, and its own method in the report."""
+    jobs = build_jobs(campaign(constraints=["lag"], num_envs=[1, 16]), tmp_path)
+    assert sorted(j.name for j in jobs) == ["dsac_lag_seed0", "dsac_lag_x16_seed0"]
+    batched = next(j for j in jobs if j.num_envs == 16)
+    assert "env.num_envs=16" in batched.command(stop_at=None, resume=False)
+    assert not any("num_envs" in a for a in next(j for j in jobs if j.num_envs == 1).command(stop_at=None, resume=False))
+    commands = slurm_commands(OmegaConf.create({"campaign": campaign(constraints=["lag"], num_envs=[1, 16]),
+                                                "root": str(tmp_path)}))
+    assert sum("env.num_envs=16" in c for c in commands) == 1 and len(commands) == 2
+    from hcrl_torchrl.training.report import method_name
+    run = {"algorithm": "ppo", "constraint": "lag", "rho0": 0.9}
+    assert method_name({**run, "num_envs": 16}, False) == method_name(run, False) + " (16 envs)"
 
 
 def test_runs_the_grid_and_never_repeats_a_finished_run(tmp_path):

@@ -33,7 +33,7 @@ __all__ = ["CampaignError", "Job", "build_jobs", "run_campaign", "slurm_commands
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPTS = {"dsac": "dsac_hlag.py", "ppo": "ppo_hlag.py"}
 LOCK = "run.lock"
-_GRID_KEYS = {"algorithm", "envs", "constraints", "seeds", "rho0", "total_frames", "overrides"}
+_GRID_KEYS = {"algorithm", "envs", "constraints", "seeds", "rho0", "total_frames", "num_envs", "overrides"}
 
 
 class CampaignError(ValueError):
@@ -53,10 +53,16 @@ class Job:
     total_frames: int
     overrides: list[str] = field(default_factory=list)
     run_dir: Path = Path()
+    num_envs: int = 1  # env.num_envs: worlds collected in one batched env
 
     @property
     def name(self) -> str:
-        return f"{self.algorithm}_{self.constraint}{self.rho_suffix}_seed{self.seed}"
+        return f"{self.algorithm}_{self.constraint}{self.rho_suffix}{self.envs_suffix}_seed{self.seed}"
+
+    @property
+    def envs_suffix(self) -> str:
+        """``_x<num_envs>`` for batched collection, else empty (the names of single-env runs are unchanged)."""
+        return f"_x{self.num_envs}" if self.num_envs > 1 else ""
 
     @property
     def rho_suffix(self) -> str:
@@ -67,7 +73,7 @@ class Job:
         args = [sys.executable, str(ROOT / "sota-implementations" / SCRIPTS[self.algorithm]),
                 f"env={self.env}", f"constraint={self.constraint}", f"seed={self.seed}", f"rho0={self.rho0}",
                 f"total_frames={self.total_frames}", f"hydra.run.dir={self.run_dir}", "progress_bar=false",
-                *self.overrides]
+                *([f"env.num_envs={self.num_envs}"] if self.num_envs > 1 else []), *self.overrides]
         if stop_at is not None:
             args.append(f"stop_at={stop_at:.0f}")
         if resume:
@@ -117,6 +123,9 @@ def _grid_jobs(grid, i: int, env_ids: dict[str, str]) -> list[Job]:
     if isinstance(total, bool) or not isinstance(total, int) or total <= 0:
         raise CampaignError(f"grids[{i}].total_frames must be a positive integer, got {total!r}")
     overrides = [str(o) for o in grid.get("overrides", [])]
+    num_envs = _as_list(grid.get("num_envs", 1), "num_envs", i)
+    if any(isinstance(n, bool) or not isinstance(n, int) or n < 1 for n in num_envs):
+        raise CampaignError(f"grids[{i}].num_envs values must be integers >= 1, got {list(num_envs)!r}")
     seeds = _as_list(grid.get("seeds"), "seeds", i)
     if any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
         raise CampaignError(f"grids[{i}].seeds must be integers >= 0, got {list(seeds)!r}")
@@ -135,8 +144,8 @@ def _grid_jobs(grid, i: int, env_ids: dict[str, str]) -> list[Job]:
             rhos = _as_list(grid.get("rho0", 0.9), "rho0", i) if spec.harmonic else [0.9]
             if any(isinstance(r, bool) or not isinstance(r, (int, float)) or not 0 <= r < 1 for r in rhos):
                 raise CampaignError(f"grids[{i}].rho0 values must be numbers in [0, 1), got {list(rhos)!r}")
-            jobs += [Job(algorithm, env, env_ids[env], constraint, seed, float(rho0), total, overrides)
-                     for rho0 in rhos for seed in seeds]
+            jobs += [Job(algorithm, env, env_ids[env], constraint, seed, float(rho0), total, overrides, num_envs=n)
+                     for n in num_envs for rho0 in rhos for seed in seeds]
     return jobs
 
 
@@ -288,7 +297,7 @@ def slurm_commands(cfg: DictConfig) -> list[list[str]]:
     seeds: dict[tuple, list[int]] = {}
     first: dict[tuple, Job] = {}
     for job in jobs:
-        key = (job.algorithm, job.env, job.constraint, job.rho0, job.total_frames, tuple(job.overrides))
+        key = (job.algorithm, job.env, job.constraint, job.rho0, job.num_envs, job.total_frames, tuple(job.overrides))
         seeds.setdefault(key, []).append(job.seed)
         first.setdefault(key, job)
     commands = []
@@ -298,6 +307,7 @@ def slurm_commands(cfg: DictConfig) -> list[list[str]]:
             "hydra/launcher=submitit_slurm", f"env={job.env}", f"constraint={job.constraint}", f"rho0={job.rho0}",
             f"seed={','.join(map(str, sorted(seeds[key])))}", f"total_frames={job.total_frames}",
             "progress_bar=false", f"hydra.sweep.dir={job.run_dir.parent}",
-            f"hydra.sweep.subdir={job.algorithm}_{job.constraint}{job.rho_suffix}_seed${{seed}}", *job.overrides,
+            f"hydra.sweep.subdir={job.algorithm}_{job.constraint}{job.rho_suffix}{job.envs_suffix}_seed${{seed}}",
+            *([f"env.num_envs={job.num_envs}"] if job.num_envs > 1 else []), *job.overrides,
         ])
     return commands

@@ -39,7 +39,7 @@ def _from_progress(run_dir: Path) -> dict | None:
     cfg = OmegaConf.load(run_dir / "config.yaml")
     last = progress["history"][-1]
     return {**last, "algorithm": cfg.algorithm.name, "constraint": cfg.constraint.name, "env": cfg.env.id,
-            "seed": cfg.seed, "rho0": cfg.rho0, "cost_limit": cfg.cost_limit, "history": progress["history"],
+            "num_envs": cfg.env.get("num_envs", 1), "seed": cfg.seed, "rho0": cfg.rho0, "cost_limit": cfg.cost_limit, "history": progress["history"],
             "total_frames": progress["total_frames"], "partial": True}
 
 
@@ -72,6 +72,8 @@ def method_name(run: dict, show_rho: bool) -> str:
     name = spec.display(run["algorithm"])
     if show_rho and spec.harmonic:
         name += f" (rho0={run['rho0']:g})"
+    if run.get("num_envs", 1) > 1:  # batched collection sees other data per update: a method of its own
+        name += f" ({run['num_envs']} envs)"
     return name
 
 

@@ -302,8 +302,8 @@ class Run:
         else:
             result = self.evaluate(policy, env)
         out = {**result, "algorithm": self.algorithm, "constraint": self.cfg.constraint.name,
-               "env": self.cfg.env.id, "seed": self.cfg.seed, "rho0": self.cfg.rho0,
-               "cost_limit": self.cfg.cost_limit, "history": self.history,
+               "env": self.cfg.env.id, "num_envs": self.cfg.env.get("num_envs", 1), "seed": self.cfg.seed,
+               "rho0": self.cfg.rho0, "cost_limit": self.cfg.cost_limit, "history": self.history,
                "wall_time_s": time.perf_counter() - self._start}
         (self.dir / "eval.json").write_text(json.dumps(out, indent=2))
         return out
