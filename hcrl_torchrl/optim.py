@@ -395,10 +395,7 @@ def _add_combination(params: list[Tensor], grads_r: list[Tensor], grads_c: list[
             grad = combine(w_r, w_c, g_r, g_c).to(p.dtype)
             _accumulate(p, grad)
         return
-    if w_r.device.type == "cpu":  # Python scalars: no 0-d tensor broadcast, and reading them costs no sync
-        w_r, w_c = float(w_r), float(w_c)
-    else:
-        w_r, w_c = w_r.to(dtype), w_c.to(dtype)
+    w_r, w_c = _weights_for(w_r, w_c, dtype)
     fresh = [j for j, p in enumerate(params) if p.grad is None]
     held = [j for j, p in enumerate(params) if p.grad is not None]
     if fresh:
@@ -410,6 +407,14 @@ def _add_combination(params: list[Tensor], grads_r: list[Tensor], grads_c: list[
         into = [params[j].grad for j in held]
         _foreach_add_scaled(into, [grads_r[j] for j in held], w_r)
         _foreach_add_scaled(into, [grads_c[j] for j in held], w_c)
+
+
+def _weights_for(w_r: Tensor, w_c: Tensor, dtype: torch.dtype):
+    """The weights as Python floats on the CPU (no 0-d tensor broadcasts; reading them costs no sync), else as
+    0-d tensors of ``dtype`` on their device (no host read)."""
+    if w_r.device.type == "cpu":
+        return float(w_r), float(w_c)
+    return w_r.to(dtype), w_c.to(dtype)
 
 
 def _foreach_add_scaled(into: list[Tensor], xs: list[Tensor], w) -> None:

@@ -435,3 +435,31 @@ def test_last_stats_cleared_when_nothing_is_shared():
     opt.step({"loss_actor": model.reward_head(z).mean(), "loss_actor_cost": model.cost_head(z).mean(),
               "lagrange": torch.tensor(0.5)})  # the heads are disjoint: no harmonised parameter
     assert opt.last_stats == {}
+
+
+@pytest.mark.parametrize("have_grad", [False, True])
+def test_combination_with_device_scalar_weights_equals_host_weights(have_grad, monkeypatch):
+    """The write of h = w_r g_r + w_c g_c into .grad: the accelerator path (0-d tensor weights, no host read,
+    forced here on CPU tensors) gives what the CPU path (Python-float weights) gives, setting or adding."""
+    from hcrl_torchrl import optim as optim_module
+
+    gen = torch.Generator().manual_seed(3)
+    shapes = [(5, 3), (5,), (2, 5)]
+    grads_r = [torch.randn(s, generator=gen) for s in shapes]
+    grads_c = [torch.randn(s, generator=gen) for s in shapes]
+    w_r, w_c = torch.tensor(1.25, dtype=torch.float64), torch.tensor(0.375, dtype=torch.float64)
+    expected = [(1.0 if have_grad else 0.0) + 1.25 * a + 0.375 * b for a, b in zip(grads_r, grads_c)]
+    host_weights = optim_module._weights_for
+    for device_path in (False, True):
+        if device_path:
+            monkeypatch.setattr(optim_module, "_weights_for", lambda a, b, dtype: (a.to(dtype), b.to(dtype)))
+            assert isinstance(optim_module._weights_for(w_r, w_c, torch.float32)[0], torch.Tensor)
+        else:
+            assert isinstance(host_weights(w_r, w_c, torch.float32)[0], float)
+        params = [torch.zeros(s, requires_grad=True) for s in shapes]
+        if have_grad:
+            for p in params:
+                p.grad = torch.ones_like(p)
+        optim_module._add_combination(params, grads_r, grads_c, w_r, w_c)
+        for p, ref in zip(params, expected):
+            torch.testing.assert_close(p.grad, ref)
