@@ -77,10 +77,15 @@ def test_compiled_critic_loss_matches_eager(critic):
     buffer = make_replay_buffer(cfg, torch.device("cpu"))
     buffer.extend(env.rollout(300, break_when_any_done=False))
     batch = buffer.sample()
-    results = []
+    import torch._dynamo.utils
+
+    results, graphs = [], []
     for compiled in (False, True):
+        before = torch._dynamo.utils.counters["stats"]["unique_graphs"]
         with inductor_config.patch(fallback_random=True):
             results.append(_critic_loss_and_grads(cfg, env, batch, compiled))
+        graphs.append(torch._dynamo.utils.counters["stats"]["unique_graphs"] - before)
+    assert graphs[0] == 0 and graphs[1] >= 1  # the compiled run went through dynamo, the eager one did not
     (q_e, qc_e, g_e, b_e), (q_c, qc_c, g_c, b_c) = results
     torch.testing.assert_close(q_c, q_e, rtol=1e-5, atol=1e-6)
     torch.testing.assert_close(qc_c, qc_e, rtol=1e-5, atol=1e-6)

@@ -384,3 +384,45 @@ def test_tanh_normal_sampler_equals_the_actor_bit_for_bit(make):
             assert torch.equal(got[key], expected[key]), (mode, key)
     assert sampler.actor is actor and not list(sampler.parameters()) == []  # shares the actor's parameters
     assert all(a is b for a, b in zip(sampler.net.parameters(), actor.module[0].module.parameters()))
+
+
+def test_compiled_critic_loss_follows_copies_of_the_loss(monkeypatch):
+    """compile_critic_loss keeps the unbound method compiled: the loss, its forward and a deep copy of it all
+    call the compiled function with themselves (a compiled *bound* method would keep computing the copy's
+    critic loss with the original's networks, silently)."""
+    import copy
+
+    calls = []
+
+    def fake_compile(fn, **kwargs):
+        assert fn is LagrangianSACLoss.qvalue_loss and kwargs == {"mode": "default"}
+
+        def compiled(module, tensordict):
+            calls.append(module)
+            with monkeypatch.context() as m:  # the eager body, as the traced graph would compute it
+                m.setattr(torch.compiler, "is_compiling", lambda: True)
+                return fn(module, tensordict)
+
+        return compiled
+
+    monkeypatch.setattr(torch, "compile", fake_compile)
+    loss = sac_loss()
+    td = transitions()
+
+    def seeded(module):
+        torch.manual_seed(5)  # the targets sample next actions: the same draws for every call compared
+        return module.qvalue_loss(td.clone())[0]
+
+    eager = seeded(loss)
+    assert loss.compile_critic_loss(mode="default") is loss
+    copied = copy.deepcopy(loss)
+    torch.testing.assert_close(seeded(loss), eager)
+    loss(td.clone())
+    assert calls == [loss, loss]
+    torch.testing.assert_close(seeded(copied), eager)  # same weights, same value
+    assert calls[-1] is copied
+    with torch.no_grad():
+        for p in copied.qvalue_network_params.values(True, True):
+            p.add_(1.0)
+    assert not torch.allclose(seeded(copied), eager)  # the copy's own (moved) networks, not the original's
+    assert calls[-1] is copied

@@ -261,6 +261,7 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         # moving averages of each critic's batch-mean std (DSAC-T); NaN until the first batch
         self.register_buffer("sigma_bar", torch.full((num_qvalue_nets,), math.nan, device=device))
         self.register_buffer("cost_sigma_bar", torch.full((num_qvalue_nets,), math.nan, device=device))
+        self._compiled_qvalue_loss = None  # set by compile_critic_loss
         self._make_vmap()
 
     def _make_vmap(self) -> None:
@@ -421,8 +422,19 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         return dsac_t_critic_surrogate(mean, std, y_q, y_z, sb, epsilon=self.epsilon,
                                        clip_bound=self.clip_bound).sum(0)
 
+    def compile_critic_loss(self, **compile_kwargs) -> LagrangianSACLoss:
+        """Run :meth:`qvalue_loss` (the critics' losses of every iteration, ``forward``'s included) as a
+        ``torch.compile``d graph from now on; the actor's losses stay eager (a harmonic step differentiates them
+        twice, which a compiled backward would redo in full). The compiled function is the *unbound* method, so
+        a copy of the loss (``copy.deepcopy``) computes with its own networks. Returns ``self``."""
+        self._compiled_qvalue_loss = torch.compile(type(self).qvalue_loss, **compile_kwargs)
+        return self
+
     def qvalue_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor, dict]:
         """``loss_qvalue`` and ``loss_qvalue_cost`` (DSAC-T surrogates or twin-Q TD losses)."""
+        compiled = self._compiled_qvalue_loss
+        if compiled is not None and not torch.compiler.is_compiling():
+            return compiled(self, tensordict)
         weights = self._maybe_get_priority_weight(tensordict)
         keys = self.tensor_keys
         nxt = tensordict.get("next")

@@ -187,10 +187,7 @@ class SACAgent(_Agent):
                            (self.critic_optim, (a.critic_lr, a.critic_lr_end)),
                            (self.alpha_optim, (a.alpha_lr, a.alpha_lr))]
         if a.get("compile", False):
-            # the critics' loss (every iteration, most of the update) as one compiled graph; forward() looks the
-            # method up on the instance, so the actor turns use it too. The actor's losses stay eager: the
-            # harmonic step differentiates them twice, which a compiled backward would redo in full.
-            self.loss.qvalue_loss = torch.compile(self.loss.qvalue_loss)
+            self.loss.compile_critic_loss()  # the critics' losses, most of a DSAC-T update
         self.policy_delay = a.policy_delay
         self.updates = 0
         self.replay_buffer = make_replay_buffer(cfg, device)
