@@ -44,6 +44,7 @@ __all__ = [
     "adaptive_rho",
     "batched_gram",
     "check_rho",
+    "combination_weights",
     "combine",
     "gram",
     "gram_sum",
@@ -320,13 +321,22 @@ def harmonic_weights(g: Tensor, multiplier, rho, *, adaptive: bool = False) -> H
 def combine(w_r: Tensor, w_c: Tensor, g_r: Tensor, g_c: Tensor) -> Tensor:
     """``w_r g_r + w_c g_c`` computed in at least float32 and returned in the gradients' dtype."""
     work = torch.promote_types(g_r.dtype, torch.float32)
-    if w_r.device.type == "cpu" and not torch.compiler.is_compiling():  # Python scalars: no 0-d broadcasts
-        h = g_r.to(work) * float(w_r)
-        h.add_(g_c.to(work), alpha=float(w_c))  # in place: one n-vector written, not three
+    w_r, w_c = combination_weights(w_r, w_c, work)
+    h = g_r.to(work) * w_r
+    if isinstance(w_c, float):
+        h.add_(g_c.to(work), alpha=w_c)  # in place: one n-vector written, not three
     else:
-        h = g_r.to(work) * w_r.to(work)
-        h.addcmul_(g_c.to(work), w_c.to(work))
+        h.addcmul_(g_c.to(work), w_c)
     return h.to(g_r.dtype)
+
+
+def combination_weights(w_r: Tensor, w_c: Tensor, dtype: torch.dtype):
+    """The weights of ``h = w_r g_r + w_c g_c`` as the combination should take them: Python floats on the CPU
+    (reading them costs no sync, and a scalar multiplies without a 0-d tensor broadcast), else 0-d tensors of
+    ``dtype`` on their device (no host read; also under torch.compile)."""
+    if w_r.device.type == "cpu" and not torch.compiler.is_compiling():
+        return float(w_r), float(w_c)
+    return w_r.to(dtype), w_c.to(dtype)
 
 
 def adaptive_rho(g_r: Tensor, g_c: Tensor, rho0) -> Tensor:

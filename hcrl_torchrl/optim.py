@@ -19,7 +19,7 @@ import torch
 from torch import Tensor
 from torch.optim import Optimizer
 
-from .harmonic import check_rho, combine, gram_sum, harmonic_weights
+from .harmonic import check_rho, combination_weights, combine, gram_sum, harmonic_weights
 from .validation import check_bool, check_choice
 
 __all__ = ["HarmonicGradientOptimizerWrapper"]
@@ -34,22 +34,22 @@ _BACKWARD_MODES = ("auto", "batched", "sequential")
 _NONFINITE_POLICIES = ("raise", "skip")
 
 
-def _graph(loss: Tensor) -> tuple[set, set[int]]:
-    """(the autograd nodes of ``loss``'s graph other than leaf accumulators, ids of the leaves it reaches)."""
-    nodes: set = set()
+def _reached_leaves(loss: Tensor) -> set[int]:
+    """ids of the leaf tensors that ``loss``'s autograd graph accumulates gradient into."""
+    seen: set = set()
     leaves: set[int] = set()
     stack = [loss.grad_fn]
     while stack:
         fn = stack.pop()
-        if fn is None or fn in nodes:
+        if fn is None or fn in seen:
             continue
+        seen.add(fn)
         variable = getattr(fn, "variable", None)
-        if variable is not None:  # AccumulateGrad: holds no saved tensor, may be shared freely
+        if variable is not None:  # AccumulateGrad
             leaves.add(id(variable))
-            continue
-        nodes.add(fn)
-        stack.extend(next_fn for next_fn, _ in fn.next_functions)
-    return nodes, leaves
+        else:
+            stack.extend(next_fn for next_fn, _ in fn.next_functions)
+    return leaves
 
 
 def _unseeded(loss: Tensor) -> Tensor:
@@ -58,11 +58,6 @@ def _unseeded(loss: Tensor) -> Tensor:
     alias = loss.view_as(loss)
     alias.grad_fn.register_prehook(lambda grad_outputs: (None,) * len(grad_outputs))
     return alias
-
-
-def _reached_leaves(loss: Tensor) -> set[int]:
-    """ids of the leaf tensors that ``loss``'s autograd graph accumulates gradient into."""
-    return _graph(loss)[1]
 
 
 class HarmonicGradientOptimizerWrapper(Optimizer):
@@ -395,26 +390,18 @@ def _add_combination(params: list[Tensor], grads_r: list[Tensor], grads_c: list[
             grad = combine(w_r, w_c, g_r, g_c).to(p.dtype)
             _accumulate(p, grad)
         return
-    w_r, w_c = _weights_for(w_r, w_c, dtype)
+    w_r, w_c = combination_weights(w_r, w_c, dtype)
     fresh = [j for j, p in enumerate(params) if p.grad is None]
     held = [j for j, p in enumerate(params) if p.grad is not None]
     if fresh:
         h = torch._foreach_mul([grads_r[j] for j in fresh], w_r)
         _foreach_add_scaled(h, [grads_c[j] for j in fresh], w_c)
         for j, grad in zip(fresh, h):
-            params[j].grad = grad if grad.is_contiguous() else grad.contiguous()
+            _accumulate(params[j], grad)
     if held:
         into = [params[j].grad for j in held]
         _foreach_add_scaled(into, [grads_r[j] for j in held], w_r)
         _foreach_add_scaled(into, [grads_c[j] for j in held], w_c)
-
-
-def _weights_for(w_r: Tensor, w_c: Tensor, dtype: torch.dtype):
-    """The weights as Python floats on the CPU (no 0-d tensor broadcasts; reading them costs no sync), else as
-    0-d tensors of ``dtype`` on their device (no host read)."""
-    if w_r.device.type == "cpu":
-        return float(w_r), float(w_c)
-    return w_r.to(dtype), w_c.to(dtype)
 
 
 def _foreach_add_scaled(into: list[Tensor], xs: list[Tensor], w) -> None:

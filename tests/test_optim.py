@@ -449,17 +449,26 @@ def test_combination_with_device_scalar_weights_equals_host_weights(have_grad, m
     grads_c = [torch.randn(s, generator=gen) for s in shapes]
     w_r, w_c = torch.tensor(1.25, dtype=torch.float64), torch.tensor(0.375, dtype=torch.float64)
     expected = [(1.0 if have_grad else 0.0) + 1.25 * a + 0.375 * b for a, b in zip(grads_r, grads_c)]
-    host_weights = optim_module._weights_for
+    host_weights = optim_module.combination_weights
+    added = optim_module._foreach_add_scaled
+    seen = []
+
+    def recording(into, xs, w):
+        seen.append(type(w))
+        added(into, xs, w)
+
+    monkeypatch.setattr(optim_module, "_foreach_add_scaled", recording)
     for device_path in (False, True):
         if device_path:
-            monkeypatch.setattr(optim_module, "_weights_for", lambda a, b, dtype: (a.to(dtype), b.to(dtype)))
-            assert isinstance(optim_module._weights_for(w_r, w_c, torch.float32)[0], torch.Tensor)
+            monkeypatch.setattr(optim_module, "combination_weights", lambda a, b, dtype: (a.to(dtype), b.to(dtype)))
         else:
             assert isinstance(host_weights(w_r, w_c, torch.float32)[0], float)
+        seen.clear()
         params = [torch.zeros(s, requires_grad=True) for s in shapes]
         if have_grad:
             for p in params:
                 p.grad = torch.ones_like(p)
         optim_module._add_combination(params, grads_r, grads_c, w_r, w_c)
+        assert seen and all(t is (torch.Tensor if device_path else float) for t in seen)  # the path under test ran
         for p, ref in zip(params, expected):
             torch.testing.assert_close(p.grad, ref)
