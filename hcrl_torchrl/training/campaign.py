@@ -57,23 +57,26 @@ class Job:
 
     @property
     def name(self) -> str:
-        return f"{self.algorithm}_{self.constraint}{self.rho_suffix}{self.envs_suffix}_seed{self.seed}"
+        return f"{self.stem}_seed{self.seed}"
 
     @property
-    def envs_suffix(self) -> str:
-        """``_x<num_envs>`` for batched collection, else empty (the names of single-env runs are unchanged)."""
-        return f"_x{self.num_envs}" if self.num_envs > 1 else ""
+    def stem(self) -> str:
+        """The run name without its seed: ``<algorithm>_<constraint>``, then ``_rho<rho0>`` for the methods with
+        a trust region (the harmonic ones) and ``_x<num_envs>`` for batched collection."""
+        rho = f"_rho{self.rho0:g}" if constraint_spec(self.constraint).harmonic else ""
+        envs = f"_x{self.num_envs}" if self.num_envs > 1 else ""
+        return f"{self.algorithm}_{self.constraint}{rho}{envs}"
 
     @property
-    def rho_suffix(self) -> str:
-        """``_rho<rho0>`` for the methods with a trust region rho0 (the harmonic ones), else empty."""
-        return f"_rho{self.rho0:g}" if constraint_spec(self.constraint).harmonic else ""
+    def run_overrides(self) -> list[str]:
+        """The grid's overrides, after ``env.num_envs`` when the run collects from a batch of envs."""
+        return [*([f"env.num_envs={self.num_envs}"] if self.num_envs > 1 else []), *self.overrides]
 
     def command(self, *, stop_at: float | None, resume: bool) -> list[str]:
         args = [sys.executable, str(ROOT / "sota-implementations" / SCRIPTS[self.algorithm]),
                 f"env={self.env}", f"constraint={self.constraint}", f"seed={self.seed}", f"rho0={self.rho0}",
                 f"total_frames={self.total_frames}", f"hydra.run.dir={self.run_dir}", "progress_bar=false",
-                *([f"env.num_envs={self.num_envs}"] if self.num_envs > 1 else []), *self.overrides]
+                *self.run_overrides]
         if stop_at is not None:
             args.append(f"stop_at={stop_at:.0f}")
         if resume:
@@ -297,7 +300,7 @@ def slurm_commands(cfg: DictConfig) -> list[list[str]]:
     seeds: dict[tuple, list[int]] = {}
     first: dict[tuple, Job] = {}
     for job in jobs:
-        key = (job.algorithm, job.env, job.constraint, job.rho0, job.num_envs, job.total_frames, tuple(job.overrides))
+        key = (job.env, job.stem, job.total_frames, tuple(job.overrides))  # one sweep over the seeds of a run stem
         seeds.setdefault(key, []).append(job.seed)
         first.setdefault(key, job)
     commands = []
@@ -307,7 +310,6 @@ def slurm_commands(cfg: DictConfig) -> list[list[str]]:
             "hydra/launcher=submitit_slurm", f"env={job.env}", f"constraint={job.constraint}", f"rho0={job.rho0}",
             f"seed={','.join(map(str, sorted(seeds[key])))}", f"total_frames={job.total_frames}",
             "progress_bar=false", f"hydra.sweep.dir={job.run_dir.parent}",
-            f"hydra.sweep.subdir={job.algorithm}_{job.constraint}{job.rho_suffix}{job.envs_suffix}_seed${{seed}}",
-            *([f"env.num_envs={job.num_envs}"] if job.num_envs > 1 else []), *job.overrides,
+            f"hydra.sweep.subdir={job.stem}_seed${{seed}}", *job.run_overrides,
         ])
     return commands

@@ -39,8 +39,8 @@ def _from_progress(run_dir: Path) -> dict | None:
     cfg = OmegaConf.load(run_dir / "config.yaml")
     last = progress["history"][-1]
     return {**last, "algorithm": cfg.algorithm.name, "constraint": cfg.constraint.name, "env": cfg.env.id,
-            "num_envs": cfg.env.get("num_envs", 1), "seed": cfg.seed, "rho0": cfg.rho0, "cost_limit": cfg.cost_limit, "history": progress["history"],
-            "total_frames": progress["total_frames"], "partial": True}
+            "num_envs": cfg.env.get("num_envs", 1), "seed": cfg.seed, "rho0": cfg.rho0, "cost_limit": cfg.cost_limit,
+            "history": progress["history"], "total_frames": progress["total_frames"], "partial": True}
 
 
 def find_runs(paths) -> list[dict]:
