@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
-from contextlib import contextmanager
 
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -25,29 +23,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 import hcrl_torchrl.optim as optim_module
 from hcrl_torchrl.envs import make_env
 from hcrl_torchrl.training import PPOAgent
+from _timing import Clock
 from train_step import config
-
-
-class Clock:
-    """Cumulative seconds per named piece; ``wrap`` times every call of an attribute of an object or module."""
-
-    def __init__(self) -> None:
-        self.totals: dict[str, float] = {}
-
-    @contextmanager
-    def piece(self, name: str):
-        start = time.perf_counter()
-        yield
-        self.totals[name] = self.totals.get(name, 0.0) + time.perf_counter() - start
-
-    def wrap(self, owner, attribute: str, name: str) -> None:
-        inner = getattr(owner, attribute)
-
-        def timed(*args, **kwargs):
-            with self.piece(name):
-                return inner(*args, **kwargs)
-
-        setattr(owner, attribute, timed)
 
 
 def minibatch_pieces(agent: PPOAgent, flat, batches, clock: Clock) -> None:
@@ -87,8 +64,7 @@ def main():
     for attribute, name in (("_reached_leaves", "graph_walk"), ("gram_sum", "gram"), ("harmonic_weights", "solve"),
                             ("_add_combination", "write_grad")):
         harmonic.wrap(optim_module, attribute, name)
-    grad = torch.autograd.grad
-    harmonic.wrap(torch.autograd, "grad", "gradient_passes")
+    restore = harmonic.wrap(torch.autograd, "grad", "gradient_passes")
     try:
         counted = -1  # the first pass over the batch is a warm-up
         while counted < args.minibatches:
@@ -102,9 +78,8 @@ def main():
             else:
                 counted += len(batches)
     finally:
-        torch.autograd.grad = grad
-    result = {name: {k: round(v / counted * 1e3, 3) for k, v in clock.totals.items()}
-              for name, clock in clocks.items()}
+        restore()
+    result = {name: clock.per_call_ms(counted) for name, clock in clocks.items()}
     for name, pieces in result.items():
         print(name, "  ".join(f"{k} {v:.3f}" for k, v in pieces.items()), "(ms per minibatch of 64)")
     total = {name: sum(result[name][k] for k in ("loss_forward", "critic_backward", "actor_backward", "adam_step"))
