@@ -39,7 +39,7 @@ agent:
   critic_lr: 3e-4
   critic_lr_end: 1e-6
   alpha_lr: 3e-4
-  compile: false           # torch.compile the critic loss (about 30 s of compiling; faster updates after)
+  compile: false           # torch.compile the critic loss (about 20 s of compiling, then 1.1-1.2x faster updates)
 
 hydra:
   run:
