@@ -20,10 +20,10 @@ def main(cfg):
     if cfg.get("campaign_file"):  # +campaign_file=<yaml>: a campaign outside conf/campaign/
         cfg.campaign = OmegaConf.load(cfg.campaign_file)
     if cfg.status:  # the table, and the runs' small files copied to results (for committing partial results)
-        root = Path(cfg.root).absolute()
-        jobs = build_jobs(cfg.campaign, root)
+        root, results = Path(cfg.root).absolute(), Path(cfg.results).absolute()
+        jobs = build_jobs(cfg.campaign, root, results=results)
         print(status_table(jobs))
-        print(f"{sync_results(jobs, root, Path(cfg.results).absolute())} files copied to {cfg.results}")
+        print(f"{sync_results(jobs, root, results)} files copied to {cfg.results}")
     elif cfg.launcher == "slurm":
         for command in slurm_commands(cfg):
             print(" ".join(command))

@@ -71,6 +71,31 @@ def test_status_table_and_names(tmp_path):
     assert len(commands) == 2 and all("hydra/launcher=submitit_slurm" in c and "seed=0,1" in c for c in commands)
 
 
+def test_committed_results_count_as_done_in_a_fresh_checkout(tmp_path):
+    """The run directories (checkpoints, buffers) are not committed: in a fresh checkout a run whose committed
+    eval.json reached its budget is done and not run again; a committed partial, or a finish at another budget,
+    is not."""
+    results = tmp_path / "results"
+
+    def commit(name, frames, final=True):
+        run = results / "t" / "SafetyHopperVelocity-v1" / name
+        run.mkdir(parents=True)
+        (run / "progress.json").write_text(json.dumps({"frames": frames, "history": []}))
+        if final:
+            (run / "eval.json").write_text(json.dumps({"frames": frames, "TAR": 1.0, "cost": 0.0}))
+
+    commit("dsac_lag_seed0", 400)
+    commit("dsac_lag_seed1", 200, final=False)  # a partial: its checkpoint was lost with the old checkout
+    commit("dsac_hlag_rho0.9_seed0", 300)  # finished at another budget
+    jobs = build_jobs(campaign(seeds=[0, 1]), tmp_path / "runs", results=results)
+    table = status_table(jobs)
+    assert "| dsac_lag_seed0 | done | 400 / 400 |" in table
+    assert "| dsac_lag_seed1 | pending |" in table and "| dsac_hlag_rho0.9_seed0 | pending |" in table
+    assert table.endswith("1 done, 3 pending")
+    without_results = build_jobs(campaign(seeds=[0, 1]), tmp_path / "runs")
+    assert status_table(without_results).endswith("4 pending")
+
+
 def test_batched_collection_runs_are_runs_of_their_own(tmp_path):
     """num_envs in a grid: its own run names and directories (single-env names unchanged), env.num_envs in the
     command and the Slurm sweep, and its own method in the report."""

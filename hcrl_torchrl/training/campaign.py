@@ -6,7 +6,9 @@ A campaign (``conf/campaign/<name>.yaml``) lists grids of (algorithm, env, const
 checkpoints and exits at its first batch after the deadline (resumable); finished runs (an ``eval.json``)
 are never run again, and a run held by a live process (its ``run.lock``) is never started twice. Each run
 lives in ``<root>/<campaign>/<env id>/<run name>``; its small files (``progress.json`` with the evaluation
-history, ``eval.json``, ``config.yaml``) are copied to ``<results>/<campaign>/...`` for committing.
+history, ``eval.json``, ``config.yaml``) are copied to ``<results>/<campaign>/...`` for committing. A run whose
+committed copy holds an ``eval.json`` at the run's budget counts as done even where ``<root>`` is gone (a fresh
+checkout): the large files are not committed, the result is.
 """
 
 from __future__ import annotations
@@ -54,6 +56,7 @@ class Job:
     overrides: list[str] = field(default_factory=list)
     run_dir: Path = Path()
     num_envs: int = 1  # env.num_envs: worlds collected in one batched env
+    results_dir: Path | None = None  # where the run's small files are copied (committed)
 
     @property
     def name(self) -> str:
@@ -96,9 +99,11 @@ def _as_list(value, name: str, grid: int) -> list:
     return [value]
 
 
-def build_jobs(campaign: DictConfig, root: Path, conf_dir: Path = ROOT / "conf") -> list[Job]:
+def build_jobs(campaign: DictConfig, root: Path, conf_dir: Path = ROOT / "conf",
+               results: Path | None = None) -> list[Job]:
     """Every run of the campaign's grids, checked: unknown envs, constraints, algorithms, bad seeds, rho0 or
-    budgets raise :class:`CampaignError` naming the grid, the key and the value."""
+    budgets raise :class:`CampaignError` naming the grid, the key and the value. ``results``: the directory
+    the runs' small files are copied to (its finished runs count as done)."""
     env_ids = _env_ids(conf_dir)
     if not campaign.get("name") or not str(campaign.name).replace("_", "").replace("-", "").isalnum():
         raise CampaignError(f"campaign.name must be a plain name (letters, digits, _ and -), got {campaign.get('name')!r}")
@@ -109,6 +114,8 @@ def build_jobs(campaign: DictConfig, root: Path, conf_dir: Path = ROOT / "conf")
     for i, grid in enumerate(grids):
         for job in _grid_jobs(grid, i, env_ids):
             job.run_dir = Path(root) / str(campaign.name) / job.env_id / job.name
+            if results is not None:
+                job.results_dir = Path(results) / str(campaign.name) / job.env_id / job.name
             if job.run_dir not in seen:  # the same run may be declared by two grids (e.g. rho0=0.9 in both)
                 seen.add(job.run_dir)
                 jobs.append(job)
@@ -166,10 +173,22 @@ def _held(run_dir: Path) -> bool:
     return False
 
 
+def _committed_frames(job: Job) -> int | None:
+    """The frames of the run's committed ``eval.json`` when it reached the run's budget, else None."""
+    if job.results_dir is None or not (job.results_dir / "eval.json").exists():
+        return None
+    frames = int(json.loads((job.results_dir / "eval.json").read_text()).get("frames", -1))
+    return frames if frames == job.total_frames else None
+
+
 def job_state(job: Job) -> tuple[str, int]:
-    """(state, frames reached): done, running (held by a live process), partial or pending."""
+    """(state, frames reached): done (here or in the committed results), running (held by a live process),
+    partial or pending."""
     if (job.run_dir / "eval.json").exists():
         return "done", int(json.loads((job.run_dir / "eval.json").read_text()).get("frames", job.total_frames))
+    committed = _committed_frames(job)
+    if committed is not None and not job.run_dir.exists():
+        return "done", committed
     if _held(job.run_dir):
         state = "running"
     else:
@@ -220,7 +239,7 @@ def run_campaign(cfg: DictConfig, *, log=print) -> dict:
     except ValueError as err:
         raise CampaignError(str(err)) from None
     root, results = Path(cfg.root).absolute(), Path(cfg.results).absolute()
-    jobs = build_jobs(cfg.campaign, root)
+    jobs = build_jobs(cfg.campaign, root, results=results)
     deadline = time.time() + float(cfg.hours) * 3600
     log(f"campaign {cfg.campaign.name}: {len(jobs)} runs, {cfg.jobs} at a time, until "
         f"{time.strftime('%H:%M:%S', time.localtime(deadline))}\n" + status_table(jobs))
