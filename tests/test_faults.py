@@ -1,8 +1,9 @@
 """Kill a training run anywhere (SIGKILL: no handler runs), resume it, repeat: it ends as if it had never stopped.
 
 Each algorithm's tiny config runs once uninterrupted; the same config is then killed at random moments
-(after each session's first new checkpoint plus a random delay: in training, in evaluation, in the middle of
-a checkpoint write) and resumed until it finishes. The two runs must end with bitwise identical parameters,
+(after each session's first new checkpoint plus a random delay of up to one and a half checkpoint intervals, as timed on
+the uninterrupted run: in training, in evaluation, in the middle of a checkpoint write) and resumed until it
+finishes. Scaling the delay to the machine's speed keeps every kill landing before the run ends. The two runs must end with bitwise identical parameters,
 optimizer states and multiplier, the same evaluation history (every TAR and cost equal, one entry per
 evaluation point) and, for DSAC, the same replay buffer. Every checkpoint a kill leaves behind must be whole.
 """
@@ -49,14 +50,25 @@ def buffer_contents(buffer_dir: Path):
 
 
 def uninterrupted(tmp_path, algorithm, total_frames):
+    """The reference run, and the mean wall time between its checkpoints (progress.json rewrites)."""
     run = tmp_path / "reference"
-    proc = subprocess.run(command(algorithm, run, total_frames), cwd=ROOT, env=ENV, capture_output=True, text=True,
-                          timeout=600)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return run
+    proc = subprocess.Popen(command(algorithm, run, total_frames), cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    progress, writes, seen = run / "progress.json", [], None
+    deadline = time.time() + 600
+    while proc.poll() is None and time.time() < deadline:
+        mtime = progress.stat().st_mtime_ns if progress.exists() else None
+        if mtime != seen:
+            seen = mtime
+            writes.append(time.perf_counter())
+        time.sleep(0.002)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err[-3000:]
+    assert len(writes) >= 3, f"only {len(writes)} checkpoints seen in the reference run"
+    return run, (writes[-1] - writes[0]) / (len(writes) - 1)
 
 
-def killed_and_resumed(tmp_path, algorithm, total_frames, kills, seed):
+def killed_and_resumed(tmp_path, algorithm, total_frames, kills, seed, interval):
     rng = random.Random(seed)
     run = tmp_path / "killed"
     survived = 0
@@ -75,7 +87,7 @@ def killed_and_resumed(tmp_path, algorithm, total_frames, kills, seed):
                 if progress.exists() and progress.stat().st_mtime_ns != seen:
                     break
                 time.sleep(0.05)
-            time.sleep(rng.uniform(0.0, 1.0))
+            time.sleep(rng.uniform(0.0, 1.5 * interval))
             if proc.poll() is None:
                 proc.send_signal(signal.SIGKILL)
                 survived += 1
@@ -115,9 +127,9 @@ def assert_same_outcome(reference: Path, killed: Path, algorithm: str, total: in
 @pytest.mark.parametrize("algorithm", ["dsac", "ppo"])
 def test_sigkill_anywhere_ends_as_if_never_stopped(tmp_path, algorithm):
     total, kills = 2000, 3
-    reference = uninterrupted(tmp_path, algorithm, total)
-    killed, survived = killed_and_resumed(tmp_path, algorithm, total, kills, seed=0)
-    assert survived == kills
+    reference, interval = uninterrupted(tmp_path, algorithm, total)
+    killed, survived = killed_and_resumed(tmp_path, algorithm, total, kills, seed=0, interval=interval)
+    assert survived == kills, f"{survived} of {kills} kills landed before the run ended (checkpoint every {interval:.2f} s)"
     assert_same_outcome(reference, killed, algorithm, total)
 
 
@@ -126,7 +138,7 @@ def test_sigkill_anywhere_ends_as_if_never_stopped(tmp_path, algorithm):
 @pytest.mark.parametrize("seed", [1, 2])
 def test_sigkill_ten_times(tmp_path, algorithm, seed):
     total, kills = 6000, 10
-    reference = uninterrupted(tmp_path, algorithm, total)
-    killed, survived = killed_and_resumed(tmp_path, algorithm, total, kills, seed)
-    assert survived == kills
+    reference, interval = uninterrupted(tmp_path, algorithm, total)
+    killed, survived = killed_and_resumed(tmp_path, algorithm, total, kills, seed, interval)
+    assert survived == kills, f"{survived} of {kills} kills landed before the run ended (checkpoint every {interval:.2f} s)"
     assert_same_outcome(reference, killed, algorithm, total)
