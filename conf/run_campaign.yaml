@@ -16,6 +16,9 @@ status: false       # print the status table, copy the runs' small files to resu
 launcher: local     # local | slurm
 dry_run: false      # with launcher=slurm: print the commands instead of running them
 min_start_s: 120    # no run is started with less than this left before the deadline
+fit_margin: 1.15    # a run starts only if fit_margin x its expected time (from the runs' recorded seconds per
+                    # frame) fits before the deadline: its checkpoint is not committed, so a run cut by the
+                    # session's end would restart in a fresh checkout; 0 starts every run
 grace_s: 300        # a run still alive this long after the deadline gets SIGTERM (it checkpoints and exits)
 poll_s: 5
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
-from hcrl_torchrl.training.campaign import CampaignError, build_jobs, slurm_commands, status_table
+from hcrl_torchrl.training.campaign import CampaignError, build_jobs, expected_seconds, slurm_commands, status_table
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_RUN = ["frames_per_batch=200", "init_random_frames=200", "eval_every=200", "eval_episodes=1",
@@ -96,6 +96,23 @@ def test_committed_results_count_as_done_in_a_fresh_checkout(tmp_path):
     assert status_table(without_results).endswith("4 pending")
 
 
+def test_a_run_expected_to_outlast_the_session_is_left_for_the_next(tmp_path):
+    """A run's checkpoint is not committed, so a session starts only the runs it can expect to finish: the
+    expectation comes from the seconds per frame the campaign's runs recorded (progress.json's train_time_s)."""
+    results = tmp_path / "results" / "t" / "SafetyHopperVelocity-v1"
+    (results / "dsac_lag_seed0").mkdir(parents=True)
+    (results / "dsac_lag_seed0" / "progress.json").write_text(json.dumps({"frames": 400, "train_time_s": 4000.0}))
+    (results / "dsac_lag_seed0" / "eval.json").write_text(json.dumps({"frames": 400}))
+    jobs = build_jobs(campaign(seeds=[0, 1]), tmp_path / "runs", results=tmp_path / "results")
+    expected = {j.name: expected_seconds(j, jobs) for j in jobs}
+    assert expected["dsac_lag_seed1"] == pytest.approx(4000.0)  # 10 s per frame, 400 frames left
+    assert expected["dsac_hlag_rho0.9_seed0"] == pytest.approx(4000.0)  # the same algorithm's rate on the task
+    proc = run_runner(tmp_path, campaign(seeds=[0, 1]), "hours=0.5")  # 1,800 s: none of the three fits
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.count("left for a later session") == 3 and "started" not in proc.stdout
+    assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").rglob("*.pt"))
+
+
 def test_batched_collection_runs_are_runs_of_their_own(tmp_path):
     """num_envs in a grid: its own run names and directories (single-env names unchanged), env.num_envs in the
     command and the Slurm sweep, and its own method in the report."""
@@ -137,10 +154,13 @@ def test_time_budget_stops_runs_resumable(tmp_path):
     assert elapsed < 15 + 60  # the deadline, plus one batch, a checkpoint and the interpreter start-up
     progress = json.loads(next((tmp_path / "runs").rglob("progress.json")).read_text())
     assert 0 < progress["frames"] < 200_000 and "1 partial" in proc.stdout
-    proc = run_runner(tmp_path, camp, f"hours={8 / 3600}", "jobs=1")
+    deferred = run_runner(tmp_path, camp, f"hours={8 / 3600}", "jobs=1")  # its recorded rate: it cannot finish
+    assert "left for a later session" in deferred.stdout and "resumed" not in deferred.stdout
+    proc = run_runner(tmp_path, camp, f"hours={8 / 3600}", "jobs=1", "fit_margin=0")  # 0: start it regardless
     assert "resumed" in proc.stdout
     later = json.loads(next((tmp_path / "runs").rglob("progress.json")).read_text())
     assert later["frames"] > progress["frames"]
+    assert later["train_time_s"] > progress["train_time_s"] > 0  # the time of both sessions
 
 
 def test_runner_killed_mid_grid_loses_and_repeats_nothing(tmp_path):

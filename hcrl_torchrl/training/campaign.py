@@ -8,7 +8,11 @@ are never run again, and a run held by a live process (its ``run.lock``) is neve
 lives in ``<root>/<campaign>/<env id>/<run name>``; its small files (``progress.json`` with the evaluation
 history, ``eval.json``, ``config.yaml``) are copied to ``<results>/<campaign>/...`` for committing. A run whose
 committed copy holds an ``eval.json`` at the run's budget counts as done even where ``<root>`` is gone (a fresh
-checkout): the large files are not committed, the result is.
+checkout): the large files are not committed, the result is. Since those large files are lost with a
+checkout, a session starts a run only when it can expect to finish it before the deadline: the expectation is
+the run's frames left times the seconds per frame recorded (``train_time_s`` in ``progress.json``) by the
+campaign's runs of the same method and task, here or committed, times ``fit_margin``; a run with nothing to
+estimate from is started.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from ..constraints import constraint_spec
 from ..validation import check_number
 from .run import has_checkpoint
 
-__all__ = ["CampaignError", "Job", "build_jobs", "run_campaign", "slurm_commands", "status_table"]
+__all__ = ["CampaignError", "Job", "build_jobs", "expected_seconds", "run_campaign", "slurm_commands", "status_table"]
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPTS = {"dsac": "dsac_hlag.py", "ppo": "ppo_hlag.py"}
@@ -223,6 +227,28 @@ def sync_results(jobs: list[Job], root: Path, results: Path) -> int:
     return copied
 
 
+def _recorded_rate(job: Job) -> float | None:
+    """Seconds per frame recorded by the run (its progress.json here, else its committed copy)."""
+    for directory in (job.run_dir, job.results_dir):
+        if directory is not None and (directory / "progress.json").exists():
+            progress = json.loads((directory / "progress.json").read_text())
+            seconds, frames = progress.get("train_time_s"), progress.get("frames", 0)
+            return seconds / frames if seconds is not None and frames > 0 else None
+    return None
+
+
+def expected_seconds(job: Job, jobs: list[Job]) -> float | None:
+    """The wall seconds the run's frames left are expected to take: the median seconds per frame of the
+    campaign's runs of the same method (run name without seed) on the same task, else of the same algorithm
+    and env count on the task; None when no run of either has recorded its time."""
+    frames_left = job.total_frames - job_state(job)[1]
+    for same in (lambda j: j.stem == job.stem, lambda j: (j.algorithm, j.num_envs) == (job.algorithm, job.num_envs)):
+        rates = sorted(r for j in jobs if j.env_id == job.env_id and same(j) and (r := _recorded_rate(j)) is not None)
+        if rates:
+            return rates[len(rates) // 2] * frames_left
+    return None
+
+
 def _order(jobs: list[Job]) -> list[Job]:
     """Partial runs first (finish what was started), then by seed, so every method gets its seed 0 first."""
     states = {id(j): job_state(j)[0] for j in jobs}
@@ -264,7 +290,8 @@ class _Session:
 
     def __init__(self, cfg: DictConfig, jobs: list[Job], deadline: float, root: Path, results: Path, log) -> None:
         self.cfg, self.deadline, self.root, self.results, self.log = cfg, deadline, root, results, log
-        self.queue = _order(jobs)
+        self.jobs, self.queue = jobs, _order(jobs)
+        self.deferred: set[str] = set()  # runs left for a later session (expected to outlast this one)
         self.running: dict[int, tuple[Job, subprocess.Popen]] = {}
         self.failed: list[str] = []
         self.stopping = False
@@ -278,11 +305,27 @@ class _Session:
     def _time_left(self) -> bool:
         return time.time() < self.deadline - float(self.cfg.min_start_s)
 
+    def _next_fitting(self) -> Job | None:
+        """The first queued run expected to finish before the deadline (taken off the queue)."""
+        left = self.deadline - time.time()
+        for i, job in enumerate(self.queue):
+            expected = expected_seconds(job, self.jobs)
+            if expected is None or expected * float(self.cfg.fit_margin) <= left:
+                return self.queue.pop(i)
+            if job.name not in self.deferred:
+                self.deferred.add(job.name)
+                self.log(f"left for a later session: {job.env_id}/{job.name} (expected {expected / 60:.0f} min, "
+                         f"{left / 60:.0f} min left)")
+        return None
+
     def run(self) -> None:
         while self.queue or self.running:
             while self.queue and len(self.running) < self.cfg.jobs and not self.stopping and self._time_left():
-                self._launch(self.queue.pop(0))
-            if not self.running and (self.stopping or not self._time_left()):
+                job = self._next_fitting()
+                if job is None:
+                    break
+                self._launch(job)
+            if not self.running:  # nothing could be started: stopping, out of time, or no run fits
                 break
             time.sleep(float(self.cfg.poll_s))
             self._reap()

@@ -184,6 +184,7 @@ class Run:
         self.logger = self._make_logger()
         self._start = time.perf_counter()
         self._start_frames = 0  # frames of earlier sessions of a resumed run (set by restore)
+        self._earlier_time: float | None = 0.0  # training seconds of earlier sessions (None: not recorded)
         self._bar = None
         self.env = self.eval_env = None  # set by make_envs; their states are part of every checkpoint
         self._rng_to_restore = None  # a resumed run's RNG states, set when its first batch is collected
@@ -304,9 +305,17 @@ class Run:
         out = {**result, "algorithm": self.algorithm, "constraint": self.cfg.constraint.name,
                "env": self.cfg.env.id, "num_envs": self.cfg.env.get("num_envs", 1), "seed": self.cfg.seed,
                "rho0": self.cfg.rho0, "cost_limit": self.cfg.cost_limit, "history": self.history,
-               "wall_time_s": time.perf_counter() - self._start}
+               "wall_time_s": time.perf_counter() - self._start, "train_time_s": self.train_time_s}
         (self.dir / "eval.json").write_text(json.dumps(out, indent=2))
         return out
+
+    @property
+    def train_time_s(self) -> float | None:
+        """Wall seconds of every session of the run so far (None when an earlier session did not record its
+        own: a checkpoint of an earlier version)."""
+        if self._earlier_time is None:
+            return None
+        return self._earlier_time + time.perf_counter() - self._start
 
     # --- checkpoints ------------------------------------------------------------------------------------
     def save(self, agent) -> None:
@@ -314,7 +323,7 @@ class Run:
         buffer = getattr(agent, "replay_buffer", None)
         state = {"agent": agent.state_dict(), "frames": self.frames, "iterations": self.iterations,
                  "next_eval": self.next_eval, "next_checkpoint": self.next_checkpoint, "history": self.history,
-                 "rng": global_rng_state(), "envs": self._env_states()}
+                 "rng": global_rng_state(), "envs": self._env_states(), "train_time_s": self.train_time_s}
         # the whole checkpoint (state and replay buffer) goes to a new directory; a rename makes it complete,
         # the pointer's atomic replacement makes it current, and only then are the older ones deleted: a kill at
         # any moment leaves the previous checkpoint or the new one, whole
@@ -341,7 +350,8 @@ class Run:
                 shutil.rmtree(legacy)
             elif legacy.exists():
                 legacy.unlink()
-        progress = {"frames": self.frames, "total_frames": self.cfg.total_frames, "history": self.history}
+        progress = {"frames": self.frames, "total_frames": self.cfg.total_frames, "history": self.history,
+                    "train_time_s": state["train_time_s"]}
         tmp = self.dir / (PROGRESS + ".tmp")
         tmp.write_text(json.dumps(progress))
         tmp.replace(self.dir / PROGRESS)
@@ -356,6 +366,7 @@ class Run:
         agent.load_state_dict(state["agent"])
         self.frames, self.iterations = state["frames"], state["iterations"]
         self._start_frames = self.frames
+        self._earlier_time = state.get("train_time_s")
         self.next_eval, self.next_checkpoint = state["next_eval"], state["next_checkpoint"]
         self.history = state["history"]
         self._rng_to_restore = state["rng"]
