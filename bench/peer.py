@@ -1,6 +1,6 @@
-"""Ours against OmniSafe at equal work: PPO-Lag on SafetyHopperVelocity-v1, side by side in one run.
+"""Ours against OmniSafe at equal work: PPO-Lag and SAC-Lag on SafetyHopperVelocity-v1, side by side in one run.
 
-    python bench/peer.py [--steps 40000] [--repeats 3] [--venv /tmp/omnisafe310]
+    python bench/peer.py [--algo ppo sac] [--steps 40000] [--updates 400] [--repeats 3] [--venv /tmp/omnisafe310]
 
 Both sides: the same networks (``--hidden``, ``--activation``; actor and the two critics), env steps per
 batch (``--batch``), passes over each batch (``--epochs``), minibatch size, one torch thread, one env, cost
@@ -14,6 +14,15 @@ Per side and repeat: collection time (OmniSafe's Time/Rollout; ours: the loop's 
 minibatch updates, the multiplier), end-to-end = collection + update (set-up and evaluation excluded on both
 sides). Medians over repeats, sides alternating. The last line is a JSON object of the ratios ours /
 OmniSafe (> 1: ours faster).
+
+SAC-Lag (``--algo sac``): gradient updates per second at OmniSafe's SACLag layout: 2x256 ReLU actor and
+critics (``--sac-hidden``), twin reward Q-nets and one cost Q-net, batch 256, the actor (and the targets'
+soft update) every 2nd update. Each side fills its replay buffer with 5,000 random-action env steps, makes
+20 untimed updates, then times ``--updates`` of its own update calls (ours: ``SACAgent.gradient_step`` on a
+``replay_buffer.sample()``, ``agent.critic=sac``, ``agent.num_cost_qvalue_nets=1``; OmniSafe:
+``SACLag._update``, bench/peer_omnisafe.py). What differs inside one update, as the libraries do it: ours
+tunes the temperature (OmniSafe's SACLag keeps alpha 0.2) and keeps the critics out of the actor's backward;
+OmniSafe clips every gradient norm at 40 and draws the next action twice (reward and cost targets).
 """
 
 from __future__ import annotations
@@ -63,10 +72,7 @@ def run_omnisafe(python: Path, args) -> dict:
         cmd = [str(python), str(ROOT / "bench" / "peer_omnisafe.py"), "--steps", str(args.steps), "--batch",
                str(args.batch), "--epochs", str(args.epochs), "--minibatch", str(args.minibatch), "--hidden",
                *map(str, args.hidden), "--activation", args.activation, "--out", out]
-        proc = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
-        if proc.returncode != 0:
-            raise RuntimeError(f"OmniSafe run failed: {proc.stderr[-2000:]}")
-        r = json.loads(proc.stdout.strip().splitlines()[-1])
+        r = _run_json(cmd, "OmniSafe PPOLag run")
     return {"collect_s": r["rollout_s"], "update_s": r["update_s"], "env_steps": r["env_steps"],
             "updates": r["minibatch_updates"]}
 
@@ -106,10 +112,54 @@ minibatches = {args.epochs} * -(-{args.batch} // {args.minibatch}) * ({args.step
 print(json.dumps({{"collect_s": loop_s - times["update"], "update_s": times["update"], "env_steps": {args.steps},
                   "updates": minibatches}}))
 """
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
-                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    return _run_json([sys.executable, "-c", code], "our PPO-Lag run")
+
+
+def run_ours_sac(args) -> dict:
+    """Seconds of ``args.updates`` SACAgent.gradient_step calls at OmniSafe's SACLag layout."""
+    hidden = ",".join(map(str, args.sac_hidden))
+    code = f"""
+import json, time, torch
+torch.set_num_threads(1)
+from hydra import compose, initialize_config_dir
+from torchrl.collectors import Collector
+from hcrl_torchrl.envs import make_env
+from hcrl_torchrl.training import SACAgent
+with initialize_config_dir({str(ROOT / 'conf')!r}, version_base="1.3"):
+    cfg = compose("dsac_hlag", overrides=["constraint=lag", "env=hopper", "device=cpu", "agent.critic=sac",
+        "agent.num_cells=[{hidden}]", "agent.activation=relu", "agent.num_cost_qvalue_nets=1", "agent.policy_delay=2",
+        "agent.batch_size=256", "agent.buffer_size=100000"])
+env = make_env(cfg.env.id, seed=0)
+agent = SACAgent(cfg, env, torch.device("cpu"))
+collector = Collector(env, agent.exploration_policy, frames_per_batch=5000, total_frames=5000,
+                      init_random_frames=5000, track_traj_ids=False)
+for data in collector:
+    agent.replay_buffer.extend(data.reshape(-1))
+collector.shutdown()
+for _ in range(20):
+    agent.gradient_step(agent.replay_buffer.sample())
+start = time.perf_counter()
+for _ in range({args.updates}):
+    agent.gradient_step(agent.replay_buffer.sample())
+print(json.dumps({{"update_s": time.perf_counter() - start, "updates": {args.updates}}}))
+"""
+    return _run_json([sys.executable, "-c", code], "our SAC run")
+
+
+def run_omnisafe_sac(python: Path, args) -> dict:
+    with tempfile.TemporaryDirectory() as out:
+        cmd = [str(python), str(ROOT / "bench" / "peer_omnisafe.py"), "--algo", "SACLag", "--updates",
+               str(args.updates), "--sac-batch", "256", "--hidden", *map(str, args.sac_hidden), "--activation", "relu",
+               "--out", out]
+        r = _run_json(cmd, "OmniSafe SACLag run")
+    assert (r["reward_q_nets"], r["cost_q_nets"], r["policy_delay"]) == (2, 1, 2), r  # the layout ours copies
+    return {"update_s": r["update_s"], "updates": r["updates"]}
+
+
+def _run_json(cmd: list[str], what: str) -> dict:
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"})
     if proc.returncode != 0:
-        raise RuntimeError(f"our run failed: {proc.stderr[-2000:]}")
+        raise RuntimeError(f"{what} failed: {proc.stderr[-2000:]}")
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
@@ -126,36 +176,73 @@ def main() -> None:
     parser.add_argument("--minibatch", type=int, default=64)
     parser.add_argument("--hidden", type=int, nargs="+", default=[64, 64])
     parser.add_argument("--activation", default="tanh", choices=["tanh", "relu"])
+    parser.add_argument("--algo", nargs="+", choices=["ppo", "sac"], default=["ppo", "sac"])
+    parser.add_argument("--updates", type=int, default=400, help="timed SAC-Lag gradient updates per side and repeat")
+    parser.add_argument("--sac-hidden", type=int, nargs="+", default=[256, 256])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--venv", type=Path, default=Path("/tmp/omnisafe310"))
     args = parser.parse_args()
     python, why = omnisafe_python(args.venv)
     if python is None:
         print(f"OmniSafe side skipped: {why}")
+    out = {"config": {"steps": args.steps, "batch": args.batch, "epochs": args.epochs, "minibatch": args.minibatch,
+                      "hidden": args.hidden, "activation": args.activation, "sac_hidden": args.sac_hidden,
+                      "sac_updates": args.updates}}
+    if "ppo" in args.algo:
+        out.update(compare_ppo(args, python))
+    if "sac" in args.algo:
+        out.update(compare_sac(args, python))
+    print(json.dumps(out))
+
+
+def _alternating(repeats: int, python, run) -> dict[str, list]:
+    """``run(side)`` for each side and repeat, sides alternating first; OmniSafe's skipped without its venv."""
     sides = {"ours": [], "omnisafe": []}
-    for i in range(args.repeats):
-        order = ["ours", "omnisafe"] if i % 2 == 0 else ["omnisafe", "ours"]
-        for side in order:
+    for i in range(repeats):
+        for side in (["ours", "omnisafe"] if i % 2 == 0 else ["omnisafe", "ours"]):
             if side == "omnisafe" and python is None:
                 continue
             start = time.perf_counter()
-            r = rates(run_ours(args) if side == "ours" else run_omnisafe(python, args))
-            sides[side].append(r)
-            print(f"{side:8s} repeat {i}: collection {r['collect_steps_per_s']:.0f} steps/s, updates "
-                  f"{r['updates_per_s']:.0f}/s ({r['updates']} minibatch updates), end to end {r['steps_per_s']:.0f} "
-                  f"steps/s  ({time.perf_counter() - start:.0f} s)", flush=True)
-    med = {s: {k: statistics.median(r[k] for r in rs) for k in rs[0]} for s, rs in sides.items() if rs}
+            sides[side].append(run(side))
+            print(f"{side:8s} repeat {i}: {sides[side][-1]['line']}  ({time.perf_counter() - start:.0f} s)", flush=True)
+    return {side: rs for side, rs in sides.items() if rs}
+
+
+def compare_ppo(args, python) -> dict:
+    def run(side):
+        r = rates(run_ours(args) if side == "ours" else run_omnisafe(python, args))
+        r["line"] = (f"PPO-Lag collection {r['collect_steps_per_s']:.0f} steps/s, updates {r['updates_per_s']:.0f}/s "
+                     f"({r['updates']} minibatch updates), end to end {r['steps_per_s']:.0f} steps/s")
+        return r
+
+    keys = ("collect_steps_per_s", "updates_per_s", "steps_per_s", "updates")
+    med = {side: {k: statistics.median(r[k] for r in rs) for k in keys}
+           for side, rs in _alternating(args.repeats, python, run).items()}
     for side, m in med.items():
-        print(f"{side:8s} median: collection {m['collect_steps_per_s']:.0f} steps/s, updates {m['updates_per_s']:.0f}/s, "
-              f"end to end {m['steps_per_s']:.0f} steps/s")
+        print(f"{side:8s} median: PPO-Lag collection {m['collect_steps_per_s']:.0f} steps/s, updates "
+              f"{m['updates_per_s']:.0f}/s, end to end {m['steps_per_s']:.0f} steps/s")
     out = {f"{side}_{k}": round(v, 1) for side, m in med.items() for k, v in m.items()}
     if "omnisafe" in med:
-        for k in ("collect_steps_per_s", "updates_per_s", "steps_per_s"):
+        for k in keys[:3]:
             out[f"ratio_{k}"] = round(med["ours"][k] / med["omnisafe"][k], 3)
-    print(json.dumps({"config": {"steps": args.steps, "batch": args.batch, "epochs": args.epochs,
-                                 "minibatch": args.minibatch, "hidden": args.hidden, "activation": args.activation},
-                      **out}))
+    return out
 
+
+def compare_sac(args, python) -> dict:
+    def run(side):
+        r = run_ours_sac(args) if side == "ours" else run_omnisafe_sac(python, args)
+        r["updates_per_s"] = r["updates"] / r["update_s"]
+        r["line"] = f"SAC-Lag {r['updates_per_s']:.1f} updates/s ({1e3 / r['updates_per_s']:.1f} ms per update)"
+        return r
+
+    med = {side: statistics.median(r["updates_per_s"] for r in rs)
+           for side, rs in _alternating(args.repeats, python, run).items()}
+    for side, m in med.items():
+        print(f"{side:8s} median: SAC-Lag {m:.1f} updates/s ({1e3 / m:.1f} ms per update)")
+    out = {f"sac_{side}_updates_per_s": round(m, 1) for side, m in med.items()}
+    if "omnisafe" in med:
+        out["ratio_sac_updates_per_s"] = round(med["ours"] / med["omnisafe"], 3)
+    return out
 
 if __name__ == "__main__":
     main()

@@ -27,6 +27,7 @@ checkpoint_every: 50000
 progress_bar: true
 agent:
   critic: dsac-t           # or sac (twin Q)
+  num_cost_qvalue_nets: null  # cost critics (null: as many as the reward critics, 2; OmniSafe's SAC-Lag has 1)
   num_cells: [256, 256, 256]
   activation: gelu         # hidden layers: gelu (paper), tanh or relu
   gamma: 0.99

@@ -19,7 +19,8 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
 from .validation import check_choice
 
-__all__ = ["ACTIVATIONS", "GaussianParams", "TanhNormalSampler", "make_ppo_models", "make_sac_models"]
+__all__ = ["ACTIVATIONS", "GaussianParams", "TanhNormalSampler", "make_ppo_models", "make_sac_models",
+           "tanh_normal_parts", "tanh_normal_rsample"]
 
 #: the hidden-layer activations the configs name (``agent.activation``); GELU is the paper's
 ACTIVATIONS = {"gelu": nn.GELU, "tanh": nn.Tanh, "relu": nn.ReLU}
@@ -91,37 +92,67 @@ def make_ppo_models(obs_dim: int, action_dim: int, *, num_cells: Sequence[int] =
             critic("state_value"), critic("state_cost_value"))
 
 
+def tanh_normal_rsample(loc: torch.Tensor, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(action, log-probability) of one reparametrised draw of TorchRL's ``TanhNormal(loc, scale)`` on [-1, 1]:
+    the arithmetic of its ``rsample_and_log_prob`` (the log-probability from the pre-tanh draw, with
+    TorchRL's safe tanh), differentiable in ``loc`` and ``scale``."""
+    preimage = loc + torch.empty(loc.shape, dtype=loc.dtype, device=loc.device).normal_() * scale
+    lim = 1.0 - torch.finfo(preimage.dtype).resolution
+    action = preimage.tanh().clamp(-lim, lim)  # TorchRL's safe tanh
+    log_normal = -((preimage - loc) ** 2) / (2 * scale ** 2) - scale.log() - math.log(math.sqrt(2 * math.pi))
+    log_det = 2.0 * (math.log(2.0) - preimage - nn.functional.softplus(-2.0 * preimage))
+    return action, log_normal.sum(-1) - log_det.sum(-1)
+
+
+def tanh_normal_parts(actor) -> tuple[nn.Module, str] | None:
+    """(network, observation key) of an actor whose draw :func:`tanh_normal_rsample` computes: a
+    ProbabilisticActor of one TensorDictModule reading one key and writing (loc, scale), then a TanhNormal on
+    [-1, 1] with TorchRL's safe tanh and no ``tanh_loc``. None for any other actor (its own distribution
+    must be used)."""
+    modules = getattr(actor, "module", None)
+    if not isinstance(actor, ProbabilisticActor) or not isinstance(modules, nn.ModuleList) or len(modules) != 2:
+        return None
+    params, probabilistic = modules
+    if type(params) is not TensorDictModule or len(params.in_keys) != 1 or len(params.out_keys) != 2:
+        return None
+    kwargs = probabilistic.distribution_kwargs or {}
+    if (probabilistic.distribution_class is not TanhNormal or kwargs.get("low", -1.0) != -1.0
+            or kwargs.get("high", 1.0) != 1.0 or kwargs.get("tanh_loc", False) or not kwargs.get("safe_tanh", True)
+            or kwargs.get("event_dims", 1) != 1
+            or dict(zip(probabilistic.dist_keys, probabilistic.in_keys)) != dict(zip(("loc", "scale"), params.out_keys))):
+        return None
+    return params.module, params.in_keys[0]
+
+
 class TanhNormalSampler(TensorDictModuleBase):
     """The exploration forward of an actor built by :func:`make_sac_models` / :func:`make_ppo_models`, without
     TorchRL's distribution objects: the same network and parameters, the same random draw and the same
     arithmetic as ``TanhNormal.rsample_and_log_prob`` (bit-for-bit equal ``loc``, ``scale``, ``action`` and
     ``action_log_prob``; tests/test_objectives.py), at a fraction of the per-call cost that dominates
-    collection at batch 1. For exploration types other than RANDOM, and for action bounds other than
-    [-1, 1], it calls the actor itself. Pass it to the collector; keep the actor for the losses.
+    collection at batch 1. For exploration types other than RANDOM, and for actors of another shape
+    (:func:`tanh_normal_parts`), it calls the actor itself. Pass it to the collector; keep the actor for the
+    losses.
     """
 
     def __init__(self, actor: ProbabilisticActor) -> None:
         super().__init__()
-        params, probabilistic = actor.module[0], actor.module[1]
-        kwargs = probabilistic.distribution_kwargs
-        self.actor, self.net = actor, params.module
-        self.in_keys, self.out_keys = list(params.in_keys), list(actor.out_keys)
-        self._loc_key, self._scale_key = params.out_keys
-        self._action_key, self._log_prob_key = probabilistic.out_keys[0], probabilistic.log_prob_key
-        self._fast = (probabilistic.distribution_class is TanhNormal and kwargs.get("low", -1.0) == -1.0
-                      and kwargs.get("high", 1.0) == 1.0 and not kwargs.get("tanh_loc", False))
+        self.actor = actor
+        self.in_keys, self.out_keys = list(actor.in_keys), list(actor.out_keys)
+        parts = tanh_normal_parts(actor)
+        self.fast = parts is not None
+        if self.fast:
+            params, probabilistic = actor.module
+            self.net, self.in_keys = parts[0], [parts[1]]
+            self._loc_key, self._scale_key = params.out_keys
+            self._action_key, self._log_prob_key = probabilistic.out_keys[0], probabilistic.log_prob_key
 
     def forward(self, tensordict):
-        if not self._fast or exploration_type() != ExplorationType.RANDOM:
+        if not self.fast or exploration_type() != ExplorationType.RANDOM:
             return self.actor(tensordict)
         loc, scale = self.net(tensordict.get(self.in_keys[0]))
-        preimage = loc + torch.empty(loc.shape, dtype=loc.dtype, device=loc.device).normal_() * scale
-        lim = 1.0 - torch.finfo(preimage.dtype).resolution
-        action = preimage.tanh().clamp(-lim, lim)  # TorchRL's safe tanh
-        log_normal = -((preimage - loc) ** 2) / (2 * scale ** 2) - scale.log() - math.log(math.sqrt(2 * math.pi))
-        log_det = 2.0 * (math.log(2.0) - preimage - nn.functional.softplus(-2.0 * preimage))
+        action, log_prob = tanh_normal_rsample(loc, scale)
         tensordict.set(self._loc_key, loc)
         tensordict.set(self._scale_key, scale)
         tensordict.set(self._action_key, action)
-        tensordict.set(self._log_prob_key, log_normal.sum(-1) - log_det.sum(-1))
+        tensordict.set(self._log_prob_key, log_prob)
         return tensordict

@@ -141,6 +141,38 @@ def test_sac_takes_sac_loss_keywords():
         sac(qvalue_lr=1e-3)
 
 
+@pytest.mark.parametrize("critic", ["sac", "dsac-t"])
+def test_sac_cost_critic_count_is_its_own(critic):
+    """num_cost_qvalue_nets: one cost critic beside twin reward critics (OmniSafe's SAC-Lag layout). The cost
+    ensemble and its targets have that many nets; with one net its reduction (max or mean) is the net itself,
+    so both reductions give the same losses; the cost critic's target is r_c + gamma (1 - terminated) Q_c'."""
+    batch = transitions(seed=7)
+    losses = {}
+    for reduction in ("max", "mean"):
+        loss = sac(critic=critic, distributional=critic == "dsac-t", num_cost_qvalue_nets=1,
+                   cost_reduction=reduction)
+        assert loss.qvalue_network_params.batch_size == (2,)
+        assert loss.cost_qvalue_network_params.batch_size == loss.target_cost_qvalue_network_params.batch_size == (1,)
+        torch.manual_seed(1)
+        losses[reduction] = loss(batch.clone())
+    for key in ("loss_qvalue", "loss_qvalue_cost", "loss_actor", "loss_actor_cost"):
+        assert torch.equal(losses["max"][key], losses["mean"][key]), key
+    if critic == "sac":  # the TD loss against an independently computed target
+        nxt = batch["next"]
+        with torch.no_grad():
+            torch.manual_seed(1)  # the same next-action draw as the loss's (its first random draw)
+            next_action, _ = loss._sample(nxt.copy(), loss.actor_network_params)
+        with loss.target_cost_qvalue_network_params[0].to_module(loss.cost_qvalue_network):
+            qc_next = loss.cost_qvalue_network(TensorDict({"observation": nxt["observation"], "action": next_action},
+                                                          batch.batch_size))["state_action_cost_value"].squeeze(-1)
+        with loss.cost_qvalue_network_params[0].to_module(loss.cost_qvalue_network):
+            qc = loss.cost_qvalue_network(batch.select("observation", "action").clone())["state_action_cost_value"]
+        target = nxt["cost"].squeeze(-1) + 0.99 * (~nxt["terminated"].squeeze(-1)).float() * qc_next
+        assert torch.allclose(losses["mean"]["loss_qvalue_cost"], ((qc.squeeze(-1) - target) ** 2).mean(), rtol=1e-5)
+    with pytest.raises(ValueError, match="num_cost_qvalue_nets must be"):
+        sac(num_cost_qvalue_nets=0)
+
+
 def test_sac_action_spec_sets_the_target_entropy():
     from torchrl.data import Bounded
 

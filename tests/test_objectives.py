@@ -386,6 +386,39 @@ def test_tanh_normal_sampler_equals_the_actor_bit_for_bit(make):
     assert all(a is b for a, b in zip(sampler.net.parameters(), actor.module[0].module.parameters()))
 
 
+@pytest.mark.parametrize("deactivate_vmap", [None, True, False])
+def test_sac_fast_paths_equal_torchrls_distribution_and_vmap(deactivate_vmap):
+    """The SAC loss's own evaluation paths against TorchRL's: the actor's draw without distribution objects
+    (tanh_normal_rsample, used for TanhNormal actors) against ``get_dist`` + ``rsample`` + ``log_prob``, and
+    the critic ensembles through EnsembleLoop (deactivate_vmap None on CPU, or True) against vmap (False):
+    the same losses and the same gradients of every parameter, from the same random draws."""
+    import copy
+
+    torch.manual_seed(0)
+    actor, q, qc = make_sac_models(OBS, ACT, num_cells=(32, 32))
+    loss = LagrangianSACLoss(actor, q, qc, multiplier=LagrangeMultiplier(0.3), deactivate_vmap=deactivate_vmap)
+    reference = copy.deepcopy(loss)
+    reference.deactivate_vmap = False
+    reference._fast_actor = None  # TorchRL's distribution
+    assert loss._fast_actor is not None and loss._use_loop(loss.qvalue_network_params) == (deactivate_vmap is not False)
+    batch = transitions(64, seed=3)
+    results = []
+    for module in (loss, reference):
+        torch.manual_seed(11)
+        out = module(batch.clone())
+        total = out["loss_actor"] + out["loss_actor_cost"] + out["loss_qvalue"] + out["loss_qvalue_cost"] + out["loss_alpha"]
+        params = [p for p in module.parameters() if p.requires_grad]
+        results.append((out, torch.autograd.grad(total, params, allow_unused=True)))
+    (got, got_grads), (want, want_grads) = results
+    for key in ("loss_actor", "loss_actor_cost", "loss_qvalue", "loss_qvalue_cost", "loss_alpha", "entropy"):
+        torch.testing.assert_close(got[key], want[key], rtol=1e-4, atol=1e-5, msg=key)
+    assert len(got_grads) == len(want_grads)
+    for a, b in zip(got_grads, want_grads):
+        assert (a is None) == (b is None)
+        if a is not None:
+            torch.testing.assert_close(a, b, rtol=1e-3, atol=1e-5)
+
+
 def test_compiled_critic_loss_follows_copies_of_the_loss(monkeypatch):
     """compile_critic_loss keeps the unbound method compiled: the loss, its forward and a deep copy of it all
     call the compiled function with themselves (a compiled *bound* method would keep computing the copy's

@@ -14,8 +14,10 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import ValueEstimators, _cache_values, _vmap_func, distance_loss
 
+from ..modules import tanh_normal_parts, tanh_normal_rsample
 from ..validation import check_choice, check_number
 from .common import LagrangianMixin
+from .functional import EnsembleLoop, ParamSlots
 
 __all__ = ["LagrangianSACLoss", "dsac_t_critic_surrogate"]
 
@@ -119,7 +121,8 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         qvalue_network: reward critic reading observation and ``action``, writing ``state_action_value``
             (and ``state_action_value_std`` for dsac-t); copied into ``num_qvalue_nets`` independent nets.
         cost_qvalue_network: cost critic, same kind, writing ``state_action_cost_value`` (and
-            ``state_action_cost_value_std``).
+            ``state_action_cost_value_std``); copied into ``num_cost_qvalue_nets`` nets (default: as many as
+            the reward critic; SAC-Lag implementations such as OmniSafe's use one).
         multiplier: a :class:`~hcrl_torchrl.LagrangeMultiplier` or :class:`~hcrl_torchrl.PIDLagrangeMultiplier`.
         cost_limit: d >= 0 (paper main tables: 0), in the units of J_c, the mean undiscounted episode cost
             that :meth:`update_multiplier` takes.
@@ -179,6 +182,7 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         cost_limit: float = 0.0,
         critic: str = "dsac-t",
         num_qvalue_nets: int = 2,
+        num_cost_qvalue_nets: int | None = None,
         gamma: float = 0.99,
         cost_gamma: float | None = None,
         alpha_init: float | None = None,
@@ -196,7 +200,7 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         clip_bound: float = 3.0,
         loss_function: str = "l2",
         reduction: str | None = None,
-        deactivate_vmap: bool = False,
+        deactivate_vmap: bool | None = None,
         use_prioritized_weights: str | bool = "auto",
         **kwargs,
     ) -> None:
@@ -209,6 +213,8 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         check_choice("critic", critic, _CRITICS)
         check_choice("cost_reduction", cost_reduction, _COST_REDUCTIONS)
         check_number("num_qvalue_nets", num_qvalue_nets, low=1, integer=True, type_error=ValueError)
+        num_cost_qvalue_nets = num_qvalue_nets if num_cost_qvalue_nets is None else num_cost_qvalue_nets
+        check_number("num_cost_qvalue_nets", num_cost_qvalue_nets, low=1, integer=True, type_error=ValueError)
         cost_gamma = gamma if cost_gamma is None else cost_gamma
         for name, value in (("gamma", gamma), ("cost_gamma", cost_gamma)):
             _check_discount(name, value)
@@ -225,7 +231,7 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         self._init_lagrangian(multiplier, cost_limit)
         self.critic = critic
         self.cost_reduction = cost_reduction
-        self.num_qvalue_nets = num_qvalue_nets
+        self.num_qvalue_nets, self.num_cost_qvalue_nets = num_qvalue_nets, num_cost_qvalue_nets
         self.gamma, self.cost_gamma = float(gamma), float(cost_gamma)
         self.tau_b, self.epsilon, self.clip_z, self.clip_bound = tau_b, epsilon, clip_z, clip_bound
         self.loss_function = loss_function
@@ -233,14 +239,16 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         self.use_prioritized_weights = use_prioritized_weights
         self.delay_actor = (critic == "dsac-t") if delay_actor is None else bool(delay_actor)
         self.delay_qvalue = bool(delay_qvalue)
-        self.deactivate_vmap = bool(deactivate_vmap)
+        if deactivate_vmap is not None and not isinstance(deactivate_vmap, bool):
+            raise ValueError(f"deactivate_vmap must be True, False or None (auto), got {deactivate_vmap!r}")
+        self.deactivate_vmap = deactivate_vmap
         self.value_type = ValueEstimators.TD0
 
         self.convert_to_functional(actor_network, "actor_network", create_target_params=self.delay_actor)
         policy_params = list(actor_network.parameters())
         self.convert_to_functional(qvalue_network, "qvalue_network", num_qvalue_nets,
                                    create_target_params=self.delay_qvalue, compare_against=policy_params)
-        self.convert_to_functional(cost_qvalue_network, "cost_qvalue_network", num_qvalue_nets,
+        self.convert_to_functional(cost_qvalue_network, "cost_qvalue_network", num_cost_qvalue_nets,
                                    create_target_params=self.delay_qvalue, compare_against=policy_params)
         device = next(iter(self.actor_network_params.values(True, True))).device
         if alpha_init is None:
@@ -260,16 +268,29 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
                              torch.tensor(math.nan if self._auto_entropy else float(target_entropy), device=device))
         # moving averages of each critic's batch-mean std (DSAC-T); NaN until the first batch
         self.register_buffer("sigma_bar", torch.full((num_qvalue_nets,), math.nan, device=device))
-        self.register_buffer("cost_sigma_bar", torch.full((num_qvalue_nets,), math.nan, device=device))
+        self.register_buffer("cost_sigma_bar", torch.full((num_cost_qvalue_nets,), math.nan, device=device))
         self._compiled_qvalue_loss = None  # set by compile_critic_loss
         self._make_vmap()
 
     def _make_vmap(self) -> None:
-        """The vmapped critic ensembles (rebuilt by ``set_vmap_randomness``)."""
-        self._vmap_q = _vmap_func(self.qvalue_network, (None, 0), randomness=self.vmap_randomness,
-                                  pseudo_vmap=self.deactivate_vmap)
-        self._vmap_qc = _vmap_func(self.cost_qvalue_network, (None, 0), randomness=self.vmap_randomness,
-                                   pseudo_vmap=self.deactivate_vmap)
+        """The critic ensembles' evaluators (the vmapped ones rebuilt by ``set_vmap_randomness``): vmap over the
+        stacked parameters, or :class:`EnsembleLoop` (``deactivate_vmap=True``; with ``None``, the default, on
+        CPU parameters outside ``torch.compile``, where the loop is faster: bench/ensemble.py)."""
+        self._vmap_q = _vmap_func(self.qvalue_network, (None, 0), randomness=self.vmap_randomness)
+        self._vmap_qc = _vmap_func(self.cost_qvalue_network, (None, 0), randomness=self.vmap_randomness)
+        self._loop_q = EnsembleLoop(self.qvalue_network, self.qvalue_network_params)
+        self._loop_qc = EnsembleLoop(self.cost_qvalue_network, self.cost_qvalue_network_params)
+        # a TanhNormal actor's draw without TorchRL's distribution objects (a tuple: not a registered submodule)
+        parts = tanh_normal_parts(self.actor_network)
+        self._fast_actor = None if parts is None else (*parts, ParamSlots(self.actor_network,
+                                                                           self.actor_network_params))
+
+    def _use_loop(self, params: TensorDictBase) -> bool:
+        if self.deactivate_vmap is not None:
+            return self.deactivate_vmap
+        if torch.compiler.is_compiling():
+            return False
+        return next(iter(params.values(True, True))).device.type == "cpu"
 
     def make_value_estimator(self, value_type=None, *, gamma: float | None = None, cost_gamma: float | None = None,
                              **hyperparams) -> LagrangianSACLoss:
@@ -315,27 +336,41 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         return log_alpha.exp()
 
     def _sample(self, tensordict: TensorDictBase, params) -> tuple[Tensor, Tensor]:
-        """Reparametrised action and its log-probability under the actor with ``params``."""
+        """Reparametrised action and its log-probability under the actor with ``params``: for a TanhNormal actor
+        (:func:`~hcrl_torchrl.modules.tanh_normal_parts`) outside ``torch.compile``, its network under ``params``
+        and :func:`~hcrl_torchrl.modules.tanh_normal_rsample` (TanhNormal's ``rsample_and_log_prob``
+        arithmetic); else the actor's own distribution."""
+        if self._fast_actor is not None and not torch.compiler.is_compiling():
+            net, obs_key, slots = self._fast_actor
+            with slots.bound(slots.tensors(params)):
+                loc, scale = net(tensordict.get(obs_key))
+            action, log_prob = tanh_normal_rsample(loc, scale)
+        else:
+            action, log_prob = self._sample_from_dist(tensordict, params)
+        if self._auto_entropy and not self._target_entropy_set:  # a Python flag: no device read per call
+            self.target_entropy.fill_(-float(action.shape[-1]))  # -dim(A)
+            self._target_entropy_set = True
+        return action, log_prob
+
+    def _sample_from_dist(self, tensordict: TensorDictBase, params) -> tuple[Tensor, Tensor]:
         with set_exploration_type(ExplorationType.RANDOM), params.to_module(self.actor_network,
                                                                              preserve_module_state=False):
             # a shallow selection: the actor's loc/scale (which carry grad) are not written into the input
             dist = self.actor_network.get_dist(tensordict.select(*self.actor_network.in_keys, strict=False))
             action = dist.rsample()
             log_prob = dist.log_prob(action)
-        if self._auto_entropy and not self._target_entropy_set:  # a Python flag: no device read per call
-            self.target_entropy.fill_(-float(action.shape[-1]))  # -dim(A)
-            self._target_entropy_set = True
         return action, log_prob
 
     def _critic_outputs(self, objective: str, params, tensordict: TensorDictBase, action: Tensor):
         """(mean, std or None) of the ``"reward"`` or ``"cost"`` critic ensemble with ``params``, each
-        [num_qvalue_nets, *batch], for ``action`` at the states of ``tensordict``."""
+        [num_qvalue_nets or num_cost_qvalue_nets, *batch], for ``action`` at the states of ``tensordict``."""
         keys = self.tensor_keys
+        loop = self._use_loop(params)
         if objective == "reward":
-            vmap_fn, network = self._vmap_q, self.qvalue_network
+            vmap_fn, network = (self._loop_q if loop else self._vmap_q), self.qvalue_network
             mean_key, std_key = keys.state_action_value, keys.state_action_value_std
         else:
-            vmap_fn, network = self._vmap_qc, self.cost_qvalue_network
+            vmap_fn, network = (self._loop_qc if loop else self._vmap_qc), self.cost_qvalue_network
             mean_key, std_key = keys.state_action_cost_value, keys.state_action_cost_value_std
         td = tensordict.select(*network.in_keys, strict=False)
         td.set(keys.action, action)

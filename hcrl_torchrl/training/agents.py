@@ -173,7 +173,8 @@ class SACAgent(_Agent):
                                                      activation=_activation(a),
                                                      distributional=a.critic == "dsac-t")
         self.loss = LagrangianSACLoss(actor, critic, cost_critic, multiplier=make_multiplier(cfg),
-                                      cost_limit=cfg.cost_limit, critic=a.critic, gamma=a.gamma).to(device)
+                                      cost_limit=cfg.cost_limit, critic=a.critic, gamma=a.gamma,
+                                      num_cost_qvalue_nets=a.get("num_cost_qvalue_nets")).to(device)
         self.policy = self.loss.actor_network
         self.exploration_policy = TanhNormalSampler(self.policy)  # the collector's: same outputs, less overhead
         self.target_updater = SoftUpdate(self.loss, tau=a.tau)

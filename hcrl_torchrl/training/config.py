@@ -68,6 +68,8 @@ def _check_agent(cfg: DictConfig) -> None:
         raise ValueError(f"agent.num_cells must be a non-empty list of positive integers, got {cells!r}")
     if "critic" in cfg.agent:
         check_choice("agent.critic", cfg.agent.critic, ("dsac-t", "sac"))
+    if cfg.agent.get("num_cost_qvalue_nets") is not None:
+        _number(cfg, ("agent", "num_cost_qvalue_nets"), low=1, integer=True)
     if "compile" in cfg.agent:
         check_bool("agent.compile", cfg.agent.compile, type_error=ValueError)
     if "activation" in cfg.agent:
