@@ -245,6 +245,47 @@ def test_world_state_continues_every_episode_bit_for_bit(tmp_path, env_id, num_e
     assert restored.reset()["episode_reward"].abs().sum() == 0  # afterwards, reset() resets again
 
 
+@pytest.mark.parametrize("env_id", ["SafetyHopperVelocity-v1", "SafetyAntVelocity-v1"])
+def test_world_snapshot_with_gym_makes_call_checkers_loads_into_the_lean_chain(env_id):
+    """An earlier version built the velocity worlds with all of gym.make's wrappers (OrderEnforcing,
+    PassiveEnvChecker, a pass-through quaternion wrapper); a checkpoint of such a world loads into today's
+    chain (TimeLimit, plus the quaternion wrapper for free joints) and continues bit for bit, time limit
+    included; a chain missing a saved wrapper's counters (TimeLimit) is refused."""
+    import gymnasium as gym
+
+    from hcrl_torchrl.envs.velocity import VELOCITY_TASKS, _NormalizedQuaternionReset
+    from hcrl_torchrl.envs.worlds import load_world, snapshot_world
+
+    task = VELOCITY_TASKS[env_id]
+    legacy = _NormalizedQuaternionReset(gym.make(task.gym_id))
+    legacy.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(990):  # close to the 1000-step limit: the restored TimeLimit must truncate at the same step
+        *_, terminated, _, _ = legacy.step(rng.uniform(-1, 1, legacy.action_space.shape))
+        if terminated:
+            legacy.reset()
+    state = snapshot_world(legacy)
+    world = make_env(env_id, seed=0).worlds[0]
+    assert len(state["wrappers"]) == 4 and not any(isinstance(w, gym.wrappers.PassiveEnvChecker)
+                                                   for w in _wrappers(world))
+    load_world(world, state)
+    actions = rng.uniform(-1, 1, (40, *legacy.action_space.shape))
+    for action in actions:
+        want, got = legacy.step(action), world.step(action)
+        np.testing.assert_array_equal(want[0], got[0])
+        assert want[1:4] == got[1:4]
+        if want[2] or want[3]:
+            break
+    with pytest.raises(ValueError, match="does not fit"):  # no saved TimeLimit counters
+        load_world(make_env(env_id, seed=0).worlds[0], {**state, "wrappers": []})
+
+
+def _wrappers(world):
+    while hasattr(world, "env"):
+        yield world
+        world = world.env
+
+
 def test_world_state_of_another_task_is_refused():
     state = make_env("SafetyHopperVelocity-v1", seed=0).world_state()
     with pytest.raises(ValueError, match="does not fit"):

@@ -12,6 +12,7 @@ import warnings
 from dataclasses import dataclass
 
 import gymnasium as gym
+from gymnasium.wrappers import TimeLimit
 import mujoco
 import numpy as np
 
@@ -43,6 +44,12 @@ VELOCITY_TASKS = {
 }
 
 
+def _free_joint_slices(model: mujoco.MjModel) -> list[slice]:
+    """The qpos slices of the model's free-joint quaternions."""
+    return [slice(int(model.jnt_qposadr[j]) + 3, int(model.jnt_qposadr[j]) + 7)
+            for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
+
+
 class _NormalizedQuaternionReset(gym.Wrapper):
     """Normalise free-joint quaternions after the reset noise, as MuJoCo 2.3 (Safety-Gymnasium's) did.
 
@@ -54,9 +61,7 @@ class _NormalizedQuaternionReset(gym.Wrapper):
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
-        model = env.unwrapped.model
-        self._slices = [slice(int(model.jnt_qposadr[j]) + 3, int(model.jnt_qposadr[j]) + 7)
-                        for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
+        self._slices = _free_joint_slices(env.unwrapped.model)
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -71,9 +76,15 @@ class _NormalizedQuaternionReset(gym.Wrapper):
 
 
 def _make_gym(task: VelocityTask, gym_kwargs: dict) -> gym.Env:
+    """The Gymnasium env with only the wrappers that change what it computes: its TimeLimit, and the
+    quaternion normalisation for robots with a free joint. ``gym.make``'s OrderEnforcing and
+    PassiveEnvChecker only check calls (WorldsEnv resets before stepping and hands over checked arrays) and
+    cost about 90 us per step together with a pass-through wrapper, a third of a Hopper step's Python."""
     with warnings.catch_warnings():  # Gymnasium 1.x deprecates the v4 MuJoCo envs Safety-Gymnasium builds on
         warnings.simplefilter("ignore", DeprecationWarning)
-        return _NormalizedQuaternionReset(gym.make(task.gym_id, **gym_kwargs))
+        made = gym.make(task.gym_id, **gym_kwargs)
+    env = TimeLimit(made.unwrapped, max_episode_steps=made.spec.max_episode_steps)
+    return _NormalizedQuaternionReset(env) if _free_joint_slices(env.unwrapped.model) else env
 
 
 def make_velocity_env(task: VelocityTask, *, device="cpu", seed: int | None = None, num_envs: int = 1,

@@ -39,7 +39,7 @@ def snapshot_world(world: gym.Env) -> dict:
     wrappers, env = [], world
     while isinstance(env, gym.Wrapper):
         # counters and flags (TimeLimit's step count, OrderEnforcing's and the env checker's flags)
-        wrappers.append({k: v for k, v in vars(env).items() if isinstance(v, _PLAIN)})
+        wrappers.append(_plain_fields(env))
         env = env.env
     if not (isinstance(getattr(env, "model", None), mujoco.MjModel) and isinstance(getattr(env, "data", None),
                                                                                  mujoco.MjData)):
@@ -49,16 +49,33 @@ def snapshot_world(world: gym.Env) -> dict:
             "own": env.get_state() if hasattr(env, "get_state") else None}
 
 
+def _plain_fields(wrapper: gym.Wrapper) -> dict:
+    return {k: v for k, v in vars(wrapper).items() if isinstance(v, _PLAIN)}
+
+
 def load_world(world: gym.Env, state: dict) -> None:
-    """Restore a :func:`snapshot_world` into a world built the same way."""
+    """Restore a :func:`snapshot_world` into a world built the same way. Each wrapper takes the counters of
+    the next saved wrapper that has all of its fields (a counter still unset, e.g. a TimeLimit's step count
+    before the first reset, is not a field yet), so a snapshot taken with more wrappers (an earlier
+    version built the velocity worlds with ``gym.make``'s call checkers too) loads into the leaner chain; a
+    wrapper with no saved counterpart is refused."""
     wrappers, env = [], world
     while isinstance(env, gym.Wrapper):
         wrappers.append(env)
         env = env.env
-    if state["env"] != type(env).__name__ or len(state["wrappers"]) != len(wrappers):
+    saved = list(state["wrappers"])
+    matched = []
+    for wrapper in wrappers:
+        fields = set(_plain_fields(wrapper))
+        index = next((i for i, values in enumerate(saved) if fields <= set(values)), None)
+        if index is None:
+            break
+        matched.append(saved[index])
+        saved = saved[index + 1:]
+    if state["env"] != type(env).__name__ or len(matched) != len(wrappers):
         raise ValueError(f"a snapshot of a {state['env']} world with {len(state['wrappers'])} wrappers does not fit "
-                         f"this {type(env).__name__} world with {len(wrappers)}")
-    for wrapper, values in zip(wrappers, state["wrappers"]):
+                         f"this {type(env).__name__} world with {len(wrappers)} ({[type(w).__name__ for w in wrappers]})")
+    for wrapper, values in zip(wrappers, matched):
         for key, value in values.items():
             setattr(wrapper, key, value)
     set_mujoco_state(env.model, env.data, state["mujoco"])
