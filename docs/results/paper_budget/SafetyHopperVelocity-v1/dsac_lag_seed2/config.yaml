@@ -22,7 +22,7 @@ total_frames: 300000
 cost_limit: 0.0
 device: auto
 resume: null
-stop_at: 1797329655
+stop_at: 1797501231
 frames_per_batch: 1000
 frames_per_update: 20
 init_random_frames: 10000
