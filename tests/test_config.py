@@ -35,6 +35,7 @@ def test_shipped_configs_pass(name, preset):
     ("dsac_hlag", "frames_per_update=0", "frames_per_update must be an integer >= 1, got 0"),
     ("dsac_hlag", "multiplier_warmup=maybe", "multiplier_warmup must be true or false, got 'maybe'"),
     ("dsac_hlag", "agent.compile=1", "agent.compile must be true or false, got 1"),
+    ("dsac_hlag", "agent.num_cost_qvalue_nets=0", "agent.num_cost_qvalue_nets must be an integer >= 1, got 0"),
     ("dsac_hlag", "total_frames=-5", "total_frames must be an integer > 0, got -5"),
     # the constraint method's own schema (its spec in hcrl_torchrl/constraints.py)
     ("dsac_hlag", "constraint.lambda0=-1", "constraint.lambda0 must be a finite number >= 0, got -1"),
@@ -110,3 +111,19 @@ def _critic_loss_and_grads(cfg, env, batch, compiled: bool):
     loss_q, loss_qc, _ = loss.qvalue_loss(batch.clone())
     grads = torch.autograd.grad(loss_q + loss_qc, params, allow_unused=True)
     return loss_q.detach(), loss_qc.detach(), grads, [b.clone() for b in loss.buffers()]
+
+
+@pytest.mark.parametrize("coeff", [0.0, 0.01])
+def test_ppo_entropy_bonus_follows_its_coefficient(coeff):
+    """agent.entropy_coeff=0: no entropy bonus term (its Monte-Carlo estimate would be differentiated for a zero
+    contribution), and g_r is the clipped objective alone; > 0: the bonus is part of g_r, as for SAC's entropy."""
+    import torch
+
+    from hcrl_torchrl.envs import make_env
+    from hcrl_torchrl.training import PPOAgent
+
+    agent = PPOAgent(config("ppo_hlag", f"agent.entropy_coeff={coeff}", "agent.num_cells=[16]", "device=cpu"),
+                     make_env("SafetyHopperVelocity-v1", seed=0), torch.device("cpu"))
+    assert agent.loss.entropy_bonus == (coeff > 0)
+    assert agent.reward_keys == (["loss_objective", "loss_entropy"] if coeff > 0 else ["loss_objective"])
+    assert agent.harmonic.reward_key == agent.reward_keys

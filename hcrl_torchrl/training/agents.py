@@ -258,7 +258,9 @@ class PPOAgent(_Agent):
         self.loss = LagrangianPPOLoss(actor, critic, cost_critic, multiplier=make_multiplier(cfg),
                                       cost_limit=cfg.cost_limit, clip_epsilon=a.clip_epsilon,
                                       entropy_coeff=a.entropy_coeff, cost_gamma=a.gamma, cost_lmbda=a.lmbda,
-                                      normalize_advantage=True).to(device)
+                                      # no bonus at coefficient 0: its Monte-Carlo entropy estimate (a TanhNormal
+                                      # has no closed form) would be computed and differentiated for nothing
+                                      entropy_bonus=a.entropy_coeff > 0, normalize_advantage=True).to(device)
         self.loss.make_value_estimator(gamma=a.gamma, lmbda=a.lmbda)
         if constraint_spec(cfg.constraint.name).penalized_reward:  # RCPO: the critic and advantage see r - lambda c
             self.loss.set_keys(reward=PENALIZED_REWARD)
