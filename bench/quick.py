@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 from omegaconf import OmegaConf
 
 from hcrl_torchrl.envs import make_env
@@ -28,6 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def random_policy(env_id: str, episodes: int, seed: int = 12_345) -> dict:
     env = make_env(env_id, seed=seed)
+    torch.manual_seed(seed)  # the actions come from torch's generator (env.rand_action)
     rewards, costs = [], []
     for _ in range(episodes):
         rollout = env.rollout(1000)  # random actions from the action spec; stops at the episode's end
