@@ -23,7 +23,7 @@ total_frames: 1000000
 cost_limit: 0.0
 device: auto
 resume: null
-stop_at: 1797328678
+stop_at: 1797501231
 frames_per_batch: 20000
 eval_every: 50000
 eval_episodes: 5
