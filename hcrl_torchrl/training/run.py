@@ -306,7 +306,9 @@ class Run:
                "env": self.cfg.env.id, "num_envs": self.cfg.env.get("num_envs", 1), "seed": self.cfg.seed,
                "rho0": self.cfg.rho0, "cost_limit": self.cfg.cost_limit, "history": self.history,
                "wall_time_s": time.perf_counter() - self._start, "train_time_s": self.train_time_s}
-        (self.dir / "eval.json").write_text(json.dumps(out, indent=2))
+        # written whole or not at all: a finished run is recognised by its eval.json (the campaign never reruns it)
+        _write_synced(self.dir / "eval.json.tmp", json.dumps(out, indent=2).encode())
+        os.replace(self.dir / "eval.json.tmp", self.dir / "eval.json")
         return out
 
     @property
