@@ -186,6 +186,10 @@ def test_sac_set_vmap_randomness():
     assert loss.vmap_randomness == "different"
     out = loss(transitions(seed=6))
     assert torch.isfinite(out["loss_qvalue"])
+    params = loss.qvalue_network_params
+    assert loss._use_loop(params)  # CPU: the member-by-member loop, whose draws differ per member
+    loss.set_vmap_randomness("same")  # the loop cannot share draws: vmap evaluates the ensemble
+    assert not loss._use_loop(params) and torch.isfinite(loss(transitions(seed=6))["loss_qvalue"])
 
 
 def test_sac_dsac_t_critic_from_torchrl_parts():

@@ -271,24 +271,26 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         self.register_buffer("cost_sigma_bar", torch.full((num_cost_qvalue_nets,), math.nan, device=device))
         self._compiled_qvalue_loss = None  # set by compile_critic_loss
         self._make_vmap()
-
-    def _make_vmap(self) -> None:
-        """The critic ensembles' evaluators (the vmapped ones rebuilt by ``set_vmap_randomness``): vmap over the
-        stacked parameters, or :class:`EnsembleLoop` (``deactivate_vmap=True``; with ``None``, the default, on
-        CPU parameters outside ``torch.compile``, where the loop is faster: bench/ensemble.py)."""
-        self._vmap_q = _vmap_func(self.qvalue_network, (None, 0), randomness=self.vmap_randomness)
-        self._vmap_qc = _vmap_func(self.cost_qvalue_network, (None, 0), randomness=self.vmap_randomness)
+        # the CPU paths (bench/ensemble.py): critic ensembles evaluated member by member, and a TanhNormal
+        # actor's draw without TorchRL's distribution objects (a tuple: not a registered submodule)
         self._loop_q = EnsembleLoop(self.qvalue_network, self.qvalue_network_params)
         self._loop_qc = EnsembleLoop(self.cost_qvalue_network, self.cost_qvalue_network_params)
-        # a TanhNormal actor's draw without TorchRL's distribution objects (a tuple: not a registered submodule)
         parts = tanh_normal_parts(self.actor_network)
         self._fast_actor = None if parts is None else (*parts, ParamSlots(self.actor_network,
                                                                            self.actor_network_params))
 
+    def _make_vmap(self) -> None:
+        """The vmapped critic ensembles (rebuilt by ``set_vmap_randomness``)."""
+        self._vmap_q = _vmap_func(self.qvalue_network, (None, 0), randomness=self.vmap_randomness)
+        self._vmap_qc = _vmap_func(self.cost_qvalue_network, (None, 0), randomness=self.vmap_randomness)
+
     def _use_loop(self, params: TensorDictBase) -> bool:
+        """Whether the ensemble goes through :class:`EnsembleLoop`: ``deactivate_vmap=True``; with ``None`` (the
+        default) on CPU parameters outside ``torch.compile`` unless ``vmap_randomness`` is ``"same"`` (the loop
+        gives every member its own draws, vmap's ``"different"``)."""
         if self.deactivate_vmap is not None:
             return self.deactivate_vmap
-        if torch.compiler.is_compiling():
+        if torch.compiler.is_compiling() or self.vmap_randomness == "same":
             return False
         return next(iter(params.values(True, True))).device.type == "cpu"
 
