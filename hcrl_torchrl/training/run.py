@@ -67,6 +67,13 @@ def _write_synced(path: Path, data: bytes) -> None:
         os.fsync(f.fileno())
 
 
+def _replace_whole(path: Path, data: bytes) -> None:
+    """``path`` holds ``data`` whole, or its previous content: a kill at any moment leaves no partial file."""
+    tmp = path.with_name(path.name + ".tmp")
+    _write_synced(tmp, data)
+    os.replace(tmp, path)
+
+
 def _config_changes(old: DictConfig, new: DictConfig) -> list[str]:
     """``key: old -> new`` for every leaf that differs, other than the budget, logging and run control. Keys the
     run's config does not have (added by a later version of the library) take their defaults and pass, and so
@@ -306,9 +313,8 @@ class Run:
                "env": self.cfg.env.id, "num_envs": self.cfg.env.get("num_envs", 1), "seed": self.cfg.seed,
                "rho0": self.cfg.rho0, "cost_limit": self.cfg.cost_limit, "history": self.history,
                "wall_time_s": time.perf_counter() - self._start, "train_time_s": self.train_time_s}
-        # written whole or not at all: a finished run is recognised by its eval.json (the campaign never reruns it)
-        _write_synced(self.dir / "eval.json.tmp", json.dumps(out, indent=2).encode())
-        os.replace(self.dir / "eval.json.tmp", self.dir / "eval.json")
+        # whole or not at all: a finished run is recognised by its eval.json (the campaign never reruns it)
+        _replace_whole(self.dir / "eval.json", json.dumps(out, indent=2).encode())
         return out
 
     @property
@@ -342,8 +348,7 @@ class Run:
         if buffer is not None:
             buffer.dumps(tmp / "replay_buffer")
         os.replace(tmp, units / name)
-        _write_synced(self.dir / (POINTER + ".tmp"), json.dumps({"latest": f"{CHECKPOINTS}/{name}"}).encode())
-        os.replace(self.dir / (POINTER + ".tmp"), self.dir / POINTER)
+        _replace_whole(self.dir / POINTER, json.dumps({"latest": f"{CHECKPOINTS}/{name}"}).encode())
         for old in units.iterdir():
             if old.name != name:
                 shutil.rmtree(old)
@@ -354,9 +359,7 @@ class Run:
                 legacy.unlink()
         progress = {"frames": self.frames, "total_frames": self.cfg.total_frames, "history": self.history,
                     "train_time_s": state["train_time_s"]}
-        tmp = self.dir / (PROGRESS + ".tmp")
-        tmp.write_text(json.dumps(progress))
-        tmp.replace(self.dir / PROGRESS)
+        _replace_whole(self.dir / PROGRESS, json.dumps(progress).encode())
 
     def restore(self, agent) -> None:
         """Load the checkpoint of a resumed run into the agent (and its replay buffer) and the envs (no-op for
