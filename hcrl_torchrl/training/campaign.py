@@ -237,15 +237,18 @@ def _recorded_rate(job: Job) -> float | None:
     return None
 
 
-def expected_seconds(job: Job, jobs: list[Job]) -> float | None:
+def expected_seconds(job: Job, jobs: list[Job], rates: dict[Path, float | None] | None = None) -> float | None:
     """The wall seconds the run's frames left are expected to take: the median seconds per frame of the
     campaign's runs of the same method (run name without seed) on the same task, else of the same algorithm
-    and env count on the task; None when no run of either has recorded its time."""
+    and env count on the task; None when no run of either has recorded its time. ``rates``: each run's
+    recorded rate by run directory, when the caller has read them already (one read per run and decision)."""
+    rates = {j.run_dir: _recorded_rate(j) for j in jobs} if rates is None else rates
     frames_left = job.total_frames - job_state(job)[1]
     for same in (lambda j: j.stem == job.stem, lambda j: (j.algorithm, j.num_envs) == (job.algorithm, job.num_envs)):
-        rates = sorted(r for j in jobs if j.env_id == job.env_id and same(j) and (r := _recorded_rate(j)) is not None)
-        if rates:
-            return rates[len(rates) // 2] * frames_left
+        found = sorted(rates[j.run_dir] for j in jobs
+                       if j.env_id == job.env_id and same(j) and rates[j.run_dir] is not None)
+        if found:
+            return found[len(found) // 2] * frames_left
     return None
 
 
@@ -308,8 +311,9 @@ class _Session:
     def _next_fitting(self) -> Job | None:
         """The first queued run expected to finish before the deadline (taken off the queue)."""
         left = self.deadline - time.time()
+        rates = {j.run_dir: _recorded_rate(j) for j in self.jobs}
         for i, job in enumerate(self.queue):
-            expected = expected_seconds(job, self.jobs)
+            expected = expected_seconds(job, self.jobs, rates)
             if expected is None or expected * float(self.cfg.fit_margin) <= left:
                 return self.queue.pop(i)
             if job.name not in self.deferred:
