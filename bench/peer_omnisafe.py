@@ -115,8 +115,7 @@ def sac_lag(args, omnisafe) -> dict:
         f"(unused) target actor; then one Lagrange Adam step on the logged mean EpCost (after warmup_epochs)")
     return {"update_s": update, "updates": args.updates, "batch": acfg.batch_size, "reward_q_nets": reward_q,
             "cost_q_nets": cost_q, "actor_updates_per_update": 1 / acfg.policy_delay, "actor_updates": actor_updates,
-            "alpha_autotune": bool(acfg.auto_alpha), "alpha": acfg.alpha, "lagrange_update_per_update": True,
-            "lagrange_in_timed": algo._epoch > acfg.warmup_epochs, "policy_delay": acfg.policy_delay,
+            "alpha_autotune": bool(acfg.auto_alpha), "alpha": acfg.alpha, "lagrange_in_timed": algo._epoch > acfg.warmup_epochs, "policy_delay": acfg.policy_delay,
             "gamma": acfg.gamma, "polyak": acfg.polyak, "actor_lr": algo._cfgs.model_cfgs.actor.lr,
             "critic_lr": algo._cfgs.model_cfgs.critic.lr, "lambda_lr": algo._cfgs.lagrange_cfgs.lambda_lr,
             "max_grad_norm": acfg.max_grad_norm, "obs_normalize": bool(acfg.obs_normalize),

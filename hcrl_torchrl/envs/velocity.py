@@ -78,8 +78,8 @@ class _NormalizedQuaternionReset(gym.Wrapper):
 def _make_gym(task: VelocityTask, gym_kwargs: dict) -> gym.Env:
     """The Gymnasium env with only the wrappers that change what it computes: its TimeLimit, and the
     quaternion normalisation for robots with a free joint. ``gym.make``'s OrderEnforcing and
-    PassiveEnvChecker only check calls (WorldsEnv resets before stepping and hands over checked arrays) and
-    cost about 90 us per step together with a pass-through wrapper, a third of a Hopper step's Python."""
+    PassiveEnvChecker only check calls (WorldsEnv resets before stepping and hands over checked arrays); with a
+    pass-through wrapper they were three Python layers on every step."""
     with warnings.catch_warnings():  # Gymnasium 1.x deprecates the v4 MuJoCo envs Safety-Gymnasium builds on
         warnings.simplefilter("ignore", DeprecationWarning)
         made = gym.make(task.gym_id, **gym_kwargs)
