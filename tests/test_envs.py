@@ -260,7 +260,7 @@ def test_world_snapshot_with_gym_makes_call_checkers_loads_into_the_lean_chain(e
     legacy = _NormalizedQuaternionReset(gym.make(task.gym_id))
     legacy.reset(seed=3)
     rng = np.random.default_rng(0)
-    for _ in range(990):  # close to the 1000-step limit: the restored TimeLimit must truncate at the same step
+    for _ in range(990):  # random actions: episodes end early; the step count of the current one must carry over
         *_, terminated, _, _ = legacy.step(rng.uniform(-1, 1, legacy.action_space.shape))
         if terminated:
             legacy.reset()
@@ -269,6 +269,9 @@ def test_world_snapshot_with_gym_makes_call_checkers_loads_into_the_lean_chain(e
     assert len(state["wrappers"]) == 4 and not any(isinstance(w, gym.wrappers.PassiveEnvChecker)
                                                    for w in _wrappers(world))
     load_world(world, state)
+    limit = next(w for w in _wrappers(world) if isinstance(w, gym.wrappers.TimeLimit))
+    legacy_limit = next(w for w in _wrappers(legacy) if isinstance(w, gym.wrappers.TimeLimit))
+    assert limit._elapsed_steps == legacy_limit._elapsed_steps > 0  # the episode's step count carried over
     actions = rng.uniform(-1, 1, (40, *legacy.action_space.shape))
     for action in actions:
         want, got = legacy.step(action), world.step(action)

@@ -1,9 +1,10 @@
 """Kill a training run anywhere (SIGKILL: no handler runs), resume it, repeat: it ends as if it had never stopped.
 
 Each algorithm's tiny config runs once uninterrupted; the same config is then killed at random moments
-(after each session's first new checkpoint plus a random delay of up to one and a half checkpoint intervals, as timed on
-the uninterrupted run: in training, in evaluation, in the middle of a checkpoint write) and resumed until it
-finishes. Scaling the delay to the machine's speed keeps every kill landing before the run ends. The two runs must end with bitwise identical parameters,
+(after each session's first new checkpoint plus a random delay of up to one and a half checkpoint intervals,
+as timed on the uninterrupted run: in training, in evaluation, in the middle of a checkpoint write) and
+resumed until it finishes. Scaling the delay to the machine's speed keeps every kill landing before the run
+ends. The two runs must end with bitwise identical parameters,
 optimizer states and multiplier, the same evaluation history (every TAR and cost equal, one entry per
 evaluation point) and, for DSAC, the same replay buffer. Every checkpoint a kill leaves behind must be whole.
 """
@@ -49,11 +50,18 @@ def buffer_contents(buffer_dir: Path):
     return buffer[:len(buffer)]
 
 
+def start(args, log: Path) -> subprocess.Popen:
+    """The script running, its stderr appended to ``log`` (a file, not a pipe that nobody reads while the
+    test polls: a full pipe would block the run)."""
+    with open(log, "a") as err:
+        return subprocess.Popen(args, cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=err)
+
+
 def uninterrupted(tmp_path, algorithm, total_frames):
     """The reference run, and the mean wall time between its checkpoints (progress.json rewrites)."""
     run = tmp_path / "reference"
-    proc = subprocess.Popen(command(algorithm, run, total_frames), cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+    log = tmp_path / "reference.log"
+    proc = start(command(algorithm, run, total_frames), log)
     progress, writes, seen = run / "progress.json", [], None
     deadline = time.time() + 600
     while proc.poll() is None and time.time() < deadline:
@@ -62,21 +70,21 @@ def uninterrupted(tmp_path, algorithm, total_frames):
             seen = mtime
             writes.append(time.perf_counter())
         time.sleep(0.002)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 0, err[-3000:]
+    proc.wait(timeout=60)
+    assert proc.returncode == 0, log.read_text()[-3000:]
     assert len(writes) >= 3, f"only {len(writes)} checkpoints seen in the reference run"
     return run, (writes[-1] - writes[0]) / (len(writes) - 1)
 
 
 def killed_and_resumed(tmp_path, algorithm, total_frames, kills, seed, interval):
     rng = random.Random(seed)
-    run = tmp_path / "killed"
+    run, log = tmp_path / "killed", tmp_path / "killed.log"
     survived = 0
     for _ in range(kills + 20):
         if (run / "eval.json").exists():
             break
         args = command(algorithm, run, total_frames, resume=latest_checkpoint(run) is not None)
-        proc = subprocess.Popen(args, cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        proc = start(args, log)
         if survived < kills:
             # kill at a random moment after this session's first new checkpoint (so every session makes
             # progress whatever the machine's speed)
@@ -98,8 +106,8 @@ def killed_and_resumed(tmp_path, algorithm, total_frames, kills, seed, interval)
                 if algorithm == "dsac":
                     assert len(buffer_contents(buffer_dir)) == state["frames"], "a checkpoint's buffer and state disagree"
         else:
-            _, err = proc.communicate(timeout=600)
-            assert proc.returncode == 0, err[-3000:]
+            proc.wait(timeout=600)
+            assert proc.returncode == 0, log.read_text()[-3000:]
     return run, survived
 
 
