@@ -8,10 +8,12 @@
 - With ``--compile``: the same DSAC-T steps with ``agent.compile=true`` (the critic loss compiled), and the
   twin-Q SAC at 2x256 ReLU (bench/peer.py's SAC-Lag), eager and compiled, with the compile time.
 - With ``--adam``: the DSAC and PPO steps above with the agents' fused Adam against the for-loop Adam.
+- With ``--functional``: the PPO steps above with ``agent.functional=true`` (TorchRL's functional parameters,
+  swapped into the modules at every forward) against the default ``false`` (the modules themselves).
 - Env frames/s of a short DSAC-HLag training run (``hcrl_torchrl.training.train``: the scripts' loop, with
   its collector, updates, one evaluation episode and checkpoints).
 
-    python bench/train_step.py [--repeats 5] [--compile] [--adam]
+    python bench/train_step.py [--repeats 5] [--compile] [--adam] [--functional]
 
 The last line is a JSON object ``{"dsac_hlag_over_lag": ..., "ppo_hlag_over_lag": ..., ...}``.
 """
@@ -128,15 +130,32 @@ def bench_compile(repeats: int) -> dict:
     return result
 
 
+def bench_functional(repeats: int) -> dict:
+    """PPO's one-epoch update with the loss functional (TorchRL's parameter swap per forward) and not (the
+    default), Lag and HLag, same batch, interleaved; non-functional / functional time ratios."""
+    ppo = bench_ppo(repeats, {f"{c}_{flag}": (c, None, (f"agent.functional={flag}",))
+                              for c in ("lag", "hlag") for flag in ("true", "false")})
+    ratios = {}
+    for c in ("lag", "hlag"):
+        func, plain = ppo[f"{c}_true"], ppo[f"{c}_false"]
+        ratios[f"ppo_{c}"] = round(plain / func, 3)
+        print(f"  ppo {c}: functional {func * 1e3:.1f} ms, non-functional {plain * 1e3:.1f} ms ({plain / func:.3f}x)",
+              flush=True)
+    return ratios
+
+
 def bench_ppo(repeats: int, variants: dict | None = None) -> dict:
-    """Seconds per ``PPOAgent.update`` (one epoch) of each variant ``{name: (constraint[, adam factory])}``."""
+    """Seconds per ``PPOAgent.update`` (one epoch) of each variant ``{name: (constraint[, adam factory[,
+    overrides]])}``."""
     variants = variants or {"lag": ("lag",), "hlag": ("hlag",)}
     env = make_env("SafetyHopperVelocity-v1", seed=0, num_envs=4)
     agents = {}
-    for name, (constraint, *adam) in variants.items():
+    for name, (constraint, *rest) in variants.items():
+        adam, overrides = (rest[0] if rest else None), (rest[1] if len(rest) > 1 else ())
         torch.manual_seed(0)
-        with _adam_factory(*adam):
-            agents[name] = PPOAgent(config("ppo_hlag", constraint, "agent.epochs=1"), env, torch.device("cpu"))
+        with _adam_factory(adam):
+            agents[name] = PPOAgent(config("ppo_hlag", constraint, "agent.epochs=1", *overrides), env,
+                                    torch.device("cpu"))
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):  # on-policy data with log-probs
         data = env.rollout(512, next(iter(agents.values())).policy, break_when_any_done=False)  # [4, 512]: 2,048 frames
     times = {k: [] for k in agents}
@@ -162,6 +181,8 @@ def main():
     parser.add_argument("--compile", action="store_true",
                         help="also time agent.compile=true and the twin-Q SAC at 2x256 (about 3 minutes of compiling)")
     parser.add_argument("--adam", action="store_true", help="also time the agents' fused Adam against the for-loop one")
+    parser.add_argument("--functional", action="store_true",
+                        help="also time PPO with agent.functional=true against the default false")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     dsac, _ = bench_dsac(args.repeats)
@@ -169,6 +190,7 @@ def main():
           f"-> {dsac['hlag'] / dsac['lag']:.3f}x", flush=True)
     compiled = bench_compile(args.repeats) if args.compile else {}
     adam = bench_adam(args.repeats) if args.adam else {}
+    functional = bench_functional(args.repeats) if args.functional else {}
     ppo = bench_ppo(args.repeats)
     print(f"PPO update (2,048 frames, 1 epoch, minibatch 64): Lag {ppo['lag'] * 1e3:.1f} ms, "
           f"HLag {ppo['hlag'] * 1e3:.1f} ms -> {ppo['hlag'] / ppo['lag']:.3f}x", flush=True)
@@ -180,7 +202,8 @@ def main():
                       "ppo_update_ms": {k: round(v * 1e3, 2) for k, v in ppo.items()},
                       "dsac_hlag_training_frames_per_s": round(fps, 1),
                       **({"compile": compiled} if compiled else {}),
-                      **({"fused_over_for_loop_adam": adam} if adam else {})}))
+                      **({"fused_over_for_loop_adam": adam} if adam else {}),
+                      **({"nonfunctional_over_functional_ppo": functional} if functional else {})}))
 
 
 if __name__ == "__main__":

@@ -128,35 +128,42 @@ def gram_sum(grads_r, grads_c) -> Tensor:
     """The Gram scalars of the concatenations of two paired lists of tensors, without concatenating them.
 
     ``grads_r[i]`` and ``grads_c[i]`` have equal shapes (e.g. one parameter tensor's two gradients); the
-    result, float64 of shape ``[3]``, is ``gram(cat(grads_r), cat(grads_c))``. Each pair is cast to float64
-    and reduced by three dot products; on the CPU a pair longer than a cache-sized chunk goes through one
-    cached float64 ``[2, chunk]`` buffer, each full buffer ``B`` adding ``B B^T`` (one BLAS call), so that no
-    float64 copy of a whole gradient is made. On accelerators (and under torch.compile) every pair is cast
-    in one pass (no per-chunk launches).
+    result, float64 of shape ``[3]``, is ``gram(cat(grads_r), cat(grads_c))``. On the CPU the pairs are cast
+    into consecutive columns of one cached float64 ``[2, chunk]`` buffer, each full buffer ``B`` (and the last,
+    partial one) adding ``B B^T`` (one BLAS call): two copies per tensor and one call per chunk, whatever the
+    number and sizes of the tensors, and no float64 copy of a whole gradient. On accelerators (and under
+    torch.compile) every pair is cast in one pass and reduced by three dot products (no per-chunk launches).
     """
-    parts = []
-    for a, b in zip(grads_r, grads_c):
-        a, b = a.reshape(-1), b.reshape(-1)
-        if a.numel() > _GRAM_CHUNK and a.device.type == "cpu" and not torch.compiler.is_compiling():
-            parts.append(_chunked_gram(a, b))
-        elif a.numel():
-            a, b = a.to(torch.float64), b.to(torch.float64)
-            parts.append(torch.stack((a @ a, a @ b, b @ b)))
-    if not parts:
+    pairs = [(a.reshape(-1), b.reshape(-1)) for a, b in zip(grads_r, grads_c) if a.numel()]
+    if not pairs:
         return torch.zeros(3, dtype=torch.float64, device=grads_r[0].device if len(grads_r) else None)
+    if pairs[0][0].device.type == "cpu" and not torch.compiler.is_compiling():
+        return _packed_gram(pairs)
+    parts = []
+    for a, b in pairs:
+        a, b = a.to(torch.float64), b.to(torch.float64)
+        parts.append(torch.stack((a @ a, a @ b, b @ b)))
     return parts[0] if len(parts) == 1 else torch.stack(parts).sum(0)
 
 
-def _chunked_gram(a: Tensor, b: Tensor) -> Tensor:
-    """:func:`gram` of two long flat CPU tensors, chunk by chunk through the cached float64 buffer."""
+def _packed_gram(pairs: list[tuple[Tensor, Tensor]]) -> Tensor:
+    """:func:`gram_sum` of flat CPU pairs, packed chunk by chunk into the cached float64 buffer."""
     buf = _gram_buffer()
     total = torch.zeros(2, 2, dtype=torch.float64)
-    n = a.numel()
-    for start in range(0, n, _GRAM_CHUNK):
-        width = min(_GRAM_CHUNK, n - start)
-        view = buf[:, :width]
-        view[0].copy_(a[start:start + width])
-        view[1].copy_(b[start:start + width])
+    fill = 0
+    for a, b in pairs:
+        n, start = a.numel(), 0
+        while start < n:
+            width = min(_GRAM_CHUNK - fill, n - start)
+            view = buf.narrow(1, fill, width)
+            view[0].copy_(a if width == n else a.narrow(0, start, width))
+            view[1].copy_(b if width == n else b.narrow(0, start, width))
+            fill, start = fill + width, start + width
+            if fill == _GRAM_CHUNK:
+                total.addmm_(buf, buf.T)
+                fill = 0
+    if fill:
+        view = buf.narrow(1, 0, fill)
         total.addmm_(view, view.T)
     return total.view(-1)[_GRAM_ENTRIES]
 

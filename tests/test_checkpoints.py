@@ -160,3 +160,38 @@ def test_resume_ignores_keys_an_earlier_version_carried_for_a_method_that_does_n
     assert _config_changes(changed, new) == ["constraint.kp: 0.2 -> 0.1", "seed: 1 -> 0"]
     dropped = OmegaConf.create({"constraint": {k: v for k, v in new.constraint.items() if k != "kd"}, "seed": 0})
     assert _config_changes(new, dropped) == ["constraint.kd: 0.001 -> '<absent>'"]
+
+
+def test_ppo_checkpoints_of_the_functional_loss_resume_exactly(tmp_path):
+    """PPO agents now build their loss with functional=False; checkpoints of earlier versions hold the loss's
+    parameters in the functional layout (``actor_network_params.*``). One loads, and the next update equals the
+    update the saving agent makes."""
+    from hydra import compose, initialize_config_dir
+
+    from hcrl_torchrl.envs import make_env
+    from hcrl_torchrl.training import make_onpolicy_agent
+
+    env = make_env("SafetyHopperVelocity-v1", seed=0)
+    with initialize_config_dir(str(Path(__file__).resolve().parents[1] / "conf"), version_base="1.3"):
+        cfg = compose("ppo_hlag", overrides=["agent.num_cells=[8]", "device=cpu", "agent.minibatch_size=16",
+                                             "agent.epochs=1"])
+    torch.manual_seed(0)
+    agent = make_onpolicy_agent(cfg, env, "cpu")
+    assert not agent.loss.functional
+    with torch.no_grad():
+        data = env.rollout(48, agent.exploration_policy, break_when_any_done=False)
+    agent.update(data.clone())
+    state = agent.state_dict()
+    names = ("actor_network", "critic_network", "cost_critic_network")
+    old_layout = {**state, "loss": {next((f"{n}_params." + k[len(n) + 1:] for n in names if k.startswith(n + ".")), k): v
+                                    for k, v in state["loss"].items()}}
+    assert any(k.startswith("cost_critic_network_params.") for k in old_layout["loss"])
+    torch.save(old_layout, tmp_path / "agent.pt")
+    torch.manual_seed(1)
+    resumed = make_onpolicy_agent(cfg, env, "cpu")
+    resumed.load_state_dict(torch.load(tmp_path / "agent.pt", weights_only=True))
+    for agent_ in (agent, resumed):
+        torch.manual_seed(2)
+        agent_.update(data.clone())
+    for a, b in zip(agent.loss.parameters(), resumed.loss.parameters()):
+        assert torch.equal(a, b)

@@ -220,6 +220,26 @@ def test_gram_accumulates_in_float64():
     assert float(g[0]) == pytest.approx(exact, rel=1e-9)  # float32 accumulation is ~1e-6 off
 
 
+@pytest.mark.parametrize("sizes", [[1], [3, 70_000, 1, 65_536, 131_073, 5], [65_535, 2], [65_536, 65_536]])
+def test_gram_sum_over_tensors_equals_the_float64_gram_of_their_concatenation(sizes):
+    """The CPU path packs the tensors into chunks of its float64 buffer (pieces that span chunk boundaries,
+    tensors smaller and larger than a chunk); the result is the Gram of the concatenated float64 vectors."""
+    from hcrl_torchrl.harmonic import gram_sum
+
+    gen = torch.Generator().manual_seed(len(sizes))
+    grads_r = [torch.randn(n, generator=gen) * (i + 1) for i, n in enumerate(sizes)]
+    grads_c = [torch.randn(n, generator=gen) - 0.3 for n in sizes]
+    grads_r[0] = grads_r[0].reshape(-1, 1) if sizes[0] > 1 else grads_r[0]  # shapes are flattened
+    grads_c[0] = grads_c[0].reshape(-1, 1) if sizes[0] > 1 else grads_c[0]
+    a = torch.cat([g.reshape(-1) for g in grads_r]).double()
+    b = torch.cat([g.reshape(-1) for g in grads_c]).double()
+    expected = torch.stack((a @ a, a @ b, b @ b))
+    for _ in range(2):  # the cached buffer holds the previous call's values: nothing of them may leak in
+        got = gram_sum(grads_r, grads_c)
+        assert got.dtype == torch.float64
+        torch.testing.assert_close(got, expected, rtol=1e-12, atol=0)
+
+
 def test_tensor_arguments_and_devices():
     g_r, g_c = torch.tensor([1.0, 0.0]), torch.tensor([-0.5, 1.0])
     h1 = harmonic_gradient(g_r, g_c, torch.tensor(1.0), torch.tensor(0.5))

@@ -33,9 +33,9 @@ def transitions(n=32, seed=0, done_every=None):
 
 # --- PPO ----------------------------------------------------------------------------------------------------
 
-def ppo_pair(**kwargs):
+def ppo_pair(seed=0, **kwargs):
     """LagrangianPPOLoss and a ClipPPOLoss with the same options over copies of the same networks."""
-    torch.manual_seed(0)
+    torch.manual_seed(seed)
     actor, critic, cost_critic = make_ppo_models(OBS, ACT, num_cells=(16,))
     ours = LagrangianPPOLoss(actor, critic, cost_critic, multiplier=LagrangeMultiplier(0.3), **kwargs)
     ref = ClipPPOLoss(copy.deepcopy(actor), copy.deepcopy(critic), **kwargs)
@@ -50,8 +50,9 @@ def ppo_pair(**kwargs):
     {"clip_epsilon": (0.1, 0.3), "loss_critic_type": "l2"},
 ])
 @pytest.mark.parametrize("precomputed", [True, False])
-def test_ppo_reward_side_is_clip_ppo_loss_exactly(kwargs, precomputed):
-    ours, ref = ppo_pair(**kwargs)
+@pytest.mark.parametrize("functional", [True, False])
+def test_ppo_reward_side_is_clip_ppo_loss_exactly(kwargs, precomputed, functional):
+    ours, ref = ppo_pair(functional=functional, **kwargs)
     data = transitions(seed=1, done_every=8)
     if precomputed:
         data = ours.compute_advantages(data)
@@ -61,9 +62,39 @@ def test_ppo_reward_side_is_clip_ppo_loss_exactly(kwargs, precomputed):
     expected = ref(data.clone())
     for key in expected.keys():
         assert torch.equal(out[key], expected[key]), key
-    grads = torch.autograd.grad(out["loss_objective"], list(ours.actor_network_params.values(True, True)))
-    ref_grads = torch.autograd.grad(expected["loss_objective"], list(ref.actor_network_params.values(True, True)))
-    assert all(torch.equal(a, b) for a, b in zip(grads, ref_grads))
+    grads = torch.autograd.grad(out["loss_objective"], ours.network_parameters("actor_network"))
+    ref_params = ref.actor_network_params.values(True, True) if functional else ref.actor_network.parameters()
+    ref_grads = torch.autograd.grad(expected["loss_objective"], list(ref_params))
+    assert len(grads) == len(ref_grads) > 0 and all(torch.equal(a, b) for a, b in zip(grads, ref_grads))
+
+
+def test_ppo_functional_false_is_the_same_loss_and_state_dicts_load_across():
+    """functional=False (the modules themselves, as DDP needs) gives the functional loss's outputs and every
+    network's gradients; a state dict of either setting loads into the other."""
+    kwargs = {"entropy_coeff": 0.01, "clip_value": 0.5}
+    func, _ = ppo_pair(functional=True, **kwargs)
+    plain, _ = ppo_pair(seed=1, functional=False, **kwargs)  # other initial weights: the load must set them
+    assert not torch.equal(plain.network_parameters("actor_network")[0], func.network_parameters("actor_network")[0])
+    plain.load_state_dict(func.state_dict())
+    data = transitions(seed=6, done_every=8)
+    outs, grads = [], []
+    for loss in (func, plain):
+        torch.manual_seed(7)
+        out = loss(loss.compute_advantages(data.clone()))
+        total = out["loss_objective"] + out["loss_entropy"] + out["loss_critic"] + out["loss_critic_cost"] \
+            + out["loss_objective_cost"]
+        params = [p for name in loss._NETWORKS for p in loss.network_parameters(name)]
+        outs.append(out)
+        grads.append(torch.autograd.grad(total, params))
+    for key in outs[0].keys():
+        torch.testing.assert_close(outs[1][key], outs[0][key], msg=key)  # equal up to float32 rounding
+    assert len(grads[0]) == len(grads[1]) > 0
+    for a, b in zip(*grads):
+        torch.testing.assert_close(a, b)
+    back, _ = ppo_pair(seed=2, functional=True, **kwargs)
+    back.load_state_dict(plain.state_dict())
+    for a, b in zip(back.network_parameters("cost_critic_network"), func.network_parameters("cost_critic_network")):
+        assert torch.equal(a, b)
 
 
 def test_ppo_compute_advantages_writes_both_on_the_whole_batch():
@@ -255,8 +286,9 @@ def test_sac_critic_step_before_the_harmonic_backward_says_which_order_to_use():
         harmonic.backward(out)
 
 
-def test_ppo_one_actor_forward_serves_both_surrogates():
-    ours, _ = ppo_pair(entropy_coeff=0.01)
+@pytest.mark.parametrize("functional", [True, False])
+def test_ppo_one_actor_forward_serves_both_surrogates(functional):
+    ours, _ = ppo_pair(entropy_coeff=0.01, functional=functional)
     data = ours.compute_advantages(transitions(seed=11))
     calls = []
     handle = ours.actor_network.module[0].register_forward_hook(lambda *a: calls.append(1))

@@ -53,6 +53,12 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
     rescaling by the std would change the weight of the cost term relative to lambda from batch to batch
     (Ray et al. 2019 and OmniSafe centre the cost advantage for the same reason).
 
+    **functional.** As for ClipPPOLoss: ``True`` (default) keeps each network's parameters as functional
+    ``*_network_params``; ``functional=False`` uses the modules as they are (what DDP/FSDP-wrapped networks
+    need, and cheaper on the CPU: no parameter swap per forward). The cost critic follows the same setting.
+    A state dict saved with either setting loads into the other; :meth:`network_parameters` gives a network's
+    parameters (for an optimizer) in the same order under both.
+
     With :class:`~hcrl_torchrl.HarmonicGradientOptimizerWrapper` pass
     ``reward_key=["loss_objective", "loss_entropy"]`` (the entropy bonus is part of g_r) and
     ``cost_key="loss_objective_cost"``.
@@ -110,8 +116,6 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
         check_choice("normalize_cost_advantage", normalize_cost_advantage, _COST_ADV_NORM)
         for name, value in (("cost_gamma", cost_gamma), ("cost_lmbda", cost_lmbda)):
             check_number(name, value, low=0.0, high=1.0, type_error=ValueError)
-        if kwargs.get("functional", True) is False:
-            raise ValueError("LagrangianPPOLoss needs functional=True (the cost critic is functionalised)")
         for name, what in _UNSUPPORTED.items():
             if kwargs.get(name) not in (None, False):
                 raise ValueError(f"LagrangianPPOLoss does not support {name}={kwargs[name]!r} ({what}): the cost "
@@ -120,7 +124,12 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
             raise ValueError("LagrangianPPOLoss needs both a reward critic and a cost critic")
         super().__init__(actor_network, critic_network, **kwargs)
         self._init_lagrangian(multiplier, cost_limit)
-        self.convert_to_functional(cost_critic_network, "cost_critic_network")
+        if self.functional:  # like the reward critic: functionalised, or the module itself (functional=False)
+            self.convert_to_functional(cost_critic_network, "cost_critic_network")
+        else:
+            self.cost_critic_network = cost_critic_network
+            self.cost_critic_network_params = self.target_cost_critic_network_params = None
+        self._register_load_state_dict_pre_hook(self._keys_of_the_other_layout)
         self.normalize_cost_advantage = normalize_cost_advantage
         self.cost_value_estimator = GAE(gamma=cost_gamma, lmbda=cost_lmbda, value_network=cost_critic_network,
                                         differentiable=False)
@@ -136,6 +145,33 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
         super()._forward_value_estimator_keys(**kwargs)
         if getattr(self, "cost_value_estimator", None) is not None:
             self._forward_cost_estimator_keys()
+
+    _NETWORKS = ("actor_network", "critic_network", "cost_critic_network")
+
+    def _keys_of_the_other_layout(self, state_dict, prefix, *args) -> None:
+        """Load a state dict saved with the other ``functional`` setting: a functional loss keeps the parameters
+        of network ``X`` under ``X_params.``, a non-functional one under ``X.``; the tensors are the same."""
+        for name in self._NETWORKS:
+            old, new = (f"{prefix}{name}.", f"{prefix}{name}_params.")
+            if not self.functional:
+                old, new = new, old
+            for key in [k for k in state_dict if k.startswith(old)]:
+                state_dict[new + key[len(old):]] = state_dict.pop(key)
+
+    def network_parameters(self, name: str) -> list[torch.nn.Parameter]:
+        """The trainable parameters of network ``name`` ("actor_network", "critic_network",
+        "cost_critic_network"), in the same order whether the loss is functional or not."""
+        if name not in self._NETWORKS:
+            raise ValueError(f"network must be one of {self._NETWORKS}, got {name!r}")
+        if self.functional:
+            return list(getattr(self, f"{name}_params").values(True, True))
+        return [p for p in getattr(self, name).parameters() if p.requires_grad]
+
+    def _params_in(self, name: str):
+        """Context in which network ``name`` runs with the loss's parameters (nothing to do when not functional)."""
+        if not self.functional:
+            return contextlib.nullcontext()
+        return getattr(self, f"{name}_params").to_module(getattr(self, name), preserve_module_state=False)
 
     @property
     def out_keys(self):
@@ -153,15 +189,16 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
         Call it on the whole collected batch ([envs, time] or [time]) before splitting it into minibatches,
         as TorchRL's PPO scripts call their ``GAE`` module.
         """
-        self.value_estimator(tensordict, params=self.critic_network_params.detach(),
+        functional = self.functional
+        self.value_estimator(tensordict, params=self.critic_network_params.detach() if functional else None,
                              target_params=self.target_critic_network_params)
         self._cost_gae(tensordict)
         return tensordict
 
     @torch.no_grad()
     def _cost_gae(self, tensordict: TensorDictBase) -> None:
-        self.cost_value_estimator(tensordict, params=self.cost_critic_network_params.detach(),
-                                  target_params=self.target_cost_critic_network_params)
+        params = self.cost_critic_network_params.detach() if self.functional else None
+        self.cost_value_estimator(tensordict, params=params, target_params=self.target_cost_critic_network_params)
 
     def _check_advantages(self, tensordict: TensorDictBase) -> bool:
         """Whether both advantages are present; raises when exactly one is."""
@@ -198,7 +235,7 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
 
     def _policy(self, tensordict: TensorDictBase):
         """The current policy's distribution at the states of ``tensordict`` (with grad to the actor)."""
-        with self.actor_network_params.to_module(self.actor_network, preserve_module_state=False):
+        with self._params_in("actor_network"):
             return self.actor_network.get_dist(tensordict)
 
     @contextlib.contextmanager
@@ -245,7 +282,7 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
         ``clip_value``."""
         keys = self.tensor_keys
         target = tensordict.get(keys.cost_value_target)
-        with self.cost_critic_network_params.to_module(self.cost_critic_network, preserve_module_state=False):
+        with self._params_in("cost_critic_network"):
             value = self.cost_critic_network(tensordict.select(*self.cost_critic_network.in_keys, strict=False))
         value = value.get(keys.cost_value)
         loss = distance_loss(target, value, loss_function=self.loss_critic_type)

@@ -260,7 +260,8 @@ class PPOAgent(_Agent):
                                       entropy_coeff=a.entropy_coeff, cost_gamma=a.gamma, cost_lmbda=a.lmbda,
                                       # no bonus at coefficient 0: its Monte-Carlo entropy estimate (a TanhNormal
                                       # has no closed form) would be computed and differentiated for nothing
-                                      entropy_bonus=a.entropy_coeff > 0, normalize_advantage=True).to(device)
+                                      entropy_bonus=a.entropy_coeff > 0, normalize_advantage=True,
+                                      functional=a.get("functional", False)).to(device)
         self.loss.make_value_estimator(gamma=a.gamma, lmbda=a.lmbda)
         if constraint_spec(cfg.constraint.name).penalized_reward:  # RCPO: the critic and advantage see r - lambda c
             self.loss.set_keys(reward=PENALIZED_REWARD)
@@ -268,9 +269,9 @@ class PPOAgent(_Agent):
         self.exploration_policy = TanhNormalSampler(self.policy)  # the collector's: same outputs, less overhead
         # the entropy bonus is part of the reward objective (as the entropy term is for SAC)
         self.reward_keys = ["loss_objective"] + (["loss_entropy"] if self.loss.entropy_bonus else [])
-        self._init_actor_update(cfg, _params(self.loss.actor_network_params), a.actor_lr)
-        self.critic_optim = _adam(
-            _params(self.loss.critic_network_params) + _params(self.loss.cost_critic_network_params), a.critic_lr)
+        self._init_actor_update(cfg, self.loss.network_parameters("actor_network"), a.actor_lr)
+        self.critic_optim = _adam(self.loss.network_parameters("critic_network")
+                                  + self.loss.network_parameters("cost_critic_network"), a.critic_lr)
         self._group(self.actor_optim, self.critic_optim)
         self._schedules = [(self.actor_optim, (a.actor_lr, a.actor_lr_end)),
                            (self.critic_optim, (a.critic_lr, a.critic_lr_end))]
@@ -344,7 +345,7 @@ class CPOAgent(PPOAgent):
         self.episode_cost = state.get("episode_cost", 0.0)  # absent in checkpoints of earlier versions
 
     def _flat_params(self) -> list:
-        return _params(self.loss.actor_network_params)
+        return self.loss.network_parameters("actor_network")
 
     def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
         self._advantages(data)
@@ -402,7 +403,7 @@ class CPOAgent(PPOAgent):
         return surrogates
 
     def _dist(self, td: TensorDictBase):
-        with self.loss.actor_network_params.to_module(self.loss.actor_network, preserve_module_state=False):
+        with self.loss._params_in("actor_network"):
             return self.loss.actor_network.get_dist(td.select(*self.loss.actor_network.in_keys, strict=False))
 
 
