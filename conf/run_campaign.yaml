@@ -12,6 +12,8 @@ jobs: 2             # runs at a time (one per core)
 threads: 1          # torch threads per run (OMP_NUM_THREADS)
 root: campaign_runs # run directories (checkpoints, replay buffers, logs): large, not committed
 results: docs/results  # the runs' small files (progress.json, eval.json, config.yaml), committed
+only: []            # run only these runs: shell patterns on run names or <env id>/<name>, e.g. only='[ppo_*]'
+                    # (the status table still lists every run); a pattern that selects no run is refused
 status: false       # print the status table, copy the runs' small files to results, and exit
 launcher: local     # local | slurm
 dry_run: false      # with launcher=slurm: print the commands instead of running them

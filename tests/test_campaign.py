@@ -185,3 +185,26 @@ def test_runner_killed_mid_grid_loses_and_repeats_nothing(tmp_path):
         assert text.count("TAR ") == 1, f"{log} was finished {text.count('TAR ')} times"
         assert "is being run by another process" not in text
     assert len(list(logs.rglob("eval.json"))) == 4
+
+
+def test_only_selects_runs_and_refuses_a_pattern_that_selects_none(tmp_path):
+    from hcrl_torchrl.training.campaign import select_jobs
+
+    jobs = build_jobs(campaign(seeds=[0, 1, 2]), tmp_path)
+    assert [j.name for j in select_jobs(jobs, ["*_seed2"])] == ["dsac_lag_seed2", "dsac_hlag_rho0.9_seed2"]
+    assert [j.name for j in select_jobs(jobs, ["SafetyHopperVelocity-v1/dsac_lag_*", "dsac_lag_seed0"])] == [
+        "dsac_lag_seed0", "dsac_lag_seed1", "dsac_lag_seed2"]  # each run once, in the grid's order
+    assert select_jobs(jobs, []) == jobs
+    with pytest.raises(CampaignError, match=r"only: \['ppo_\*'\] select no run of the campaign"):
+        select_jobs(jobs, ["dsac_lag_seed0", "ppo_*"])
+    commands = slurm_commands(OmegaConf.create({"campaign": campaign(seeds=[0, 1, 2]), "root": str(tmp_path),
+                                                "only": ["dsac_lag_*"]}))
+    assert len(commands) == 1 and "constraint=lag" in commands[0] and "seed=0,1,2" in commands[0]
+    proc = run_runner(tmp_path, campaign(seeds=[0, 1]), "hours=0.1", "only=[ppo_*]")
+    assert proc.returncode != 0 and "select no run" in proc.stderr
+    assert not (tmp_path / "runs").exists()  # refused before anything started
+    proc = run_runner(tmp_path, campaign(seeds=[0, 1]), "hours=0.0003", "only=[dsac_lag_seed1]")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "4 runs (1 selected by only=['dsac_lag_seed1'])" in proc.stdout
+    started = sorted(p.name for p in (tmp_path / "runs" / "t" / "SafetyHopperVelocity-v1").iterdir())
+    assert started == ["dsac_lag_seed1"]

@@ -18,6 +18,7 @@ estimate from is started.
 from __future__ import annotations
 
 import fcntl
+import fnmatch
 import json
 import os
 import shutil
@@ -34,7 +35,8 @@ from ..constraints import constraint_spec
 from ..validation import check_number
 from .run import has_checkpoint
 
-__all__ = ["CampaignError", "Job", "build_jobs", "expected_seconds", "run_campaign", "slurm_commands", "status_table"]
+__all__ = ["CampaignError", "Job", "build_jobs", "expected_seconds", "run_campaign", "select_jobs", "slurm_commands",
+           "status_table"]
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPTS = {"dsac": "dsac_hlag.py", "ppo": "ppo_hlag.py"}
@@ -163,6 +165,26 @@ def _grid_jobs(grid, i: int, env_ids: dict[str, str]) -> list[Job]:
     return jobs
 
 
+def select_jobs(jobs: list[Job], only) -> list[Job]:
+    """The runs that ``only`` selects: shell-style patterns (``fnmatch``) matched against each run's name
+    (``ppo_lag_seed2``) and its ``<env id>/<name>``; an empty ``only`` selects every run. A pattern that selects
+    no run is refused (a typo would otherwise start nothing without a word)."""
+    if only is None or isinstance(only, str):
+        only = [] if only is None else [only]
+    patterns = [str(p) for p in only]
+    if not patterns:
+        return list(jobs)
+    matched = {p: {id(j) for j in jobs
+                   if fnmatch.fnmatchcase(j.name, p) or fnmatch.fnmatchcase(f"{j.env_id}/{j.name}", p)}
+               for p in patterns}
+    unmatched = [p for p, ids in matched.items() if not ids]
+    if unmatched:
+        raise CampaignError(f"only: {unmatched!r} select no run of the campaign (run names look like "
+                            f"{jobs[0].name!r}, or {jobs[0].env_id + '/' + jobs[0].name!r})")
+    chosen = set().union(*matched.values())
+    return [j for j in jobs if id(j) in chosen]
+
+
 def _held(run_dir: Path) -> bool:
     """Whether a live process holds the run's lock (the training script holds it while it runs)."""
     path = run_dir / LOCK
@@ -269,10 +291,12 @@ def run_campaign(cfg: DictConfig, *, log=print) -> dict:
         raise CampaignError(str(err)) from None
     root, results = Path(cfg.root).absolute(), Path(cfg.results).absolute()
     jobs = build_jobs(cfg.campaign, root, results=results)
+    selected = select_jobs(jobs, cfg.get("only"))
     deadline = time.time() + float(cfg.hours) * 3600
-    log(f"campaign {cfg.campaign.name}: {len(jobs)} runs, {cfg.jobs} at a time, until "
+    chosen = f" ({len(selected)} selected by only={list(cfg.only)})" if len(selected) < len(jobs) else ""
+    log(f"campaign {cfg.campaign.name}: {len(jobs)} runs{chosen}, {cfg.jobs} at a time, until "
         f"{time.strftime('%H:%M:%S', time.localtime(deadline))}\n" + status_table(jobs))
-    session = _Session(cfg, jobs, deadline, root, results, log)
+    session = _Session(cfg, selected, deadline, root, results, log, rates_from=jobs)
     previous = signal.signal(signal.SIGTERM, session.stop), signal.signal(signal.SIGINT, session.stop)
     try:
         session.run()
@@ -291,9 +315,11 @@ def run_campaign(cfg: DictConfig, *, log=print) -> dict:
 class _Session:
     """One session of a campaign: start queued runs while slots and time remain, reap the ones that end."""
 
-    def __init__(self, cfg: DictConfig, jobs: list[Job], deadline: float, root: Path, results: Path, log) -> None:
+    def __init__(self, cfg: DictConfig, jobs: list[Job], deadline: float, root: Path, results: Path, log, *,
+                 rates_from: list[Job] | None = None) -> None:
         self.cfg, self.deadline, self.root, self.results, self.log = cfg, deadline, root, results, log
-        self.jobs, self.queue = jobs, _order(jobs)
+        self.queue = _order(jobs)
+        self.jobs = rates_from if rates_from is not None else jobs  # every run's recorded rate informs the estimates
         self.deferred: set[str] = set()  # runs left for a later session (expected to outlast this one)
         self.running: dict[int, tuple[Job, subprocess.Popen]] = {}
         self.failed: list[str] = []
@@ -362,7 +388,7 @@ class _Session:
 def slurm_commands(cfg: DictConfig) -> list[list[str]]:
     """One Hydra multirun per (grid, env, constraint, rho0) through the submitit Slurm launcher, writing the
     same run directories as the local runner (so either can resume the other's runs)."""
-    jobs = build_jobs(cfg.campaign, Path(cfg.root).absolute())
+    jobs = select_jobs(build_jobs(cfg.campaign, Path(cfg.root).absolute()), cfg.get("only"))
     seeds: dict[tuple, list[int]] = {}
     first: dict[tuple, Job] = {}
     for job in jobs:
