@@ -295,6 +295,15 @@ def test_ppo_one_actor_forward_serves_both_surrogates(functional):
     out = ours(data)
     handle.remove()
     assert len(calls) == 1 and torch.isfinite(out["loss_objective_cost"])
+    log_probs = []
+    dist_class = ours.actor_network.module[-1].distribution_class
+    original = dist_class.log_prob
+    dist_class.log_prob = lambda self, value: log_probs.append(1) or original(self, value)
+    try:
+        ours(data)
+    finally:
+        dist_class.log_prob = original
+    assert len(log_probs) == 1  # and one log-probability of the actions: ClipPPOLoss's ratio is the cost one's
     assert "get_dist" not in vars(ours.actor_network)  # the shared forward leaves the actor as it was
 
 

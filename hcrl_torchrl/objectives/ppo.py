@@ -27,6 +27,22 @@ _UNSUPPORTED = {
 }
 
 
+def _log_prob_once(dist, action: Tensor) -> None:
+    """Make ``dist.log_prob(action)`` compute once: ClipPPOLoss's ratio and the cost surrogate take the
+    log-probability of the same action tensor, and each computation would add its own graph for every backward
+    to traverse. Any other value is computed as usual."""
+    compute, cached = dist.log_prob, []
+
+    def log_prob(value):
+        if value is not action:
+            return compute(value)
+        if not cached:
+            cached.append(compute(value))
+        return cached[0]
+
+    dist.log_prob = log_prob
+
+
 class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
     """Clipped PPO with a cost critic and a cost surrogate, one loss entry per objective.
 
@@ -37,7 +53,8 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
     * ``loss_objective_cost``: the *unscaled* cost surrogate E[max(r A_c, clip(r) A_c)], whose gradient is
       g_c. The max is the pessimistic clip for a quantity that is minimised (no credit for a cost decrease
       beyond the trust region); r is the same ratio pi / pi_old, from the policy's public ``get_dist``
-      (one actor forward serves both surrogates: ClipPPOLoss's own ``get_dist`` call gets that distribution);
+      (one actor forward and one log-probability serve both surrogates: ClipPPOLoss's own ``get_dist`` call
+      gets that distribution);
     * ``loss_critic_cost``: the cost value loss (``clip_value`` and ``critic_coeff`` apply as to the reward);
     * ``lagrange`` (the lambda used) and ``discounted_cost_estimate`` (the batch mean of the cost value
       target, the *discounted* cost-to-go of the visited states: a diagnostic, not the J_c that
@@ -299,6 +316,7 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
         if not self._check_advantages(tensordict):
             self._cost_gae(tensordict)  # neither given: the cost GAE on this tensordict, as the parent does
         dist = self._policy(tensordict)
+        _log_prob_once(dist, tensordict.get(self.tensor_keys.action))
         with self._one_policy_forward(tensordict, dist):
             td_out = super().forward(tensordict)  # TorchRL's ClipPPOLoss: the reward side
         loss_cost = self._reduce_loss(self.cost_objective(tensordict, dist), tensordict).squeeze(-1)
