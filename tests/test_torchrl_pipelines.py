@@ -143,18 +143,24 @@ def random_transitions(n: int):
                                 "terminated": torch.zeros(n, 1, dtype=torch.bool)}}, [n])
 
 
-def ppo_setup(entropy_coeff: float, seed: int = 0):
+def ppo_setup(entropy_coeff: float, seed: int = 0, functional: bool = True):
     torch.manual_seed(seed)
     actor = tanh_normal_actor()
     critic = ValueOperator(MLP(in_features=OBS, out_features=1, num_cells=[32, 32]), in_keys=["observation"])
     cost_critic = ValueOperator(MLP(in_features=OBS, out_features=1, num_cells=[32, 32]), in_keys=["observation"],
                                 out_keys=["state_cost_value"])
     loss_module = LagrangianPPOLoss(actor, critic, cost_critic, multiplier=LagrangeMultiplier(0.5, lr=1e-2),
-                                    clip_epsilon=0.2, entropy_coeff=entropy_coeff, normalize_advantage=True)
+                                    clip_epsilon=0.2, entropy_coeff=entropy_coeff, normalize_advantage=True,
+                                    functional=functional)
     loss_module.make_value_estimator(gamma=0.99, lmbda=0.95)
-    actor_optim = torch.optim.Adam(loss_module.actor_network_params.values(True, True), lr=3e-4)
-    critic_optim = torch.optim.Adam([*loss_module.critic_network_params.values(True, True),
-                                     *loss_module.cost_critic_network_params.values(True, True)], lr=1e-3)
+    if functional:  # TorchRL's scripts' way
+        actor_optim = torch.optim.Adam(loss_module.actor_network_params.values(True, True), lr=3e-4)
+        critic_optim = torch.optim.Adam([*loss_module.critic_network_params.values(True, True),
+                                         *loss_module.cost_critic_network_params.values(True, True)], lr=1e-3)
+    else:  # the modules themselves (DDP/FSDP): their parameters, in the same order
+        actor_optim = torch.optim.Adam(loss_module.actor_network.parameters(), lr=3e-4)
+        critic_optim = torch.optim.Adam([*loss_module.critic_network.parameters(),
+                                         *loss_module.cost_critic_network.parameters()], lr=1e-3)
     harmonic = HarmonicGradientOptimizerWrapper(actor_optim, reward_key=["loss_objective", "loss_entropy"],
                                                 cost_key="loss_objective_cost")
     return actor, loss_module, harmonic, critic_optim
@@ -190,16 +196,20 @@ def test_ppo_script_structure():
     assert lambdas
 
 
-def test_ppo_entropy_gradient_reaches_the_policy():
+@pytest.mark.parametrize("functional", [True, False])
+def test_ppo_entropy_gradient_reaches_the_policy(functional):
     """With reward_key=[loss_objective, loss_entropy] the actor's .grad is the harmonic combination of
-    g_r = grad(objective + entropy bonus) and g_c, rebuilt here by hand; without it, it differs."""
-    _, loss_module, harmonic, _ = ppo_setup(entropy_coeff=0.5)
+    g_r = grad(objective + entropy bonus) and g_c, rebuilt here by hand; without it, it differs. The same
+    with functional=False (the networks' own parameters, as under DDP)."""
+    _, loss_module, harmonic, _ = ppo_setup(entropy_coeff=0.5, functional=functional)
     torch.manual_seed(3)
     env = make_env(ENV, seed=1, num_envs=2)
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):  # as a collector would
         data = env.rollout(64, loss_module.actor_network, break_when_any_done=False)
     data = loss_module.compute_advantages(data).reshape(-1)
-    params = list(loss_module.actor_network_params.values(True, True))
+    params = harmonic.param_groups[0]["params"]
+    own = loss_module.network_parameters("actor_network")
+    assert len(params) == len(own) and all(a is b for a, b in zip(params, own))
 
     torch.manual_seed(4)  # the entropy is a Monte-Carlo estimate for TanhNormal: the same draw twice
     harmonic.zero_grad()
