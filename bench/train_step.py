@@ -101,13 +101,19 @@ def bench_adam(repeats: int) -> dict:
                                    for label, factory in (("for_loop", _for_loop_adam), ("fused", None))})
     ppo = bench_ppo(repeats, {f"{c}_{label}": (c, factory) for c in ("lag", "hlag")
                               for label, factory in (("for_loop", _for_loop_adam), ("fused", None))})
+    labels = ("for-loop Adam", "fused")
+    return {**_paired_ratios(dsac, "dsac", "for_loop", "fused", labels),
+            **_paired_ratios(ppo, "ppo", "for_loop", "fused", labels)}
+
+
+def _paired_ratios(times: dict, algo: str, before: str, after: str, labels: tuple[str, str]) -> dict:
+    """``{algo}_{constraint}``: the time of variant ``<constraint>_<after>`` over ``<constraint>_<before>``, for Lag
+    and HLag, each printed with ``labels`` naming the two."""
     ratios = {}
-    for algo, times in (("dsac", dsac), ("ppo", ppo)):
-        for c in ("lag", "hlag"):
-            loop, fused = times[f"{c}_for_loop"], times[f"{c}_fused"]
-            ratios[f"{algo}_{c}"] = round(fused / loop, 3)
-            print(f"  {algo} {c}: for-loop Adam {loop * 1e3:.1f} ms, fused {fused * 1e3:.1f} ms ({fused / loop:.3f}x)",
-                  flush=True)
+    for c in ("lag", "hlag"):
+        t0, t1 = times[f"{c}_{before}"], times[f"{c}_{after}"]
+        ratios[f"{algo}_{c}"] = round(t1 / t0, 3)
+        print(f"  {algo} {c}: {labels[0]} {t0 * 1e3:.1f} ms, {labels[1]} {t1 * 1e3:.1f} ms ({t1 / t0:.3f}x)", flush=True)
     return ratios
 
 
@@ -135,13 +141,7 @@ def bench_functional(repeats: int) -> dict:
     default), Lag and HLag, same batch, interleaved; non-functional / functional time ratios."""
     ppo = bench_ppo(repeats, {f"{c}_{flag}": (c, None, (f"agent.functional={flag}",))
                               for c in ("lag", "hlag") for flag in ("true", "false")})
-    ratios = {}
-    for c in ("lag", "hlag"):
-        func, plain = ppo[f"{c}_true"], ppo[f"{c}_false"]
-        ratios[f"ppo_{c}"] = round(plain / func, 3)
-        print(f"  ppo {c}: functional {func * 1e3:.1f} ms, non-functional {plain * 1e3:.1f} ms ({plain / func:.3f}x)",
-              flush=True)
-    return ratios
+    return _paired_ratios(ppo, "ppo", "true", "false", ("functional", "non-functional"))
 
 
 def bench_ppo(repeats: int, variants: dict | None = None) -> dict:
