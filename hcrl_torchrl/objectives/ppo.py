@@ -180,9 +180,8 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
         "cost_critic_network"), in the same order whether the loss is functional or not."""
         if name not in self._NETWORKS:
             raise ValueError(f"network must be one of {self._NETWORKS}, got {name!r}")
-        if self.functional:
-            return list(getattr(self, f"{name}_params").values(True, True))
-        return [p for p in getattr(self, name).parameters() if p.requires_grad]
+        params = getattr(self, f"{name}_params").values(True, True) if self.functional else getattr(self, name).parameters()
+        return [p for p in params if p.requires_grad]
 
     def _params_in(self, name: str):
         """Context in which network ``name`` runs with the loss's parameters (nothing to do when not functional)."""
