@@ -13,38 +13,23 @@ The last line is a JSON object {revision: step time / plain step time}.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import random
 import statistics
-import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
 import torch
 
+from _revision import module_of
 from _timing import median_time
 from harmonic import sac_actor_step
 from hcrl_torchrl import HarmonicGradientOptimizerWrapper
 
-ROOT = Path(__file__).resolve().parents[1]
-
 
 def wrapper_of(revision: str, workdir: Path):
-    """HarmonicGradientOptimizerWrapper as ``optim.py`` of ``revision`` defines it (relative imports resolve
-    against the installed hcrl_torchrl package)."""
-    source = subprocess.run(["git", "show", f"{revision}:hcrl_torchrl/optim.py"], cwd=ROOT, capture_output=True,
-                            text=True, check=True).stdout
-    name = f"hcrl_torchrl._optim_{abs(hash(revision))}"
-    path = workdir / f"{name.split('.')[-1]}.py"
-    path.write_text(source)
-    spec = importlib.util.spec_from_file_location(name, path, submodule_search_locations=None)
-    module = importlib.util.module_from_spec(spec)
-    module.__package__ = "hcrl_torchrl"
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module.HarmonicGradientOptimizerWrapper
+    """HarmonicGradientOptimizerWrapper as ``optim.py`` of ``revision`` defines it."""
+    return module_of(revision, "hcrl_torchrl/optim.py", workdir).HarmonicGradientOptimizerWrapper
 
 
 def main():
