@@ -27,22 +27,6 @@ _UNSUPPORTED = {
 }
 
 
-def _log_prob_once(dist, action: Tensor) -> None:
-    """Make ``dist.log_prob(action)`` compute once: ClipPPOLoss's ratio and the cost surrogate take the
-    log-probability of the same action tensor, and each computation would add its own graph for every backward
-    to traverse. Any other value is computed as usual."""
-    compute, cached = dist.log_prob, []
-
-    def log_prob(value):
-        if value is not action:
-            return compute(value)
-        if not cached:
-            cached.append(compute(value))
-        return cached[0]
-
-    dist.log_prob = log_prob
-
-
 class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
     """Clipped PPO with a cost critic and a cost surrogate, one loss entry per objective.
 
@@ -141,6 +125,7 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
             raise ValueError("LagrangianPPOLoss needs both a reward critic and a cost critic")
         super().__init__(actor_network, critic_network, **kwargs)
         self._init_lagrangian(multiplier, cost_limit)
+        self._shared_policy = None  # (actor inputs, action, dist, log-prob) while forward runs: _get_cur_log_prob
         if self.functional:  # like the reward critic: functionalised, or the module itself (functional=False)
             self.convert_to_functional(cost_critic_network, "cost_critic_network")
         else:
@@ -254,38 +239,31 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
         with self._params_in("actor_network"):
             return self.actor_network.get_dist(tensordict)
 
-    @contextlib.contextmanager
-    def _one_policy_forward(self, tensordict: TensorDictBase, dist):
-        """While ClipPPOLoss.forward runs, its ``actor_network.get_dist`` call on (a shallow copy of) this
-        tensordict returns ``dist`` instead of running the actor again: both surrogates share one forward. Any
-        other call (other inputs or arguments) runs the actor as usual."""
-        actor = self.actor_network
-        run_actor = actor.get_dist
-        inputs = {key: tensordict.get(key, None) for key in actor.in_keys}
+    def _get_cur_log_prob(self, tensordict: TensorDictBase, params: TensorDictParams | None = None):
+        """ClipPPOLoss's hook for the current policy's log-probability of the actions (and its distribution).
+        While :meth:`forward` runs, a call on its tensordict (the same action and actor-input tensors, the current
+        parameters) returns what ``forward`` computed: both surrogates share one actor forward and one
+        log-probability. Any other call computes as ClipPPOLoss does."""
+        shared = self._shared_policy
+        if shared is not None and params is None:
+            inputs, action, dist, log_prob = shared
+            if (tensordict.get(self.tensor_keys.action, None) is action
+                    and all(tensordict.get(k, None) is v for k, v in inputs.items())):
+                return log_prob, dist, False
+        return super()._get_cur_log_prob(tensordict, params)
 
-        def get_dist(td, *args, **kwargs):
-            if not args and not kwargs and all(td.get(k, None) is v for k, v in inputs.items()):
-                return dist
-            return run_actor(td, *args, **kwargs)
-
-        actor.get_dist = get_dist
-        try:
-            yield
-        finally:
-            del actor.get_dist
-
-    def cost_objective(self, tensordict: TensorDictBase, dist=None) -> Tensor:
+    def cost_objective(self, tensordict: TensorDictBase, dist=None, log_prob: Tensor | None = None) -> Tensor:
         """Per-sample cost surrogate max(r A_c, clip(r) A_c), r = pi(a|s) / pi_old(a|s) with grad (``dist``: the
-        current policy at these states, if already computed)."""
+        current policy at these states, ``log_prob``: its log-probability of the actions, if already computed)."""
         keys = self.tensor_keys
         cost_advantage = self._normalized_cost_advantage(tensordict)
         old_log_prob = tensordict.get(keys.sample_log_prob, None)
         if old_log_prob is None:
             raise KeyError(f"the input holds no {keys.sample_log_prob!r} (the collector's log-probability of the "
                            "action; the actor must be built with return_log_prob=True)")
-        if dist is None:
-            dist = self._policy(tensordict)
-        log_prob = dist.log_prob(tensordict.get(keys.action))
+        if log_prob is None:
+            dist = self._policy(tensordict) if dist is None else dist
+            log_prob = dist.log_prob(tensordict.get(keys.action))
         if is_tensor_collection(log_prob):
             raise NotImplementedError("LagrangianPPOLoss supports a single action head (not a composite distribution)")
         log_weight = (log_prob - old_log_prob.detach()).reshape(cost_advantage.shape)
@@ -315,10 +293,16 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
         if not self._check_advantages(tensordict):
             self._cost_gae(tensordict)  # neither given: the cost GAE on this tensordict, as the parent does
         dist = self._policy(tensordict)
-        _log_prob_once(dist, tensordict.get(self.tensor_keys.action))
-        with self._one_policy_forward(tensordict, dist):
+        action = tensordict.get(self.tensor_keys.action)
+        log_prob = dist.log_prob(action)
+        if not action.requires_grad:  # (ClipPPOLoss refuses such actions: its own call raises)
+            inputs = {key: tensordict.get(key, None) for key in self.actor_network.in_keys}
+            self._shared_policy = (inputs, action, dist, log_prob)
+        try:
             td_out = super().forward(tensordict)  # TorchRL's ClipPPOLoss: the reward side
-        loss_cost = self._reduce_loss(self.cost_objective(tensordict, dist), tensordict).squeeze(-1)
+        finally:
+            self._shared_policy = None
+        loss_cost = self._reduce_loss(self.cost_objective(tensordict, dist, log_prob), tensordict).squeeze(-1)
         td_out.set("loss_objective_cost", loss_cost)
         td_out.set("loss_critic_cost", self.loss_critic_cost(tensordict))
         td_out.set("lagrange", self._lagrange(td_out.get("loss_objective")))
