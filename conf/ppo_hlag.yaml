@@ -34,6 +34,8 @@ agent:
   actor_lr_end: 1e-6
   critic_lr: 3e-4
   critic_lr_end: 1e-6
+  compile: false           # torch.compile the loss forward (compiling takes tens of seconds, then faster minibatch
+                           # updates: docs/RESULTS.md); random draws inside it (the entropy bonus) follow inductor's RNG
   functional: false        # LagrangianPPOLoss(functional=...): false uses the modules themselves (no parameter
                            # swap per forward; DDP/FSDP-ready), true TorchRL's functional parameters (same updates)
 

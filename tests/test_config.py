@@ -98,6 +98,46 @@ def test_compiled_critic_loss_matches_eager(critic):
         torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-6, equal_nan=True)
 
 
+@pytest.mark.slow  # compiling the PPO loss takes 20-40 s per constraint rule on 2 cores
+@pytest.mark.parametrize("constraint", ["lag", "hlag"])
+def test_compiled_ppo_update_matches_eager(constraint):
+    """agent.compile=true for PPO: the same minibatch updates as eager (the Lagrangian total in one backward
+    through the compiled graph; for HLag the critics' backward keeps the graph for the wrapper's two passes)."""
+    import torch
+    import torch._dynamo.utils
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from hcrl_torchrl.envs import make_env
+    from hcrl_torchrl.training import PPOAgent
+
+    env = make_env("SafetyHopperVelocity-v1", seed=0, num_envs=2)
+    params, graphs = [], []
+    for compiled in (False, True):
+        cfg = config("ppo_hlag", f"constraint={constraint}", "agent.num_cells=[32,32]", "agent.minibatch_size=32",
+                     "agent.epochs=2", "device=cpu", f"agent.compile={str(compiled).lower()}")
+        torch._dynamo.reset()  # this agent's own graphs (the cache would serve the other rule's)
+        torch.manual_seed(0)
+        agent = PPOAgent(cfg, env, torch.device("cpu"))
+        if not compiled:
+            with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+                data = env.rollout(64, agent.exploration_policy, break_when_any_done=False)  # 128 frames
+        before = torch._dynamo.utils.counters["stats"]["unique_graphs"]
+        torch.manual_seed(1)  # the minibatch order
+        agent.update(data.clone())
+        graphs.append(torch._dynamo.utils.counters["stats"]["unique_graphs"] - before)
+        params.append([p.detach().clone() for p in agent.loss.parameters()])
+    assert graphs[0] == 0 and graphs[1] >= 1  # the compiled run went through dynamo, the eager one did not
+    assert any(not torch.equal(a, b) for a, b in zip(params[0], [p for p in PPOAgent(cfg, env, "cpu").loss.parameters()]))
+    for a, b in zip(*params):
+        torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-6)
+    if constraint == "hlag":  # graphs a Lag agent compiled, served by the cache to an HLag agent of the process
+        torch._dynamo.reset()
+        for rule in ("lag", "hlag"):
+            cfg = config("ppo_hlag", f"constraint={rule}", "agent.num_cells=[32,32]", "agent.minibatch_size=32",
+                         "agent.epochs=1", "device=cpu", "agent.compile=true")
+            PPOAgent(cfg, env, torch.device("cpu")).update(data.clone())  # HLag's backward runs more than once
+
+
 def _critic_loss_and_grads(cfg, env, batch, compiled: bool):
     import torch
 

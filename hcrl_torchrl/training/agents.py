@@ -120,9 +120,13 @@ class _Agent:
         if self.harmonic is not None:
             self.harmonic.backward(out)
             return {f"harmonic/{k}": v for k, v in self.harmonic.last_stats.items() if k != "finite"}
-        loss_r = sum(out[k] for k in self.reward_keys)
-        self.spec.combine(loss_r, out[self.loss.cost_objective_key], out["lagrange"]).backward()
+        self._lagrangian_actor_loss(out).backward()
         return {}
+
+    def _lagrangian_actor_loss(self, out: TensorDictBase) -> torch.Tensor:
+        """The actor's objective of a non-harmonic constraint rule (its gradient is the update direction)."""
+        loss_r = sum(out[k] for k in self.reward_keys)
+        return self.spec.combine(loss_r, out[self.loss.cost_objective_key], out["lagrange"])
 
     def update_multiplier(self, data: TensorDictBase) -> torch.Tensor:
         """Multiplier step on J_c, the mean cost of the episodes that ended in ``data`` (none when no episode
@@ -276,6 +280,12 @@ class PPOAgent(_Agent):
         self._schedules = [(self.actor_optim, (a.actor_lr, a.actor_lr_end)),
                            (self.critic_optim, (a.critic_lr, a.critic_lr_end))]
         self.epochs, self.minibatch = a.epochs, a.minibatch_size
+        # agent.compile: the loss forward as torch.compile'd graphs (their backward computes every input's gradient
+        # at each call, so the minibatch update below makes as few backward calls as the actor rule allows; donated
+        # buffers off: a harmonic step runs the compiled backward more than once, and dynamo's cache may serve one
+        # agent's graphs to another of the same process)
+        self.compiled = bool(a.get("compile", False))
+        self._loss_forward = _without_donated_buffers(torch.compile(self.loss)) if self.compiled else self.loss
         self.total_frames = cfg.total_frames
         self.replay_buffer = None  # on-policy: nothing is kept between batches
 
@@ -307,14 +317,30 @@ class PPOAgent(_Agent):
         for _ in range(self.epochs):
             for idx in torch.randperm(flat.shape[0], device=flat.device).split(self.minibatch):
                 self.optimizer.zero_grad(set_to_none=True)
-                out = self.loss(flat[idx])
-                (out["loss_critic"] + out["loss_critic_cost"]).backward()
-                stats = self._actor_backward(out) if actor else {}
+                out = self._loss_forward(flat[idx])
+                critics = out["loss_critic"] + out["loss_critic_cost"]
+                if self.compiled and actor and self.harmonic is None:  # one backward through the compiled graph
+                    (critics + self._lagrangian_actor_loss(out)).backward()
+                    stats = {}
+                else:  # a compiled graph's saved tensors must outlive the critics' backward for the actor's
+                    critics.backward(retain_graph=self.compiled and actor)
+                    stats = self._actor_backward(out) if actor else {}
                 self.optimizer.step()  # after every backward (one grouped Adam step)
                 metrics.add({key: out[key].detach() for key in ("loss_objective", "loss_objective_cost", "loss_critic",
                                                                 "loss_critic_cost", "kl_approx")})
                 metrics.add(stats)
         return metrics.result()
+
+
+def _without_donated_buffers(compiled):
+    """``compiled`` with AOTAutograd's donated buffers off (with them, a compiled backward may run only once)."""
+    import torch._functorch.config as functorch_config
+
+    def forward(*args, **kwargs):
+        with functorch_config.patch(donated_buffer=False):
+            return compiled(*args, **kwargs)
+
+    return forward
 
 
 PENALIZED_REWARD = "penalized_reward"

@@ -70,7 +70,8 @@ def _check_agent(cfg: DictConfig) -> None:
         check_choice("agent.critic", cfg.agent.critic, ("dsac-t", "sac"))
     if cfg.agent.get("num_cost_qvalue_nets") is not None:
         _number(cfg, ("agent", "num_cost_qvalue_nets"), low=1, integer=True)
-    if "compile" in cfg.agent:
-        check_bool("agent.compile", cfg.agent.compile, type_error=ValueError)
+    for key in ("compile", "functional"):
+        if key in cfg.agent:
+            check_bool(f"agent.{key}", cfg.agent[key], type_error=ValueError)
     if "activation" in cfg.agent:
         check_choice("agent.activation", cfg.agent.activation, tuple(ACTIVATIONS))
