@@ -1,6 +1,7 @@
 """Ours against OmniSafe at equal work: PPO-Lag and SAC-Lag on SafetyHopperVelocity-v1, side by side in one run.
 
     python bench/peer.py [--algo ppo sac] [--steps 40000] [--updates 400] [--repeats 3] [--venv /tmp/omnisafe310]
+                         [--compile]
 
 Both sides: the same networks (``--hidden``, ``--activation``; actor and the two critics), env steps per
 batch (``--batch``), passes over each batch (``--epochs``), minibatch size, one torch thread, one env, cost
@@ -12,8 +13,9 @@ torch for Linux is a CUDA build); when it cannot be built the OmniSafe side is s
 Per side and repeat: collection time (OmniSafe's Time/Rollout; ours: the loop's time outside
 ``train_on_batch``), update time (OmniSafe's Time/Update; ours: ``train_on_batch``: GAE, the epochs of
 minibatch updates, the multiplier), end-to-end = collection + update (set-up and evaluation excluded on both
-sides). Medians over repeats, sides alternating. The last line is a JSON object of the ratios ours /
-OmniSafe (> 1: ours faster).
+sides). Medians over repeats, sides alternating. With ``--compile``, ours also with ``agent.compile=true``
+(``ours_compiled``: its update time includes compiling, in its first batch, which is also reported with the
+update rate after it). The last line is a JSON object of the ratios ours / OmniSafe (> 1: ours faster).
 
 SAC-Lag (``--algo sac``): gradient updates per second at OmniSafe's SACLag layout: 2x256 ReLU actor and
 critics (``--sac-hidden``), twin reward Q-nets and one cost Q-net, batch 256, the actor (and the targets'
@@ -77,18 +79,21 @@ def run_omnisafe(python: Path, args) -> dict:
             "updates": r["minibatch_updates"]}
 
 
-def run_ours(args) -> dict:
-    """Our ppo_hlag.py's loop (hcrl_torchrl.training.train) with the train_on_batch calls timed."""
+def run_ours(args, compiled: bool = False) -> dict:
+    """Our ppo_hlag.py's loop (hcrl_torchrl.training.train) with the train_on_batch calls timed (``compiled``:
+    with agent.compile=true; the first batch's update, which compiles, is also reported on its own)."""
     code = f"""
 import json, time, tempfile, torch
 torch.set_num_threads(1)
 from hydra import compose, initialize_config_dir
 from hcrl_torchrl.training import agents, loop, train
 from hcrl_torchrl.training.run import Run
-times = {{"update": 0.0, "eval": 0.0, "loop_start": None}}
+times = {{"update": 0.0, "eval": 0.0, "loop_start": None, "first_update": None}}
 inner = agents.PPOAgent.train_on_batch
 def timed(self, data, frames):
-    start = time.perf_counter(); out = inner(self, data, frames); times["update"] += time.perf_counter() - start
+    start = time.perf_counter(); out = inner(self, data, frames); seconds = time.perf_counter() - start
+    times["update"] += seconds
+    times["first_update"] = seconds if times["first_update"] is None else times["first_update"]
     return out
 agents.PPOAgent.train_on_batch = timed
 make = loop.make_collector
@@ -104,15 +109,15 @@ with initialize_config_dir({str(ROOT / 'conf')!r}, version_base="1.3"):
         "progress_bar=false", "total_frames={args.steps}", "frames_per_batch={args.batch}", "agent.epochs={args.epochs}",
         "agent.minibatch_size={args.minibatch}", "agent.num_cells=[{','.join(map(str, args.hidden))}]",
         "agent.activation={args.activation}", "eval_every=1000000000", "eval_episodes=1",
-        "checkpoint_every=1000000000"])
+        "checkpoint_every=1000000000", "agent.compile={str(compiled).lower()}"])
 with tempfile.TemporaryDirectory() as run_dir:
     train(cfg, "ppo", run_dir=run_dir)
 loop_s = times["loop_end"] - times["loop_start"]
 minibatches = {args.epochs} * -(-{args.batch} // {args.minibatch}) * ({args.steps} // {args.batch})
 print(json.dumps({{"collect_s": loop_s - times["update"], "update_s": times["update"], "env_steps": {args.steps},
-                  "updates": minibatches}}))
+                  "updates": minibatches, "first_update_s": times["first_update"]}}))
 """
-    return _run_json([sys.executable, "-c", code], "our PPO-Lag run")
+    return _run_json([sys.executable, "-c", code], "our PPO-Lag run" + (" (compiled)" if compiled else ""))
 
 
 def run_ours_sac(args) -> dict:
@@ -181,6 +186,8 @@ def main() -> None:
     parser.add_argument("--sac-hidden", type=int, nargs="+", default=[256, 256])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--venv", type=Path, default=Path("/tmp/omnisafe310"))
+    parser.add_argument("--compile", action="store_true",
+                        help="PPO: also ours with agent.compile=true (its compile time is in its update time)")
     args = parser.parse_args()
     python, why = omnisafe_python(args.venv)
     if python is None:
@@ -195,11 +202,12 @@ def main() -> None:
     print(json.dumps(out))
 
 
-def _alternating(repeats: int, python, run) -> dict[str, list]:
-    """``run(side)`` for each side and repeat, sides alternating first; OmniSafe's skipped without its venv."""
-    sides = {"ours": [], "omnisafe": []}
+def _alternating(repeats: int, python, run, names=("ours", "omnisafe")) -> dict[str, list]:
+    """``run(side)`` for each side and repeat, the order reversed every other repeat; OmniSafe's skipped without
+    its venv."""
+    sides = {name: [] for name in names}
     for i in range(repeats):
-        for side in (["ours", "omnisafe"] if i % 2 == 0 else ["omnisafe", "ours"]):
+        for side in (list(names) if i % 2 == 0 else list(names)[::-1]):
             if side == "omnisafe" and python is None:
                 continue
             start = time.perf_counter()
@@ -210,14 +218,24 @@ def _alternating(repeats: int, python, run) -> dict[str, list]:
 
 def compare_ppo(args, python) -> dict:
     def run(side):
-        r = rates(run_ours(args) if side == "ours" else run_omnisafe(python, args))
+        raw = run_omnisafe(python, args) if side == "omnisafe" else run_ours(args, compiled=side == "ours_compiled")
+        r = rates(raw)
         r["line"] = (f"PPO-Lag collection {r['collect_steps_per_s']:.0f} steps/s, updates {r['updates_per_s']:.0f}/s "
                      f"({r['updates']} minibatch updates), end to end {r['steps_per_s']:.0f} steps/s")
+        if side == "ours_compiled":  # its first batch compiles: the rates after it, and that batch's time
+            per_batch = r["updates"] // (args.steps // args.batch)
+            r["first_batch_update_s"] = raw["first_update_s"]
+            r["updates_per_s_after_first_batch"] = (r["updates"] - per_batch) / (raw["update_s"] - raw["first_update_s"])
+            r["line"] += (f"; first batch's update {raw['first_update_s']:.1f} s (compiling), then "
+                          f"{r['updates_per_s_after_first_batch']:.0f} updates/s")
         return r
 
     keys = ("collect_steps_per_s", "updates_per_s", "steps_per_s", "updates")
-    med = {side: {k: statistics.median(r[k] for r in rs) for k in keys}
-           for side, rs in _alternating(args.repeats, python, run).items()}
+    names = ("ours", "ours_compiled", "omnisafe") if args.compile else ("ours", "omnisafe")
+    runs = _alternating(args.repeats, python, run, names)
+    med = {side: {k: statistics.median(r[k] for r in rs) for k in keys + tuple(
+                  k for k in ("first_batch_update_s", "updates_per_s_after_first_batch") if k in rs[0])}
+           for side, rs in runs.items()}
     for side, m in med.items():
         print(f"{side:8s} median: PPO-Lag collection {m['collect_steps_per_s']:.0f} steps/s, updates "
               f"{m['updates_per_s']:.0f}/s, end to end {m['steps_per_s']:.0f} steps/s")
@@ -225,6 +243,8 @@ def compare_ppo(args, python) -> dict:
     if "omnisafe" in med:
         for k in keys[:3]:
             out[f"ratio_{k}"] = round(med["ours"][k] / med["omnisafe"][k], 3)
+            if "ours_compiled" in med:
+                out[f"ratio_compiled_{k}"] = round(med["ours_compiled"][k] / med["omnisafe"][k], 3)
     return out
 
 
