@@ -35,7 +35,8 @@ CHECKPOINT = "checkpoint.pt"  # the layout of earlier versions (state file and r
 PROGRESS = "progress.json"  # frames reached and the eval history so far, written with every checkpoint
 # keys a resumed run may change: the budget, logging and run control
 # budget, run control, logging, and how the same computation is executed (agent.compile)
-_RESUMABLE_CHANGES = ("total_frames", "resume", "stop_at", "progress_bar", "logger.", "agent.compile")
+_RESUMABLE_CHANGES = ("total_frames", "resume", "stop_at", "progress_bar", "logger.", "agent.compile",
+                      "agent.functional")  # how the same updates run: a checkpoint of either setting loads
 
 
 def has_checkpoint(run_dir: Path) -> bool:
