@@ -233,9 +233,7 @@ def compare_ppo(args, python) -> dict:
     keys = ("collect_steps_per_s", "updates_per_s", "steps_per_s", "updates")
     names = ("ours", "ours_compiled", "omnisafe") if args.compile else ("ours", "omnisafe")
     runs = _alternating(args.repeats, python, run, names)
-    med = {side: {k: statistics.median(r[k] for r in rs) for k in keys + tuple(
-                  k for k in ("first_batch_update_s", "updates_per_s_after_first_batch") if k in rs[0])}
-           for side, rs in runs.items()}
+    med = {side: {k: statistics.median(r[k] for r in rs) for k in rs[0] if k != "line"} for side, rs in runs.items()}
     for side, m in med.items():
         print(f"{side:8s} median: PPO-Lag collection {m['collect_steps_per_s']:.0f} steps/s, updates "
               f"{m['updates_per_s']:.0f}/s, end to end {m['steps_per_s']:.0f} steps/s")

@@ -121,13 +121,14 @@ def test_compiled_ppo_update_matches_eager(constraint):
         if not compiled:
             with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
                 data = env.rollout(64, agent.exploration_policy, break_when_any_done=False)  # 128 frames
+        initial = [p.detach().clone() for p in agent.loss.parameters()]
         before = torch._dynamo.utils.counters["stats"]["unique_graphs"]
         torch.manual_seed(1)  # the minibatch order
         agent.update(data.clone())
         graphs.append(torch._dynamo.utils.counters["stats"]["unique_graphs"] - before)
         params.append([p.detach().clone() for p in agent.loss.parameters()])
     assert graphs[0] == 0 and graphs[1] >= 1  # the compiled run went through dynamo, the eager one did not
-    assert any(not torch.equal(a, b) for a, b in zip(params[0], [p for p in PPOAgent(cfg, env, "cpu").loss.parameters()]))
+    assert any(not torch.equal(a, b) for a, b in zip(params[1], initial))  # the compiled updates moved the weights
     for a, b in zip(*params):
         torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-6)
     if constraint == "hlag":  # graphs a Lag agent compiled, served by the cache to an HLag agent of the process

@@ -11,7 +11,7 @@ from tensordict.nn import TensorDictModule, dispatch
 from tensordict.utils import NestedKey
 from torch import Tensor
 from torchrl.objectives import ClipPPOLoss
-from torchrl.objectives.utils import distance_loss
+from torchrl.objectives.utils import _cache_values, distance_loss
 from torchrl.objectives.value import GAE
 
 from ..validation import check_choice, check_number
@@ -37,8 +37,8 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
     * ``loss_objective_cost``: the *unscaled* cost surrogate E[max(r A_c, clip(r) A_c)], whose gradient is
       g_c. The max is the pessimistic clip for a quantity that is minimised (no credit for a cost decrease
       beyond the trust region); r is the same ratio pi / pi_old, from the policy's public ``get_dist``
-      (one actor forward and one log-probability serve both surrogates: ClipPPOLoss's own ``get_dist`` call
-      gets that distribution);
+      (one actor forward and one log-probability serve both surrogates: ClipPPOLoss's hook
+      ``_get_cur_log_prob`` returns them);
     * ``loss_critic_cost``: the cost value loss (``clip_value`` and ``critic_coeff`` apply as to the reward);
     * ``lagrange`` (the lambda used) and ``discounted_cost_estimate`` (the batch mean of the cost value
       target, the *discounted* cost-to-go of the visited states: a diagnostic, not the J_c that
@@ -190,16 +190,22 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
         Call it on the whole collected batch ([envs, time] or [time]) before splitting it into minibatches,
         as TorchRL's PPO scripts call their ``GAE`` module.
         """
-        functional = self.functional
-        self.value_estimator(tensordict, params=self.critic_network_params.detach() if functional else None,
+        self.value_estimator(tensordict, params=self._cached_critic_network_params_detached,
                              target_params=self.target_critic_network_params)
         self._cost_gae(tensordict)
         return tensordict
 
     @torch.no_grad()
     def _cost_gae(self, tensordict: TensorDictBase) -> None:
-        params = self.cost_critic_network_params.detach() if self.functional else None
-        self.cost_value_estimator(tensordict, params=params, target_params=self.target_cost_critic_network_params)
+        self.cost_value_estimator(tensordict, params=self._cached_cost_critic_network_params_detached,
+                                  target_params=self.target_cost_critic_network_params)
+
+    @property
+    @_cache_values
+    def _cached_cost_critic_network_params_detached(self):
+        """The cost critic's detached parameters, as ClipPPOLoss caches the reward critic's (None when not
+        functional: the module runs with its own)."""
+        return self.cost_critic_network_params.detach() if self.functional else None
 
     def _check_advantages(self, tensordict: TensorDictBase) -> bool:
         """Whether both advantages are present; raises when exactly one is."""

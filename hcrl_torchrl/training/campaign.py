@@ -169,9 +169,7 @@ def select_jobs(jobs: list[Job], only) -> list[Job]:
     """The runs that ``only`` selects: shell-style patterns (``fnmatch``) matched against each run's name
     (``ppo_lag_seed2``) and its ``<env id>/<name>``; an empty ``only`` selects every run. A pattern that selects
     no run is refused (a typo would otherwise start nothing without a word)."""
-    if only is None or isinstance(only, str):
-        only = [] if only is None else [only]
-    patterns = [str(p) for p in only]
+    patterns = [] if only is None else [only] if isinstance(only, str) else [str(p) for p in only]
     if not patterns:
         return list(jobs)
     matched = {p: {id(j) for j in jobs

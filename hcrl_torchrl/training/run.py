@@ -33,10 +33,10 @@ CHECKPOINTS = "checkpoints"  # one directory per checkpoint: state.pt and replay
 POINTER = "checkpoint.json"  # {"latest": "checkpoints/<name>"}: replaced atomically once a unit is complete
 CHECKPOINT = "checkpoint.pt"  # the layout of earlier versions (state file and replay_buffer/ in the run dir)
 PROGRESS = "progress.json"  # frames reached and the eval history so far, written with every checkpoint
-# keys a resumed run may change: the budget, logging and run control
-# budget, run control, logging, and how the same computation is executed (agent.compile)
+# keys a resumed run may change: the budget, run control, logging, and how the same updates are executed
+# (agent.compile; agent.functional, whose checkpoints load under either setting)
 _RESUMABLE_CHANGES = ("total_frames", "resume", "stop_at", "progress_bar", "logger.", "agent.compile",
-                      "agent.functional")  # how the same updates run: a checkpoint of either setting loads
+                      "agent.functional")
 
 
 def has_checkpoint(run_dir: Path) -> bool:
