@@ -8,8 +8,9 @@ state-value critics. Any TorchRL modules with the same keys work with the losses
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import torch
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
@@ -19,8 +20,8 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
 from .validation import check_choice
 
-__all__ = ["ACTIVATIONS", "GaussianParams", "TanhNormalSampler", "make_ppo_models", "make_sac_models",
-           "tanh_normal_parts", "tanh_normal_rsample"]
+__all__ = ["ACTIVATIONS", "GaussianParams", "TanhNormalSampler", "forward_hook_dicts", "make_ppo_models",
+           "make_sac_models", "prebound_forward", "tanh_normal_parts", "tanh_normal_rsample"]
 
 #: the hidden-layer activations the configs name (``agent.activation``); GELU is the paper's
 ACTIVATIONS = {"gelu": nn.GELU, "tanh": nn.Tanh, "relu": nn.ReLU}
@@ -92,16 +93,23 @@ def make_ppo_models(obs_dim: int, action_dim: int, *, num_cells: Sequence[int] =
             critic("state_value"), critic("state_cost_value"))
 
 
+_LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
+_LOG_2 = math.log(2.0)
+
+
 def tanh_normal_rsample(loc: torch.Tensor, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """(action, log-probability) of one reparametrised draw of TorchRL's ``TanhNormal(loc, scale)`` on [-1, 1]:
     the arithmetic of its ``rsample_and_log_prob`` (the log-probability from the pre-tanh draw, with
     TorchRL's safe tanh), differentiable in ``loc`` and ``scale``."""
-    preimage = loc + torch.empty(loc.shape, dtype=loc.dtype, device=loc.device).normal_() * scale
+    # method calls, not Python operators: Tensor's reflected and power operators go through a Python wrapper
+    # each, which at batch 1 costs as much as the arithmetic (same kernels, same bits)
+    noise = torch.empty(loc.shape, dtype=loc.dtype, device=loc.device).normal_()  # contiguous, as TorchRL's
+    preimage = noise.mul(scale).add(loc)  # loc + noise * scale
     lim = 1.0 - torch.finfo(preimage.dtype).resolution
     action = preimage.tanh().clamp(-lim, lim)  # TorchRL's safe tanh
-    log_normal = -((preimage - loc) ** 2) / (2 * scale ** 2) - scale.log() - math.log(math.sqrt(2 * math.pi))
-    log_det = 2.0 * (math.log(2.0) - preimage - nn.functional.softplus(-2.0 * preimage))
-    return action, log_normal.sum(-1) - log_det.sum(-1)
+    log_normal = (preimage - loc).pow(2).neg().div(scale.pow(2).mul(2)).sub(scale.log()).sub(_LOG_SQRT_2PI)
+    log_det = torch.rsub(preimage, _LOG_2).sub(nn.functional.softplus(preimage.mul(-2.0))).mul(2.0)
+    return action, log_normal.sum(-1).sub(log_det.sum(-1))
 
 
 def tanh_normal_parts(actor) -> tuple[nn.Module, str] | None:
@@ -124,14 +132,61 @@ def tanh_normal_parts(actor) -> tuple[nn.Module, str] | None:
     return params.module, params.in_keys[0]
 
 
+#: activation module types the pre-bound forward calls as plain functions
+_ACTIVATION_FUNCTIONS = {nn.Tanh: lambda m: torch.tanh, nn.ReLU: lambda m: torch.relu,
+                         nn.GELU: lambda m: functools.partial(nn.functional.gelu, approximate=m.approximate)}
+
+
+def prebound_forward(net: nn.Module) -> tuple[list[Callable], list[nn.Module]] | None:
+    """``net``'s forward as a list of plain functions applied in turn, and the modules they stand for, for a
+    net made only of (nested) ``nn.Sequential`` / one-input TorchRL ``MLP`` containers, ``nn.Linear`` layers,
+    the :data:`ACTIVATIONS` and a :class:`GaussianParams` head; None for any other net. The functions read
+    each layer's parameters at every call (a loaded state dict or swapped parameters are seen) and compute
+    what the modules compute, without ``nn.Module.__call__``'s per-module dispatch, which at batch 1 costs
+    more than the arithmetic of a small MLP. Module hooks are the caller's to check (:func:`forward_hook_dicts`)."""
+    steps: list[Callable] = []
+    modules: list[nn.Module] = []
+
+    def walk(module: nn.Module) -> bool:
+        modules.append(module)
+        if type(module) is nn.Sequential or (type(module) is MLP and not module._reshape_out):
+            return all(walk(child) for child in module)
+        if steps and isinstance(steps[-1], GaussianParams):
+            return False  # the head must come last
+        if type(module) is nn.Linear:
+            steps.append(lambda x, m=module: nn.functional.linear(x, m.weight, m.bias))
+        elif type(module) in _ACTIVATION_FUNCTIONS:
+            steps.append(_ACTIVATION_FUNCTIONS[type(module)](module))
+        elif type(module) is GaussianParams:
+            steps.append(module)
+        else:
+            return False
+        return True
+
+    if not walk(net) or not steps:
+        return None
+    return [s.forward if isinstance(s, GaussianParams) else s for s in steps], modules
+
+
+def forward_hook_dicts(modules: Sequence[nn.Module]) -> tuple[dict, ...]:
+    """The dicts that hold the forward (pre-)hooks of ``modules`` and the global ones: while any of them is
+    non-empty (``any(dicts)``) the modules must be called, not bypassed. Registering a hook adds to these
+    same dicts, so the tuple can be kept and checked at every call."""
+    from torch.nn.modules import module as _module
+
+    return (_module._global_forward_hooks, _module._global_forward_pre_hooks,
+            *(d for m in modules for d in (m._forward_hooks, m._forward_pre_hooks)))
+
+
 class TanhNormalSampler(TensorDictModuleBase):
     """The exploration forward of an actor built by :func:`make_sac_models` / :func:`make_ppo_models`, without
     TorchRL's distribution objects: the same network and parameters, the same random draw and the same
     arithmetic as ``TanhNormal.rsample_and_log_prob`` (bit-for-bit equal ``loc``, ``scale``, ``action`` and
     ``action_log_prob``; tests/test_objectives.py), at a fraction of the per-call cost that dominates
-    collection at batch 1. For exploration types other than RANDOM, and for actors of another shape
-    (:func:`tanh_normal_parts`), it calls the actor itself. Pass it to the collector; keep the actor for the
-    losses.
+    collection at batch 1. A network of the builders' shape (:func:`prebound_forward`) runs as plain
+    functions on its own parameters, unless a forward hook is registered on it. For exploration types other
+    than RANDOM, and for actors of another shape (:func:`tanh_normal_parts`), it calls the actor itself. Pass
+    it to the collector; keep the actor for the losses.
     """
 
     def __init__(self, actor: ProbabilisticActor) -> None:
@@ -145,11 +200,20 @@ class TanhNormalSampler(TensorDictModuleBase):
             self.net, self.in_keys = parts[0], [parts[1]]
             self._loc_key, self._scale_key = params.out_keys
             self._action_key, self._log_prob_key = probabilistic.out_keys[0], probabilistic.log_prob_key
+            bound = prebound_forward(self.net)
+            self._steps, self._hooks = (bound[0], forward_hook_dicts(bound[1])) if bound is not None else (None, ())
+
+    def _net_forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        if self._steps is None or any(self._hooks):
+            return self.net(x)
+        for step in self._steps:
+            x = step(x)
+        return x
 
     def forward(self, tensordict):
         if not self.fast or exploration_type() != ExplorationType.RANDOM:
             return self.actor(tensordict)
-        loc, scale = self.net(tensordict.get(self.in_keys[0]))
+        loc, scale = self._net_forward(tensordict.get(self.in_keys[0]))
         action, log_prob = tanh_normal_rsample(loc, scale)
         tensordict.set(self._loc_key, loc)
         tensordict.set(self._scale_key, scale)

@@ -98,6 +98,31 @@ def test_vector_env_seeds_resets_and_specs():
     check_env_specs(env)
 
 
+@pytest.mark.parametrize("num_envs", [1, 3])
+def test_worlds_env_skips_step_processing_that_would_change_nothing(num_envs):
+    """WorldsEnv skips EnvBase's per-step reward-shape / done-completion pass: on its step outputs that pass
+    changes nothing (same keys, shapes, dtypes and values), and with run_type_checks set it still runs."""
+    from torchrl.envs import EnvBase
+    from torchrl.envs.utils import step_mdp
+
+    env = make_env("SafetyHopperVelocity-v1", seed=0, num_envs=num_envs)
+    td, ended = env.reset(), 0
+    for _ in range(120):
+        td["action"] = env.action_spec.rand()
+        out = env._step(td)
+        ended += int(out["done"].sum())
+        processed = EnvBase._step_proc_data(env, out.clone())
+        assert env._step_proc_data(out) is out
+        assert set(processed.keys(True)) == set(out.keys(True))
+        for key in processed.keys(True, True):
+            assert processed[key].dtype == out[key].dtype and torch.equal(processed[key], out[key]), key
+        td = env.maybe_reset(step_mdp(td.set("next", out)))
+    assert ended  # episodes ended (Hopper falls within 120 random steps) and were reset on the way
+    env.run_type_checks = True
+    with pytest.raises(TypeError, match="reward.dtype"):
+        env._step_proc_data(out.set("reward", out["reward"].double()))
+
+
 def test_batched_serial_env_and_collector():
     from torchrl.collectors import Collector
 

@@ -386,6 +386,42 @@ def test_tanh_normal_sampler_equals_the_actor_bit_for_bit(make):
     assert all(a is b for a, b in zip(sampler.net.parameters(), actor.module[0].module.parameters()))
 
 
+def test_tanh_normal_sampler_prebound_forward_sees_hooks_and_new_parameters():
+    """The sampler runs the actor's network as plain functions (prebound_forward), but never silently skips
+    what calling the modules would do: a forward hook registered afterwards is called, and parameters
+    loaded or replaced after construction are the ones used; a network with a layer it does not know is
+    called as modules."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from hcrl_torchrl.modules import GaussianParams, TanhNormalSampler, make_ppo_models, prebound_forward
+
+    actor = make_ppo_models(11, 3, num_cells=[16, 16], activation=torch.nn.Tanh)[0]
+    sampler = TanhNormalSampler(actor)
+    assert sampler._steps is not None and len(sampler._steps) == 6  # 3 linear, 2 tanh, the Gaussian head
+    td = TensorDict(observation=torch.randn(4, 11), batch_size=[4])
+
+    def draw(module):
+        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+            torch.manual_seed(3)
+            return module(td.clone())["action"]
+
+    other = make_ppo_models(11, 3, num_cells=[16, 16], activation=torch.nn.Tanh)[0]
+    actor.load_state_dict(other.state_dict())
+    assert torch.equal(draw(sampler), draw(other))
+    first = actor.module[0].module[0][0]
+    first.weight = torch.nn.Parameter(first.weight.detach() * 2.0)  # a new tensor, not an in-place write
+    assert torch.equal(draw(sampler), draw(actor)) and not torch.equal(draw(sampler), draw(other))
+    seen = []
+    handle = actor.module[0].module[0][2].register_forward_hook(lambda m, i, o: seen.append(o.shape))
+    draw(sampler)
+    assert seen == [torch.Size([4, 16])]
+    handle.remove()
+    draw(sampler)
+    assert len(seen) == 1
+    assert prebound_forward(torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.Dropout(0.1))) is None
+    assert prebound_forward(torch.nn.Sequential(GaussianParams(), torch.nn.Linear(4, 4))) is None
+
+
 @pytest.mark.parametrize("deactivate_vmap", [None, True, False])
 def test_sac_fast_paths_equal_torchrls_distribution_and_vmap(deactivate_vmap):
     """The SAC loss's own evaluation paths against TorchRL's: the actor's draw without distribution objects

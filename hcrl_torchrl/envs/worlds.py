@@ -116,6 +116,7 @@ class WorldsEnv(EnvBase):
         # one float buffer per step: [observation, reward, cost, episode_reward, episode_cost, info...],
         # converted to torch in one copy and handed out as views; one for the flags [done, terminated, truncated]
         self._obs_dim = obs_dim
+        self._split_sizes = [obs_dim, 1, 1, 1, 1, *[1] * len(self._info_keys)]
         self._values = np.zeros((num_envs, obs_dim + 4 + len(self._info_keys)))
         self._obs = self._values[:, :obs_dim]
         self._signals = self._values[:, obs_dim:obs_dim + 4]
@@ -143,15 +144,20 @@ class WorldsEnv(EnvBase):
         flags = torch.from_numpy(flags.copy())
         if self.device.type != "cpu":
             values, flags = values.to(self.device, non_blocking=True), flags.to(self.device, non_blocking=True)
-        d = self._obs_dim
-        out = {"observation": values[..., :d], "done": flags[..., 0:1], "terminated": flags[..., 1:2],
-               "truncated": flags[..., 2:3], "episode_reward": values[..., d + 2:d + 3],
-               "episode_cost": values[..., d + 3:d + 4]}
-        for j, key in enumerate(self._info_keys, start=d + 4):
-            out[key] = values[..., j:j + 1]
+        # views of the two copies, cut in one call each
+        observation, reward, cost, episode_reward, episode_cost, *info = values.split_with_sizes(self._split_sizes, -1)
+        done, terminated, truncated = flags.split_with_sizes([1, 1, 1], -1)
+        out = {"observation": observation, "done": done, "terminated": terminated, "truncated": truncated,
+               "episode_reward": episode_reward, "episode_cost": episode_cost, **dict(zip(self._info_keys, info))}
         if with_reward:
-            out["reward"], out["cost"] = values[..., d:d + 1], values[..., d + 1:d + 2]
+            out["reward"], out["cost"] = reward, cost
         return TensorDict._new_unsafe(out, self.batch_size, device=self.device)
+
+    def _step_proc_data(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        """``_output`` writes every reward and done key of the specs in their shapes and dtypes, which is
+        what EnvBase's processing of a step's output checks and completes; with ``run_type_checks`` set
+        it runs all the same."""
+        return super()._step_proc_data(next_tensordict) if self.run_type_checks else next_tensordict
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None
