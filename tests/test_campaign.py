@@ -129,20 +129,6 @@ def test_batched_collection_runs_are_runs_of_their_own(tmp_path):
     assert method_name({**run, "num_envs": 16}, False) == method_name(run, False) + " (16 envs)"
 
 
-def test_runs_the_grid_and_never_repeats_a_finished_run(tmp_path):
-    proc = run_runner(tmp_path, campaign(), "hours=0.1", "jobs=2")
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "2 done" in proc.stdout
-    evals = sorted((tmp_path / "runs").rglob("eval.json"))
-    assert len(evals) == 2
-    stamps = [p.stat().st_mtime_ns for p in evals]
-    copied = sorted((tmp_path / "results").rglob("eval.json"))
-    assert [p.relative_to(tmp_path / "results") for p in copied] == [p.relative_to(tmp_path / "runs") for p in evals]
-    again = run_runner(tmp_path, campaign(), "hours=0.1")
-    assert again.returncode == 0 and "started" not in again.stdout and "2 done" in again.stdout
-    assert [p.stat().st_mtime_ns for p in evals] == stamps
-
-
 def test_time_budget_stops_runs_resumable(tmp_path):
     """A 15-second session of runs that need minutes: the runner returns soon after its deadline, each run
     checkpointed short of its budget; the next session resumes them from there."""
@@ -165,7 +151,8 @@ def test_time_budget_stops_runs_resumable(tmp_path):
 
 def test_runner_killed_mid_grid_loses_and_repeats_nothing(tmp_path):
     """SIGKILL the runner while its runs train: the orphaned runs keep their lock, a second runner does not
-    start them again; once they end, a rerun finishes the grid with every run done exactly once."""
+    start them again; once they end, a rerun finishes the grid with every run done exactly once, copies each
+    run's results, and a runner started on the finished grid starts nothing and touches no run."""
     camp = campaign(total_frames=1600, seeds=[0, 1])
     first = subprocess.Popen(runner(tmp_path, camp, "hours=0.1", "jobs=2"), cwd=ROOT, stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
@@ -184,7 +171,14 @@ def test_runner_killed_mid_grid_loses_and_repeats_nothing(tmp_path):
         text = log.read_text()
         assert text.count("TAR ") == 1, f"{log} was finished {text.count('TAR ')} times"
         assert "is being run by another process" not in text
-    assert len(list(logs.rglob("eval.json"))) == 4
+    evals = sorted(logs.rglob("eval.json"))
+    assert len(evals) == 4
+    copied = sorted((tmp_path / "results").rglob("eval.json"))
+    assert [p.relative_to(tmp_path / "results") for p in copied] == [p.relative_to(logs) for p in evals]
+    stamps = [p.stat().st_mtime_ns for p in evals]
+    again = run_runner(tmp_path, camp, "hours=0.1")
+    assert again.returncode == 0 and "started" not in again.stdout and "4 done" in again.stdout
+    assert [p.stat().st_mtime_ns for p in evals] == stamps
 
 
 def test_only_selects_runs_and_refuses_a_pattern_that_selects_none(tmp_path):
