@@ -30,6 +30,13 @@ _ORDER_HINT = (
     "(the losses' graphs read the critics' weights, which an earlier critic step modified in place)"
 )
 
+_FREED_HINT = (
+    "their graph was freed by an earlier backward. When the loss forward is torch.compile'd (e.g. a "
+    "compiled update function, as in TorchRL's scripts), its whole graph is one autograd node shared by "
+    "every loss, so the other losses' backward must keep it: (critic losses).backward(retain_graph=True), "
+    "then harmonic.backward(loss_td), which frees it"
+)
+
 _BACKWARD_MODES = ("auto", "batched", "sequential")
 _NONFINITE_POLICIES = ("raise", "skip")
 
@@ -208,6 +215,11 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         )
 
     # --- the step ------------------------------------------------------------------------------------
+    # Never traced: inside a torch.compile'd update, dynamo would trace the walk of the cost loss's graph
+    # (grad_fn objects) and the two gradient passes into something else than what runs eagerly, and the
+    # step taken would silently not be the harmonic one. Disabled, it runs as it does eagerly, on the real
+    # autograd graph of the compiled forward (a graph break in the caller's compiled function).
+    @torch.compiler.disable
     def backward(self, loss_td: Mapping, *, grad_scaler=None) -> bool:
         """Harmonise the two losses' gradients and **add** the result to ``.grad``; no optimizer step.
 
@@ -228,9 +240,11 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         try:
             grads_r, grads_c = self._gradients(loss_r, loss_c, params)
         except RuntimeError as err:
-            if "modified by an inplace operation" not in str(err):
-                raise
-            raise RuntimeError(f"cannot differentiate the losses: {_ORDER_HINT}. Autograd said: {err}") from err
+            if "modified by an inplace operation" in str(err):
+                raise RuntimeError(f"cannot differentiate the losses: {_ORDER_HINT}. Autograd said: {err}") from err
+            if "backward through the graph a second time" in str(err):
+                raise RuntimeError(f"cannot differentiate the losses: {_FREED_HINT}. Autograd said: {err}") from err
+            raise
         with torch.no_grad():
             return self._write_grads(params, loss_r, loss_c, grads_r, grads_c, multiplier, check=grad_scaler is None)
 

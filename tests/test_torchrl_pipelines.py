@@ -231,3 +231,50 @@ def test_ppo_entropy_gradient_reaches_the_policy(functional):
     objective_only.backward(loss_module(data))
     without = torch.cat([p.grad.reshape(-1) for p in params])
     assert not torch.allclose(without, h, rtol=1e-3, atol=1e-6)  # the entropy bonus is in g_r, visibly
+
+
+def _one_ppo_hlag_step(compile_update=None, compile_loss=None, entropy_coeff=0.0, retain=True):
+    """One PPO-HLag minibatch in a TorchRL-style update: the critics' backward, harmonic.backward, the step.
+    Returns the actor's gradients and the wrapper's stats."""
+    actor, loss_module, harmonic, critic_optim = ppo_setup(entropy_coeff=entropy_coeff)
+    torch.manual_seed(1)
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        data = make_env(ENV, seed=0, num_envs=4).rollout(32, actor, break_when_any_done=False)
+    data = loss_module.compute_advantages(data).reshape(-1)[:64]
+    forward = torch.compile(loss_module, **compile_loss) if compile_loss is not None else loss_module
+
+    def update(batch):
+        loss = forward(batch)
+        (loss["loss_critic"] + loss["loss_critic_cost"]).backward(retain_graph=retain)
+        harmonic.backward(loss)
+        return loss.detach()
+
+    (torch.compile(update, **compile_update) if compile_update is not None else update)(data)
+    grads = [p.grad.clone() for p in harmonic.param_groups[0]["params"]]
+    return grads, {k: float(v) for k, v in harmonic.last_stats.items()}
+
+
+def test_harmonic_backward_inside_a_compiled_update_is_the_eager_step():
+    """A user's torch.compile'd update function that calls harmonic.backward: the wrapper runs eagerly on the
+    real autograd graph (dynamo tracing it had made every parameter look reached by one loss only, so the
+    step was the Lagrangian one, with no error and no stats). Dynamo with the eager backend: its tracing is
+    what mattered."""
+    want_grads, want_stats = _one_ppo_hlag_step()
+    got_grads, got_stats = _one_ppo_hlag_step(compile_update={"backend": "eager"})
+    assert set(got_stats) == set(want_stats) and got_stats["cos"] == pytest.approx(want_stats["cos"], abs=1e-6)
+    for a, b in zip(got_grads, want_grads):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.slow
+def test_compiled_ppo_loss_module_with_the_harmonic_wrapper_matches_eager():
+    """torch.compile(loss_module) (inductor) in a TorchRL-style HLag update, entropy bonus included: the same
+    harmonic step as eager when the critics' backward keeps the graph; without retain_graph the wrapper's
+    error says what to do (the compiled forward is one autograd node shared by every loss)."""
+    want_grads, want_stats = _one_ppo_hlag_step(entropy_coeff=0.01)
+    got_grads, got_stats = _one_ppo_hlag_step(compile_loss={}, entropy_coeff=0.01)
+    assert got_stats["cos"] == pytest.approx(want_stats["cos"], abs=1e-5)
+    for a, b in zip(got_grads, want_grads):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+    with pytest.raises(RuntimeError, match=r"retain_graph=True\), then harmonic.backward"):
+        _one_ppo_hlag_step(compile_loss={}, entropy_coeff=0.01, retain=False)
