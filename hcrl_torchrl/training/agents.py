@@ -459,9 +459,12 @@ def make_collector(cfg: DictConfig, env, policy, frames_left: int, device, init_
     """A TorchRL Collector for the frames still to collect (random actions for the first ``init_random_frames``).
 
     No ``("collector", "traj_ids")``: nothing here reads them (GAE and the episode totals use the done
-    flags), and a resumed run's collector would number its trajectories from 0 again."""
+    flags), and a resumed run's collector would number its trajectories from 0 again. No transforms
+    appended for the policy: the agents' policies are feed-forward (TorchRL 0.15 warns that 0.16 will add an
+    InitTracker to any env without ``is_init``, which would change the batches' keys)."""
     return Collector(env, policy, frames_per_batch=cfg.frames_per_batch, total_frames=max(frames_left, 1),
-                     device=device, init_random_frames=init_random_frames or None, track_traj_ids=False)
+                     device=device, init_random_frames=init_random_frames or None, track_traj_ids=False,
+                     auto_register_policy_transforms=False)
 
 
 def make_replay_buffer(cfg: DictConfig, device) -> ReplayBuffer:
