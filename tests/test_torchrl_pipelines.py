@@ -267,14 +267,47 @@ def test_harmonic_backward_inside_a_compiled_update_is_the_eager_step():
 
 
 @pytest.mark.slow
-def test_compiled_ppo_loss_module_with_the_harmonic_wrapper_matches_eager():
-    """torch.compile(loss_module) (inductor) in a TorchRL-style HLag update, entropy bonus included: the same
-    harmonic step as eager when the critics' backward keeps the graph; without retain_graph the wrapper's
-    error says what to do (the compiled forward is one autograd node shared by every loss)."""
+@pytest.mark.parametrize("compiled", ["loss module", "update function"])
+def test_compiled_ppo_hlag_update_matches_eager(compiled):
+    """Inductor-compiled PPO-HLag, entropy bonus included (TanhNormal's entropy is sampled): with inductor
+    drawing random numbers as eager does, the loss module or the whole update function compiled gives the
+    eager harmonic step when the critics' backward keeps the graph; without retain_graph the wrapper's error
+    says what to do (the compiled forward is one autograd node shared by every loss)."""
+    import torch._inductor.config as inductor_config
+
+    option = {"compile_loss": {}} if compiled == "loss module" else {"compile_update": {}}
     want_grads, want_stats = _one_ppo_hlag_step(entropy_coeff=0.01)
-    got_grads, got_stats = _one_ppo_hlag_step(compile_loss={}, entropy_coeff=0.01)
+    with inductor_config.patch(fallback_random=True):
+        got_grads, got_stats = _one_ppo_hlag_step(entropy_coeff=0.01, **option)
+        with pytest.raises(RuntimeError, match=r"retain_graph=True\), then harmonic.backward"):
+            _one_ppo_hlag_step(entropy_coeff=0.01, retain=False, **option)
     assert got_stats["cos"] == pytest.approx(want_stats["cos"], abs=1e-5)
     for a, b in zip(got_grads, want_grads):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
-    with pytest.raises(RuntimeError, match=r"retain_graph=True\), then harmonic.backward"):
-        _one_ppo_hlag_step(compile_loss={}, entropy_coeff=0.01, retain=False)
+
+
+@pytest.mark.slow
+def test_compiled_dsac_hlag_update_function_matches_eager():
+    """TorchRL's sac.py update, compiled whole (inductor, eager's random draws), with DSAC-T's critics and the
+    harmonic actor step: the same critic and actor gradients as eager."""
+    import torch._inductor.config as inductor_config
+
+    results = []
+    for compiled in (False, True):
+        actor, loss_module, _, harmonic, _, critic_optim, _ = sac_setup("dsac-t")
+        torch.manual_seed(5)
+        batch = random_transitions(64)
+
+        def update(sampled):
+            loss_td = loss_module(sampled)
+            (loss_td["loss_qvalue"] + loss_td["loss_qvalue_cost"] + loss_td["loss_alpha"]).backward(retain_graph=True)
+            harmonic.backward(loss_td)
+            return loss_td.detach()
+
+        torch.manual_seed(7)
+        with inductor_config.patch(fallback_random=True):
+            (torch.compile(update) if compiled else update)(batch)
+        results.append([p.grad.clone() for group in (harmonic.param_groups, critic_optim.param_groups)
+                        for p in group[0]["params"]])
+    for a, b in zip(*results):
+        torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-6)
