@@ -8,7 +8,6 @@ state-value critics. Any TorchRL modules with the same keys work with the losses
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Callable, Sequence
 
@@ -134,7 +133,7 @@ def tanh_normal_parts(actor) -> tuple[nn.Module, str] | None:
 
 #: activation module types the pre-bound forward calls as plain functions
 _ACTIVATION_FUNCTIONS = {nn.Tanh: lambda m: torch.tanh, nn.ReLU: lambda m: torch.relu,
-                         nn.GELU: lambda m: functools.partial(nn.functional.gelu, approximate=m.approximate)}
+                         nn.GELU: lambda m: lambda x: nn.functional.gelu(x, approximate=m.approximate)}
 
 
 def prebound_forward(net: nn.Module) -> tuple[list[Callable], list[nn.Module]] | None:
