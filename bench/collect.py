@@ -19,12 +19,12 @@ tree's, 1 env and ``--num-envs``, interleaved in one process; the ratios are wor
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import statistics
 import tempfile
 import time
 from pathlib import Path
+from unittest import mock
 
 import torch
 from torchrl.collectors import Collector
@@ -51,45 +51,33 @@ def rate(policy, num_envs: int, frames: int, make=None) -> float:
 
 
 def old_sides(revision: str, actor, workdir: Path):
-    """(sampler, env maker) of ``revision``: its TanhNormalSampler on ``actor`` and its WorldsEnv over the
-    working tree's Hopper worlds."""
-    import sys
-
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    """(sampler, env maker) of ``revision``: its TanhNormalSampler on ``actor``, and ``make_env``'s Hopper built
+    with its WorldsEnv."""
     from _revision import module_of
 
-    from hcrl_torchrl.envs.transforms import VelocityCost
-    from hcrl_torchrl.envs.velocity import VELOCITY_TASKS, _make_gym
+    from hcrl_torchrl.envs import velocity
 
-    modules, worlds = module_of(revision, "hcrl_torchrl/modules.py", workdir), module_of(
-        revision, "hcrl_torchrl/envs/worlds.py", workdir)
-    task = VELOCITY_TASKS["SafetyHopperVelocity-v1"]
-    rule = VelocityCost(task.threshold, planar=task.planar)
+    sampler = module_of(revision, "hcrl_torchrl/modules.py", workdir).TanhNormalSampler(actor)
+    worlds = module_of(revision, "hcrl_torchrl/envs/worlds.py", workdir)
 
     def make(num_envs: int):
-        env = worlds.WorldsEnv(functools.partial(_make_gym, task, {}), cost=rule.cost_from_info,
-                               info_keys=rule.in_keys, num_envs=num_envs)
-        env.set_seed(0)
-        return env
+        with mock.patch.object(velocity, "WorldsEnv", worlds.WorldsEnv):
+            return make_env("SafetyHopperVelocity-v1", seed=0, num_envs=num_envs)
 
-    return modules.TanhNormalSampler(actor), make
+    return sampler, make
 
 
-def compare_with(revision: str, actor, args) -> dict:
-    """Working tree against ``revision`` (sampler and env), 1 env and ``args.num_envs``, interleaved."""
-    with tempfile.TemporaryDirectory() as tmp:
-        old_sampler, old_make = old_sides(revision, actor, Path(tmp))
-        sides = {revision: (old_sampler, old_make), "working tree": (TanhNormalSampler(actor), None)}
-        configs = [(name, n) for n in (1, args.num_envs) for name in sides]
-        rates = {c: [] for c in configs}
-        for i in range(args.repeats):
-            for name, n in configs if i % 2 == 0 else configs[::-1]:
-                policy, make = sides[name]
-                rates[(name, n)].append(rate(policy, n, max(args.frames, 1000 * n), make))
-                print(f"repeat {i}: {name:12s} x{n:<3d} {rates[(name, n)][-1]:8.0f} env steps/s", flush=True)
-    med = {f"{name} x{n}": round(statistics.median(v), 1) for (name, n), v in rates.items()}
-    return {**med, **{f"ratio_x{n}": round(med[f"working tree x{n}"] / med[f"{revision} x{n}"], 3)
-                      for n in (1, args.num_envs)}, "hidden": args.hidden, "activation": args.activation}
+def interleaved_medians(sides: dict, args) -> dict:
+    """Median env steps/s of each side ``name: (policy, env maker or None)`` at 1 env and ``args.num_envs``,
+    the configurations interleaved (reversed every other repeat); keyed ``(name, num_envs)``."""
+    configs = [(name, n) for n in (1, args.num_envs) for name in sides]
+    rates = {c: [] for c in configs}
+    for i in range(args.repeats):
+        for name, n in configs if i % 2 == 0 else configs[::-1]:
+            policy, make = sides[name]
+            rates[(name, n)].append(rate(policy, n, max(args.frames, 1000 * n), make))
+            print(f"repeat {i}: {name:12s} x{n:<3d} {rates[(name, n)][-1]:8.0f} env steps/s", flush=True)
+    return {c: round(statistics.median(v), 1) for c, v in rates.items()}
 
 
 def main() -> None:
@@ -103,25 +91,21 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     actor = make_ppo_models(11, 3, num_cells=args.hidden, activation=ACTIVATIONS[args.activation])[0]
+    n, net = args.num_envs, {"hidden": args.hidden, "activation": args.activation}
     if args.baseline:
-        print(json.dumps(compare_with(args.baseline, actor, args)))
+        with tempfile.TemporaryDirectory() as tmp:
+            sides = {args.baseline: old_sides(args.baseline, actor, Path(tmp)),
+                     "working tree": (TanhNormalSampler(actor), None)}
+            med = {f"{name} x{k}": v for (name, k), v in interleaved_medians(sides, args).items()}
+        ratios = {f"ratio_x{k}": round(med[f"working tree x{k}"] / med[f"{args.baseline} x{k}"], 3) for k in (1, n)}
+        print(json.dumps({**med, **ratios, **net}))
         return
-    policies = {"actor": actor, "sampler": TanhNormalSampler(actor)}
-    configs = [(p, n) for n in (1, args.num_envs) for p in policies]
-    rates = {c: [] for c in configs}
-    for i in range(args.repeats):
-        for name, n in configs if i % 2 == 0 else configs[::-1]:
-            frames = max(args.frames, 1000 * n)
-            rates[(name, n)].append(rate(policies[name], n, frames))
-            print(f"repeat {i}: {name:7s} x{n:<3d} {rates[(name, n)][-1]:8.0f} env steps/s", flush=True)
-    med = {f"{name}_x{n}": round(statistics.median(v), 1) for (name, n), v in rates.items()}
-    n = args.num_envs
-    out = {**med, "sampler_over_actor_x1": round(med["sampler_x1"] / med["actor_x1"], 3),
-           f"sampler_x{n}_over_sampler_x1": round(med[f"sampler_x{n}"] / med["sampler_x1"], 3),
-           "hidden": args.hidden, "activation": args.activation}
+    sides = {"actor": (actor, None), "sampler": (TanhNormalSampler(actor), None)}
+    med = {f"{name}_x{k}": v for (name, k), v in interleaved_medians(sides, args).items()}
     for key, value in med.items():
         print(f"{key:12s} median {value:8.0f} env steps/s")
-    print(json.dumps(out))
+    print(json.dumps({**med, "sampler_over_actor_x1": round(med["sampler_x1"] / med["actor_x1"], 3),
+                      f"sampler_x{n}_over_sampler_x1": round(med[f"sampler_x{n}"] / med["sampler_x1"], 3), **net}))
 
 
 if __name__ == "__main__":
