@@ -19,7 +19,7 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
 from .validation import check_choice
 
-__all__ = ["ACTIVATIONS", "GaussianParams", "TanhNormalSampler", "forward_hook_dicts", "make_ppo_models",
+__all__ = ["ACTIVATIONS", "GaussianParams", "TanhNormalSampler", "make_ppo_models",
            "make_sac_models", "prebound_forward", "tanh_normal_parts", "tanh_normal_rsample"]
 
 #: the hidden-layer activations the configs name (``agent.activation``); GELU is the paper's
@@ -136,45 +136,39 @@ _ACTIVATION_FUNCTIONS = {nn.Tanh: lambda m: torch.tanh, nn.ReLU: lambda m: torch
                          nn.GELU: lambda m: lambda x: nn.functional.gelu(x, approximate=m.approximate)}
 
 
-def prebound_forward(net: nn.Module) -> tuple[list[Callable], list[nn.Module]] | None:
-    """``net``'s forward as a list of plain functions applied in turn, and the modules they stand for, for a
-    net made only of (nested) ``nn.Sequential`` / one-input TorchRL ``MLP`` containers, ``nn.Linear`` layers,
-    the :data:`ACTIVATIONS` and a :class:`GaussianParams` head; None for any other net. The functions read
-    each layer's parameters at every call (a loaded state dict or swapped parameters are seen) and compute
-    what the modules compute, without ``nn.Module.__call__``'s per-module dispatch, which at batch 1 costs
-    more than the arithmetic of a small MLP. Module hooks are the caller's to check (:func:`forward_hook_dicts`)."""
+def prebound_forward(net: nn.Module) -> tuple[list[Callable], tuple[dict, ...]] | None:
+    """``net``'s forward as a list of plain functions applied in turn, for a net made only of (nested)
+    ``nn.Sequential`` / one-input TorchRL ``MLP`` containers, ``nn.Linear`` layers, the :data:`ACTIVATIONS` and a
+    final :class:`GaussianParams` head; None for any other net. The functions read each layer's parameters at
+    every call (a loaded state dict or swapped parameters are seen) and compute what the modules compute,
+    without ``nn.Module.__call__``'s per-module dispatch, which at batch 1 costs more than the arithmetic of a
+    small MLP. With them come the dicts holding the forward (pre-)hooks of those modules and the global ones:
+    registering a hook adds to these same dicts, so while ``any(dicts)`` the modules must be called instead."""
+    from torch.nn.modules import module as _module
+
     steps: list[Callable] = []
-    modules: list[nn.Module] = []
+    hooks: list[dict] = [_module._global_forward_hooks, _module._global_forward_pre_hooks]
+    head_seen = False
 
     def walk(module: nn.Module) -> bool:
-        modules.append(module)
+        nonlocal head_seen
+        hooks.extend((module._forward_hooks, module._forward_pre_hooks))
         if type(module) is nn.Sequential or (type(module) is MLP and not module._reshape_out):
             return all(walk(child) for child in module)
-        if steps and isinstance(steps[-1], GaussianParams):
+        if head_seen:
             return False  # the head must come last
         if type(module) is nn.Linear:
             steps.append(lambda x, m=module: nn.functional.linear(x, m.weight, m.bias))
         elif type(module) in _ACTIVATION_FUNCTIONS:
             steps.append(_ACTIVATION_FUNCTIONS[type(module)](module))
         elif type(module) is GaussianParams:
-            steps.append(module)
+            steps.append(module.forward)
+            head_seen = True
         else:
             return False
         return True
 
-    if not walk(net) or not steps:
-        return None
-    return [s.forward if isinstance(s, GaussianParams) else s for s in steps], modules
-
-
-def forward_hook_dicts(modules: Sequence[nn.Module]) -> tuple[dict, ...]:
-    """The dicts that hold the forward (pre-)hooks of ``modules`` and the global ones: while any of them is
-    non-empty (``any(dicts)``) the modules must be called, not bypassed. Registering a hook adds to these
-    same dicts, so the tuple can be kept and checked at every call."""
-    from torch.nn.modules import module as _module
-
-    return (_module._global_forward_hooks, _module._global_forward_pre_hooks,
-            *(d for m in modules for d in (m._forward_hooks, m._forward_pre_hooks)))
+    return (steps, tuple(hooks)) if walk(net) and steps else None
 
 
 class TanhNormalSampler(TensorDictModuleBase):
@@ -199,8 +193,7 @@ class TanhNormalSampler(TensorDictModuleBase):
             self.net, self.in_keys = parts[0], [parts[1]]
             self._loc_key, self._scale_key = params.out_keys
             self._action_key, self._log_prob_key = probabilistic.out_keys[0], probabilistic.log_prob_key
-            bound = prebound_forward(self.net)
-            self._steps, self._hooks = (bound[0], forward_hook_dicts(bound[1])) if bound is not None else (None, ())
+            self._steps, self._hooks = prebound_forward(self.net) or (None, ())
 
     def _net_forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         if self._steps is None or any(self._hooks):
