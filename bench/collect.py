@@ -19,6 +19,7 @@ tree's, 1 env and ``--num-envs``, interleaved in one process; the ratios are wor
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import statistics
 import tempfile
@@ -60,8 +61,13 @@ def old_sides(revision: str, actor, workdir: Path):
     sampler = module_of(revision, "hcrl_torchrl/modules.py", workdir).TanhNormalSampler(actor)
     worlds = module_of(revision, "hcrl_torchrl/envs/worlds.py", workdir)
 
+    accepted = inspect.signature(worlds.WorldsEnv.__init__).parameters
+
+    def old_env(*args, **kwargs):  # arguments the revision's WorldsEnv does not know yet are dropped
+        return worlds.WorldsEnv(*args, **{k: v for k, v in kwargs.items() if k in accepted})
+
     def make(num_envs: int):
-        with mock.patch.object(velocity, "WorldsEnv", worlds.WorldsEnv):
+        with mock.patch.object(velocity, "WorldsEnv", old_env):
             return make_env("SafetyHopperVelocity-v1", seed=0, num_envs=num_envs)
 
     return sampler, make

@@ -320,3 +320,74 @@ def test_world_state_of_another_task_is_refused():
         make_env("SafetyHopperVelocity-v1", seed=0, num_envs=2).load_world_state(state)
     with pytest.raises(ValueError, match="nq=6|does not fit"):
         make_env("SafetyWalker2dVelocity-v1", seed=0).load_world_state(state)
+
+
+@pytest.mark.parametrize("gym_id,kwargs", [
+    ("Hopper-v4", {}), ("Walker2d-v4", {}), ("HalfCheetah-v4", {}), ("Swimmer-v4", {}),
+    # settings read from the env: no termination, positions in the observation, a wider health range
+    ("Hopper-v4", {"terminate_when_unhealthy": False, "exclude_current_positions_from_observation": False,
+                   "healthy_state_range": (-3.0, 3.0)}),
+    ("Walker2d-v4", {"healthy_z_range": (0.9, 2.0), "ctrl_cost_weight": 0.1}),
+])
+def test_lean_step_is_gymnasiums_step_bit_for_bit(gym_id, kwargs):
+    """The same actions into two copies of a world, one stepped by Gymnasium, one by lean_step: equal outputs
+    (values and types), MuJoCo state and TimeLimit counter at every step, over episodes ended by termination
+    and by a short time limit, with resets in between."""
+    import warnings
+
+    from gymnasium.wrappers import TimeLimit
+
+    from hcrl_torchrl.envs.lean_step import lean_step
+
+    def world():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            return TimeLimit(gym.make(gym_id, **kwargs).unwrapped, max_episode_steps=60)
+
+    ref, lean = world(), world()
+    step = lean_step(lean)
+    assert step is not None
+    rng = np.random.default_rng(0)
+    ends = 0
+    for episode in range(4):
+        ref.reset(seed=episode), lean.reset(seed=episode)
+        for _ in range(60):
+            action = rng.uniform(-1.5, 1.5, ref.action_space.shape).astype(np.float32)  # also outside the box
+            expected, got = ref.step(action), step(action)
+            np.testing.assert_array_equal(got[0], expected[0])
+            assert got[0].dtype == expected[0].dtype
+            for a, b in zip(got[1:4], expected[1:4]):
+                assert a == b and type(a) is type(b), (a, b)
+            assert got[4].keys() == expected[4].keys()
+            for key in expected[4]:
+                assert got[4][key] == expected[4][key] and type(got[4][key]) is type(expected[4][key]), key
+            assert lean._elapsed_steps == ref._elapsed_steps
+            np.testing.assert_array_equal(lean.unwrapped.data.qacc, ref.unwrapped.data.qacc)
+            np.testing.assert_array_equal(lean.unwrapped.data.cfrc_ext, ref.unwrapped.data.cfrc_ext)
+            if expected[2] or expected[3]:
+                ends += 1
+                break
+    assert ends == 4
+    with pytest.raises(ValueError, match="Action dimension mismatch"):
+        step(np.zeros(ref.action_space.shape[0] + 1, dtype=np.float32))
+
+
+def test_lean_step_declines_other_worlds_and_is_used_by_the_velocity_tasks():
+    import copy
+    import warnings
+
+    from gymnasium.wrappers import TimeLimit
+
+    from hcrl_torchrl.envs.lean_step import lean_step
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        assert lean_step(TimeLimit(gym.make("Ant-v4").unwrapped, 10)) is None  # not one of the four robots
+        assert lean_step(gym.make("Hopper-v4")) is None  # gym.make's checker wrappers: not this exact chain
+        assert lean_step(TimeLimit(gym.make("Hopper-v4", render_mode="rgb_array").unwrapped, 10)) is None
+    env = make_env("SafetyHopperVelocity-v1", seed=0, num_envs=2)
+    assert all(type(s).__module__.endswith("lean_step") for s in env._world_steps)
+    twin = copy.deepcopy(env)  # the copied steps drive the copied worlds, not the original ones
+    assert all(s.world is w for s, w in zip(twin._world_steps, twin.worlds))
+    ant = make_env("SafetyAntVelocity-v1", seed=0)
+    assert ant._world_steps[0] == ant.worlds[0].step

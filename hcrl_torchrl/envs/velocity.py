@@ -16,6 +16,7 @@ from gymnasium.wrappers import TimeLimit
 import mujoco
 import numpy as np
 
+from .lean_step import lean_step
 from .transforms import VelocityCost
 from .worlds import WorldsEnv
 
@@ -93,10 +94,11 @@ def make_velocity_env(task: VelocityTask, *, device="cpu", seed: int | None = No
     ``num_envs`` copies of the Gymnasium env (batch ``[num_envs]`` when > 1, copy i seeded ``seed + i``),
     observation float32, ``cost`` from :class:`VelocityCost`'s rule in the reward spec, the velocities that
     define it (``x_velocity``, and ``y_velocity`` for the planar tasks) as observation entries, and episode
-    totals."""
+    totals. Swimmer, HalfCheetah, Hopper and Walker2d step through
+    :func:`~hcrl_torchrl.envs.lean_step.lean_step` (Gymnasium's step, bit for bit, without its per-call layers)."""
     rule = VelocityCost(task.threshold, planar=task.planar)
     env = WorldsEnv(functools.partial(_make_gym, task, gym_kwargs), cost=rule.cost_from_info,
-                    info_keys=rule.in_keys, num_envs=num_envs, device=device)
+                    info_keys=rule.in_keys, num_envs=num_envs, device=device, step_of=lean_step)
     if seed is not None:
         env.set_seed(seed)
     return env

@@ -98,15 +98,20 @@ class WorldsEnv(EnvBase):
     ``episode_reward`` and ``episode_cost`` (kept here, as TorchRL's RewardSum would, at a fraction of a
     transform's cost), and each of ``info_keys`` as a float32 ``[..., 1]`` observation entry (0 after a
     reset). ``set_seed(s)`` seeds world i's next reset with ``s + i`` (the first episode is not lost to an
-    immediate reset); partial resets (``"_reset"``) reset only the flagged worlds.
+    immediate reset); partial resets (``"_reset"``) reset only the flagged worlds. ``step_of(world)``, when
+    given, may return a function that computes ``world.step`` with less overhead (e.g.
+    :func:`~hcrl_torchrl.envs.lean_step.lean_step`); where it returns None, ``world.step`` is called.
     """
 
     def __init__(self, make_world: Callable[[], gym.Env], *, cost: Callable[[dict], float],
-                 info_keys: Sequence[str] = (), num_envs: int = 1, device="cpu") -> None:
+                 info_keys: Sequence[str] = (), num_envs: int = 1, device="cpu",
+                 step_of: Callable[[gym.Env], Callable | None] | None = None) -> None:
         check_number("num_envs", num_envs, low=1, integer=True, type_error=ValueError)
         batch = torch.Size([]) if num_envs == 1 else torch.Size([num_envs])
         super().__init__(device=device, batch_size=batch)
         self.worlds = [make_world() for _ in range(num_envs)]
+        # each world's step: ``step_of(world)`` where it gives one (an equal, leaner step), else world.step
+        self._world_steps = [(step_of(world) if step_of is not None else None) or world.step for world in self.worlds]
         first = self.worlds[0]
         if len(first.observation_space.shape) != 1 or len(first.action_space.shape) != 1:
             raise ValueError(f"worlds need flat Box observation and action spaces, got {first.observation_space} "
@@ -182,8 +187,8 @@ class WorldsEnv(EnvBase):
         actions = tensordict.get("action").detach()
         actions = (actions if actions.device.type == "cpu" else actions.cpu()).numpy().reshape(len(self.worlds), -1)
         signals, cost_of, info_keys = self._signals, self._cost_of, self._info_keys
-        for i, world in enumerate(self.worlds):
-            obs, reward, terminated, truncated, info = world.step(actions[i])
+        for i, step in enumerate(self._world_steps):
+            obs, reward, terminated, truncated, info = step(actions[i])
             self._obs[i] = obs
             cost = cost_of(info)
             signals[i] = reward, cost, signals[i, 2] + reward, signals[i, 3] + cost
