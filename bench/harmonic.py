@@ -9,7 +9,8 @@
 3. Both gradients of the actor by two backward passes against one batched (vmap) backward, batch 64 to 2,048.
 4. One HarmonicGradientOptimizerWrapper step against ``(L_r + lambda L_c).backward(); optimizer.step()`` on
    the paper's actor (3x256 GELU MLP, tanh-Gaussian head) with frozen reward and cost critics (3x256), batch
-   256, Adam; the two losses share the actor forward.
+   256, Adam; the two losses share the actor forward. Beside them the floor of any step that needs both
+   gradients apart: the two gradient passes and ``g_r + lambda g_c`` into ``.grad``, without the harmonic work.
 
     python bench/harmonic.py [--quick]
 
@@ -168,15 +169,30 @@ def bench_wrapper(repeats, batch=256):
     wrappers = {mode: HarmonicGradientOptimizerWrapper(torch.optim.Adam(actor.parameters(), lr=1e-4), backward=mode)
                 for mode in ("auto", "batched")}
 
+    params = list(actor.parameters())
+
+    def floor_step():
+        """The least any step that needs g_r and g_c apart pays here: both gradient passes (as the wrapper's
+        sequential mode makes them), then g_r + lambda g_c into .grad with no Gram, solve or graph walk."""
+        loss_r, loss_c = losses()
+        plain_opt.zero_grad()
+        g_r = torch.autograd.grad(loss_r, params, retain_graph=True)
+        g_c = torch.autograd.grad(loss_c, params)
+        torch._foreach_add_(list(g_r), list(g_c), alpha=float(lam))
+        for p, g in zip(params, g_r):
+            p.grad = g
+        plain_opt.step()
+
     def harmonic_step(mode):
         loss_r, loss_c = losses()
         wrappers[mode].zero_grad()  # the wrapper adds h to .grad, as backward() does: zeroed like the plain step
         wrappers[mode].step({"loss_actor": loss_r, "loss_actor_cost": loss_c, "lagrange": lam})
 
     # interleave the three so that machine noise hits all of them alike
-    samples = {"plain": [], "auto": [], "batched": []}
+    samples = {"plain": [], "floor": [], "auto": [], "batched": []}
     for _ in range(repeats):
         samples["plain"].append(median_time(plain_step, 1, 20))
+        samples["floor"].append(median_time(floor_step, 1, 20))
         samples["auto"].append(median_time(lambda: harmonic_step("auto"), 1, 20))
         samples["batched"].append(median_time(lambda: harmonic_step("batched"), 1, 20))
     for key, values in samples.items():
@@ -185,7 +201,8 @@ def bench_wrapper(repeats, batch=256):
     print(f"actor {n_params:,d} params, batch {batch}: plain {results['plain'] * 1e3:.3f} ms, "
           f"harmonic (default backward='auto', sequential on CPU) {results['auto'] * 1e3:.3f} ms "
           f"({results['auto'] / results['plain']:.3f}x), batched {results['batched'] * 1e3:.3f} ms "
-          f"({results['batched'] / results['plain']:.3f}x)")
+          f"({results['batched'] / results['plain']:.3f}x); two gradient passes and no harmonic work "
+          f"{results['floor'] * 1e3:.3f} ms ({results['floor'] / results['plain']:.3f}x, the floor of the two-pass step)")
     return results
 
 
@@ -205,6 +222,7 @@ def main():
         "solve_speedup_vs_iterative_1e3": round(by_n[10**3]["speedup"], 3),
         "wrapper_step_ratio": round(step["auto"] / step["plain"], 3),
         "wrapper_step_ratio_batched": round(step["batched"] / step["plain"], 3),
+        "two_pass_floor_ratio": round(step["floor"] / step["plain"], 3),
         "solve_over_one_dot": {f"{row['n']:.0e}": round(row["ratio"], 2) for row in read},
         "h_over_ghat": {f"{row['n']:.0e}": round(row["assemble_h_ms"] / row["assemble_ghat_ms"], 2) for row in read},
         "batched_over_two_passes": {str(row["batch"]): round(row["batched_over_two"], 2) for row in modes},

@@ -112,7 +112,7 @@ def _check_pair(g_r: Tensor, g_c: Tensor) -> None:
         raise ValueError(f"g_r and g_c must be floating point, got {g_r.dtype}")
 
 
-_GRAM_CHUNK = 1 << 16  # CPU: a float64 [2, chunk] buffer (1 MiB) stays in cache
+_GRAM_CHUNK = 1 << 18  # CPU: per chunk a [2, chunk] buffer of the gradients' dtype and a float64 one (4 MiB)
 
 
 def gram(g_r: Tensor, g_c: Tensor) -> Tensor:
@@ -128,11 +128,11 @@ def gram_sum(grads_r, grads_c) -> Tensor:
     """The Gram scalars of the concatenations of two paired lists of tensors, without concatenating them.
 
     ``grads_r[i]`` and ``grads_c[i]`` have equal shapes (e.g. one parameter tensor's two gradients); the
-    result, float64 of shape ``[3]``, is ``gram(cat(grads_r), cat(grads_c))``. On the CPU the pairs are cast
-    into consecutive columns of one cached float64 ``[2, chunk]`` buffer, each full buffer ``B`` (and the last,
-    partial one) adding ``B B^T`` (one BLAS call): two copies per tensor and one call per chunk, whatever the
-    number and sizes of the tensors, and no float64 copy of a whole gradient. On accelerators (and under
-    torch.compile) every pair is cast in one pass and reduced by three dot products (no per-chunk launches).
+    result, float64 of shape ``[3]``, is ``gram(cat(grads_r), cat(grads_c))``. On the CPU the pairs are packed
+    chunk by chunk into cached buffers (one concatenation and one cast to float64 per chunk, then three dot
+    products), whatever the number and sizes of the tensors, and no float64 copy of a whole gradient. On
+    accelerators (and under torch.compile) every pair is cast in one pass and reduced by three dot products
+    (no per-chunk launches).
     """
     pairs = [(a.reshape(-1), b.reshape(-1)) for a, b in zip(grads_r, grads_c) if a.numel()]
     if not pairs:
@@ -147,36 +147,49 @@ def gram_sum(grads_r, grads_c) -> Tensor:
 
 
 def _packed_gram(pairs: list[tuple[Tensor, Tensor]]) -> Tensor:
-    """:func:`gram_sum` of flat CPU pairs, packed chunk by chunk into the cached float64 buffer."""
-    buf = _gram_buffer()
-    total = torch.zeros(2, 2, dtype=torch.float64)
-    fill = 0
+    """:func:`gram_sum` of flat CPU pairs, chunk by chunk: each chunk's pieces of ``g_r`` then of ``g_c`` are
+    concatenated into a cached buffer of their dtype (one copy call), cast into the cached float64 ``[2, chunk]``
+    buffer (one vectorised cast) and reduced by three float64 dot products."""
+    dtype = pairs[0][0].dtype
+    if any(a.dtype != dtype or b.dtype != dtype for a, b in pairs):
+        pairs = [(a.to(torch.float64), b.to(torch.float64)) for a, b in pairs]  # mixed dtypes: exact in float64
+    parts, fill, pieces_r, pieces_c = [], 0, [], []
     for a, b in pairs:
         n, start = a.numel(), 0
         while start < n:
             width = min(_GRAM_CHUNK - fill, n - start)
-            view = buf.narrow(1, fill, width)
-            view[0].copy_(a if width == n else a.narrow(0, start, width))
-            view[1].copy_(b if width == n else b.narrow(0, start, width))
+            pieces_r.append(a if width == n else a.narrow(0, start, width))
+            pieces_c.append(b if width == n else b.narrow(0, start, width))
             fill, start = fill + width, start + width
             if fill == _GRAM_CHUNK:
-                total.addmm_(buf, buf.T)
-                fill = 0
+                parts.append(_chunk_gram(pieces_r, pieces_c, fill))
+                fill, pieces_r, pieces_c = 0, [], []
     if fill:
-        view = buf.narrow(1, 0, fill)
-        total.addmm_(view, view.T)
-    return total.view(-1)[_GRAM_ENTRIES]
+        parts.append(_chunk_gram(pieces_r, pieces_c, fill))
+    return parts[0] if len(parts) == 1 else torch.stack(parts).sum(0)
 
 
-_GRAM_ENTRIES = torch.tensor([0, 1, 3])  # (g_rr, g_rc, g_cc) in a flattened 2x2 Gram matrix
+def _chunk_gram(pieces_r: list[Tensor], pieces_c: list[Tensor], width: int) -> Tensor:
+    packed = _gram_buffer(pieces_r[0].dtype).narrow(0, 0, 2 * width)
+    torch.cat(pieces_r + pieces_c, out=packed)
+    both = _gram_buffer(torch.float64).narrow(0, 0, 2 * width)
+    both.copy_(packed)  # a no-op read for float64 gradients, which are packed straight into it
+    a, b = both.view(2, width).unbind(0)
+    return torch.stack((a.dot(a), a.dot(b), b.dot(b)))
+
+
 _GRAM_BUFFERS = threading.local()
 
 
-def _gram_buffer() -> Tensor:
-    """This thread's cached ``[2, chunk]`` float64 buffer (a fresh 1 MiB buffer per call costs page faults)."""
-    buf = getattr(_GRAM_BUFFERS, "buf", None)
+def _gram_buffer(dtype: torch.dtype) -> Tensor:
+    """This thread's cached flat buffer of ``2 * chunk`` entries of ``dtype`` (a fresh buffer per call costs page
+    faults)."""
+    buffers = getattr(_GRAM_BUFFERS, "by_dtype", None)
+    if buffers is None:
+        buffers = _GRAM_BUFFERS.by_dtype = {}
+    buf = buffers.get(dtype)
     if buf is None:
-        buf = _GRAM_BUFFERS.buf = torch.empty(2, _GRAM_CHUNK, dtype=torch.float64)
+        buf = buffers[dtype] = torch.empty(2 * _GRAM_CHUNK, dtype=dtype)
     return buf
 
 

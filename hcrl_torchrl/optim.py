@@ -408,7 +408,11 @@ def _add_combination(params: list[Tensor], grads_r: list[Tensor], grads_c: list[
     fresh = [j for j, p in enumerate(params) if p.grad is None]
     held = [j for j, p in enumerate(params) if p.grad is not None]
     if fresh:
-        h = torch._foreach_mul([grads_r[j] for j in fresh], w_r)
+        h = [grads_r[j] for j in fresh]
+        if all(g.is_contiguous() and not g._is_view() for g in h):
+            torch._foreach_mul_(h, w_r)  # g_r is this step's own buffer (from autograd.grad): h is written into it
+        else:  # a view (a batched backward's row, an expanded gradient) is not ours to write into
+            h = torch._foreach_mul(h, w_r)
         _foreach_add_scaled(h, [grads_c[j] for j in fresh], w_c)
         for j, grad in zip(fresh, h):
             _accumulate(params[j], grad)

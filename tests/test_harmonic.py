@@ -339,3 +339,26 @@ def test_tiny_radius_is_finite(device_ops):
     h, stats = harmonic_gradient(g_r, g_c, 1.0, rho, return_stats=True)
     assert bool(stats.finite) and torch.isfinite(h).all()
     torch.testing.assert_close(h, g_r + g_c)  # a vanishing trust region is the Lagrangian step
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64, torch.bfloat16])
+def test_gram_sum_across_chunk_boundaries(monkeypatch, dtype):
+    """With a small chunk, tensors that end on, straddle and span several chunk boundaries, over repeated calls
+    (the cached buffers hold the previous values), and mixed dtypes: the Gram of the float64 concatenation."""
+    from hcrl_torchrl import harmonic as harmonic_module
+    from hcrl_torchrl.harmonic import gram_sum
+
+    monkeypatch.setattr(harmonic_module, "_GRAM_CHUNK", 100)
+    monkeypatch.setattr(harmonic_module._GRAM_BUFFERS, "by_dtype", {})
+    gen = torch.Generator().manual_seed(7)
+    for sizes in ([100], [99, 1, 100], [37, 250, 13], [1] * 130, [1000]):
+        grads_r = [torch.randn(n, generator=gen).to(dtype) for n in sizes]
+        grads_c = [(torch.randn(n, generator=gen) - 0.2).to(dtype) for n in sizes]
+        a = torch.cat(grads_r).double()
+        b = torch.cat(grads_c).double()
+        expected = torch.stack((a @ a, a @ b, b @ b))
+        torch.testing.assert_close(gram_sum(grads_r, grads_c), expected, rtol=1e-12, atol=0)
+    mixed_r = [torch.randn(150, generator=gen), torch.randn(70, generator=gen, dtype=torch.float64)]
+    mixed_c = [torch.randn(150, generator=gen), torch.randn(70, generator=gen, dtype=torch.float64)]
+    a, b = torch.cat([g.double() for g in mixed_r]), torch.cat([g.double() for g in mixed_c])
+    torch.testing.assert_close(gram_sum(mixed_r, mixed_c), torch.stack((a @ a, a @ b, b @ b)), rtol=1e-12, atol=0)

@@ -468,7 +468,27 @@ def test_combination_with_device_scalar_weights_equals_host_weights(have_grad, m
         if have_grad:
             for p in params:
                 p.grad = torch.ones_like(p)
-        optim_module._add_combination(params, grads_r, grads_c, w_r, w_c)
+        # fresh gradient buffers each time: the combination may be written into g_r's own buffer
+        optim_module._add_combination(params, [g.clone() for g in grads_r], grads_c, w_r, w_c)
         assert seen and all(t is (torch.Tensor if device_path else float) for t in seen)  # the path under test ran
         for p, ref in zip(params, expected):
             torch.testing.assert_close(p.grad, ref)
+
+
+def test_combination_is_written_into_owned_gradient_buffers_only():
+    """``.grad = h`` reuses g_r's buffer when it is this step's own (contiguous, not a view); a view (a batched
+    backward's row, an expanded gradient) is left as it was and h gets a buffer of its own."""
+    from hcrl_torchrl import optim as optim_module
+
+    owned = torch.tensor([1.0, 2.0])
+    batched = torch.tensor([[1.0, 2.0], [3.0, 4.0]])
+    expanded = torch.tensor(1.0).expand(2)
+    g_c = [torch.tensor([10.0, 20.0])] * 3
+    params = [torch.zeros(2, requires_grad=True) for _ in range(3)]
+    optim_module._add_combination(params[:1], [owned], g_c[:1], torch.tensor(2.0, dtype=torch.float64),
+                                  torch.tensor(0.5, dtype=torch.float64))
+    assert params[0].grad is owned and owned.tolist() == [7.0, 14.0]
+    optim_module._add_combination(params[1:], [batched[0], expanded], g_c[1:], torch.tensor(2.0, dtype=torch.float64),
+                                  torch.tensor(0.5, dtype=torch.float64))
+    assert batched.tolist() == [[1.0, 2.0], [3.0, 4.0]] and expanded.tolist() == [1.0, 1.0]
+    assert params[1].grad.tolist() == [7.0, 14.0] and params[2].grad.tolist() == [7.0, 12.0]
