@@ -123,6 +123,58 @@ def test_worlds_env_skips_step_processing_that_would_change_nothing(num_envs):
         env._step_proc_data(out.set("reward", out["reward"].double()))
 
 
+@pytest.mark.parametrize("num_envs", [1, 3])
+def test_worlds_env_step_and_maybe_reset_equals_envbase(num_envs, monkeypatch):
+    """WorldsEnv's one-pass step_and_maybe_reset against EnvBase's step + step_mdp + maybe_reset, in TorchRL's
+    Collector with the training scripts' sampler: the same batches, key for key and bit for bit, over episodes
+    that end and reset (partially, for several worlds); with run_type_checks EnvBase's path runs."""
+    from torchrl.collectors import Collector
+    from torchrl.envs import EnvBase
+
+    from hcrl_torchrl.envs.worlds import WorldsEnv
+    from hcrl_torchrl.modules import TanhNormalSampler, make_ppo_models
+
+    actor = make_ppo_models(11, 3, num_cells=(16,))[0]
+
+    def batches():
+        torch.manual_seed(0)
+        env = make_env("SafetyHopperVelocity-v1", seed=0, num_envs=num_envs)
+        collector = Collector(env, TanhNormalSampler(actor), frames_per_batch=200 * num_envs,
+                              total_frames=600 * num_envs, device="cpu", auto_register_policy_transforms=False)
+        out = [batch.clone() for batch in collector]
+        collector.shutdown()
+        return out
+
+    def steps():  # the two tensordicts step_and_maybe_reset returns, step by step
+        torch.manual_seed(0)
+        env, sampler, out = make_env("SafetyHopperVelocity-v1", seed=0, num_envs=num_envs), TanhNormalSampler(actor), []
+        root = env.reset()
+        for _ in range(150):
+            data, root = env.step_and_maybe_reset(sampler(root))
+            out += [data.clone(), root.clone()]
+        return out
+
+    lean, lean_steps = batches(), steps()
+    calls = []
+    generic = EnvBase._step_and_maybe_reset
+    monkeypatch.setattr(WorldsEnv, "_step_and_maybe_reset", lambda self, td: calls.append(1) or generic(self, td))
+    reference, reference_steps = batches(), steps()
+    assert len(calls) == 750
+    assert sum(int(b["next", "done"].sum()) for b in lean) >= 3  # episodes ended and were reset
+    assert sum(int(td["next", "done"].sum()) for td in lean_steps[::2]) >= 3
+    for got, expected in zip(lean + lean_steps, reference + reference_steps):
+        assert set(got.keys(True, True)) == set(expected.keys(True, True))
+        for key in expected.keys(True, True):
+            assert got[key].dtype == expected[key].dtype and torch.equal(got[key], expected[key]), key
+    monkeypatch.undo()
+    env = make_env("SafetyHopperVelocity-v1", seed=0, num_envs=num_envs)
+    env.run_type_checks = True
+    seen = []
+    monkeypatch.setattr(EnvBase, "_step_and_maybe_reset", lambda self, td: seen.append(1) or generic(self, td))
+    env.step_and_maybe_reset(env.rand_action(env.reset()))
+    assert seen == [1]
+
+
 def test_batched_serial_env_and_collector():
     from torchrl.collectors import Collector
 
