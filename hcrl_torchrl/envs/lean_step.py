@@ -72,6 +72,17 @@ class _LeanStep:
     def __init__(self, world: TimeLimit, env) -> None:
         self.world, self.env = world, env
 
+    def _forward(self, action) -> tuple:
+        """The physics step and the forward terms of the x-moving robots: (x after, x-velocity, control cost,
+        forward reward)."""
+        env = self.env
+        x_before = env.data.qpos[0]
+        _simulate(env, action)
+        x_after = env.data.qpos[0]
+        x_velocity = (x_after - x_before) / (env.model.opt.timestep * env.frame_skip)
+        ctrl_cost = env._ctrl_cost_weight * np.sum(np.square(action))
+        return x_after, x_velocity, ctrl_cost, env._forward_reward_weight * x_velocity
+
 
 class _Hopping(_LeanStep):
     """Hopper-v4 and Walker2d-v4: forward and healthy reward, control cost, termination when unhealthy,
@@ -80,12 +91,7 @@ class _Hopping(_LeanStep):
     def __call__(self, action):
         env = self.env
         data = env.data
-        x_before = data.qpos[0]
-        _simulate(env, action)
-        x_after = data.qpos[0]
-        x_velocity = (x_after - x_before) / (env.model.opt.timestep * env.frame_skip)
-        ctrl_cost = env._ctrl_cost_weight * np.sum(np.square(action))
-        forward_reward = env._forward_reward_weight * x_velocity
+        x_after, x_velocity, ctrl_cost, forward_reward = self._forward(action)
         z, angle = data.qpos[1:3]
         min_z, max_z = env._healthy_z_range
         min_angle, max_angle = env._healthy_angle_range
@@ -109,12 +115,7 @@ class _Running(_LeanStep):
     def __call__(self, action):
         env = self.env
         data = env.data
-        x_before = data.qpos[0]
-        _simulate(env, action)
-        x_after = data.qpos[0]
-        x_velocity = (x_after - x_before) / (env.model.opt.timestep * env.frame_skip)
-        ctrl_cost = env._ctrl_cost_weight * np.sum(np.square(action))
-        forward_reward = env._forward_reward_weight * x_velocity
+        x_after, x_velocity, ctrl_cost, forward_reward = self._forward(action)
         observation = np.concatenate((_positions(env, data, 1), data.qvel.flat.copy())).ravel()
         info = {"x_position": x_after, "x_velocity": x_velocity, "reward_run": forward_reward,
                 "reward_ctrl": -ctrl_cost}
