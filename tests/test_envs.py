@@ -134,6 +134,7 @@ def test_worlds_env_step_and_maybe_reset_equals_envbase(num_envs, monkeypatch):
     from hcrl_torchrl.envs.worlds import WorldsEnv
     from hcrl_torchrl.modules import TanhNormalSampler, make_ppo_models
 
+    torch.manual_seed(0)  # the same actor whatever ran before
     actor = make_ppo_models(11, 3, num_cells=(16,))[0]
 
     def batches():
@@ -149,7 +150,7 @@ def test_worlds_env_step_and_maybe_reset_equals_envbase(num_envs, monkeypatch):
         torch.manual_seed(0)
         env, sampler, out = make_env("SafetyHopperVelocity-v1", seed=0, num_envs=num_envs), TanhNormalSampler(actor), []
         root = env.reset()
-        for _ in range(150):
+        for _ in range(300):
             data, root = env.step_and_maybe_reset(sampler(root))
             out += [data.clone(), root.clone()]
         return out
@@ -159,7 +160,7 @@ def test_worlds_env_step_and_maybe_reset_equals_envbase(num_envs, monkeypatch):
     generic = EnvBase._step_and_maybe_reset
     monkeypatch.setattr(WorldsEnv, "_step_and_maybe_reset", lambda self, td: calls.append(1) or generic(self, td))
     reference, reference_steps = batches(), steps()
-    assert len(calls) == 750
+    assert len(calls) == 900
     assert sum(int(b["next", "done"].sum()) for b in lean) >= 3  # episodes ended and were reset
     assert sum(int(td["next", "done"].sum()) for td in lean_steps[::2]) >= 3
     for got, expected in zip(lean + lean_steps, reference + reference_steps):

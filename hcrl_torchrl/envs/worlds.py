@@ -168,7 +168,7 @@ class WorldsEnv(EnvBase):
         """EnvBase's ``step``, ``step_mdp`` and ``maybe_reset`` in one pass for what collectors send: a plain
         TensorDict of the env's batch size and device, with no partial-step mask or preset ``"next"``. The next
         root carries every root entry except ``"next"``, the done, reset and reward keys (the action and the
-        policy's outputs stay, as ``step_mdp`` keeps them), and every entry of ``"next"`` except the rewards; the
+        policy's outputs stay, as ``step_mdp`` keeps them), and the observation and done entries of ``"next"``; the
         worlds whose episode ended are reset through EnvBase's ``maybe_reset``. Anything else (and
         ``run_type_checks``) goes through EnvBase's own path; both give the same data
         (tests/test_envs.py)."""
@@ -177,13 +177,14 @@ class WorldsEnv(EnvBase):
                 or self.__dict__.get("_torchrl_native_autoreset", False)
                 or "_step" in tensordict.keys() or "next" in tensordict.keys()):
             return super()._step_and_maybe_reset(tensordict)
-        rewards = set(self.reward_keys)  # the specs' keys (top-level strings for these worlds)
-        not_carried = {"next", "_reset", *self.done_keys, *rewards}
+        done = self.done_keys  # the specs' keys (top-level strings for these worlds)
+        not_carried = {"next", "_reset", *done, *self.reward_keys}
+        from_next = {*self.observation_keys, *done}
         next_tensordict = self._step(tensordict)
         tensordict.set("next", next_tensordict)
         carried = {key: value.copy() if is_tensor_collection(value) else value
                    for key, value in tensordict.items() if key not in not_carried}
-        carried.update((key, value) for key, value in next_tensordict.items() if key not in rewards)
+        carried.update((key, value) for key, value in next_tensordict.items() if key in from_next)
         root = TensorDict._new_unsafe(carried, self.batch_size, device=self.device)
         if self._flags[:, 0].any():
             root = self.maybe_reset(root)
