@@ -260,6 +260,8 @@ def test_worlds_env_rejects_non_box_worlds_and_bad_sizes():
         WorldsEnv(lambda: gym.make("CartPole-v1"), cost=lambda info: 0.0)  # Discrete actions
     with pytest.raises(ValueError, match="num_envs must be an integer >= 1, got 2.5"):
         WorldsEnv(lambda: gym.make("Pendulum-v1"), cost=lambda info: 0.0, num_envs=2.5)
+    with pytest.raises(TypeError, match="step_of must be a function of a world, got str"):
+        WorldsEnv(lambda: gym.make("Pendulum-v1"), cost=lambda info: 0.0, step_of="lean")
     env = WorldsEnv(lambda: gym.make("Pendulum-v1"), cost=lambda info: 0.5, num_envs=2)
     env.set_seed(0)
     td = env.rollout(4)

@@ -107,6 +107,8 @@ class WorldsEnv(EnvBase):
                  info_keys: Sequence[str] = (), num_envs: int = 1, device="cpu",
                  step_of: Callable[[gym.Env], Callable | None] | None = None) -> None:
         check_number("num_envs", num_envs, low=1, integer=True, type_error=ValueError)
+        if step_of is not None and not callable(step_of):
+            raise TypeError(f"step_of must be a function of a world, got {type(step_of).__name__}")
         batch = torch.Size([]) if num_envs == 1 else torch.Size([num_envs])
         super().__init__(device=device, batch_size=batch)
         self.worlds = [make_world() for _ in range(num_envs)]
