@@ -3,6 +3,7 @@ a batch of envs, side by side in one run.
 
     python bench/collect.py [--frames 8000] [--num-envs 16] [--repeats 3] [--hidden 256 256 256 --activation gelu]
     python bench/collect.py --baseline REV [...]
+    python bench/collect.py --parallel 2 [...]
 
 
 For each policy (the ``ProbabilisticActor`` the losses use, and ``TanhNormalSampler``, the collector's) and
@@ -10,6 +11,9 @@ each env count (``env.num_envs`` 1 and ``--num-envs``): TorchRL's Collector over
 ``frames_per_batch`` 1,000 x envs, exploration RANDOM, one torch thread; env steps/s over all envs (the
 first batch, which includes the collector's set-up, is not timed). Medians over repeats, configurations
 interleaved. The last line is a JSON object with the rates and the ratios.
+
+With ``--parallel W``: also the sampler over TorchRL's ``ParallelEnv`` of W worker processes of
+``num_envs / W`` worlds each (after the interleaved configurations, ``--repeats`` times).
 
 With ``--baseline REV``: the same collector with git revision REV's sampler and env (``hcrl_torchrl/modules.py``
 and ``hcrl_torchrl/envs/worlds.py`` as REV has them, loaded beside the working tree's) against the working
@@ -19,6 +23,7 @@ tree's, 1 env and ``--num-envs``, interleaved in one process; the ratios are wor
 from __future__ import annotations
 
 import argparse
+import functools
 import inspect
 import json
 import statistics
@@ -29,6 +34,7 @@ from unittest import mock
 
 import torch
 from torchrl.collectors import Collector
+from torchrl.envs import ParallelEnv
 
 from hcrl_torchrl.envs import make_env
 from hcrl_torchrl.modules import ACTIVATIONS, TanhNormalSampler, make_ppo_models
@@ -94,6 +100,8 @@ def main() -> None:
     parser.add_argument("--hidden", type=int, nargs="+", default=[256, 256, 256])
     parser.add_argument("--activation", default="gelu", choices=sorted(ACTIVATIONS))
     parser.add_argument("--baseline", metavar="REV", help="compare with this git revision's sampler and env")
+    parser.add_argument("--parallel", type=int, metavar="W", default=0,
+                        help="also time the sampler over TorchRL's ParallelEnv of W processes of num_envs / W worlds")
     args = parser.parse_args()
     torch.set_num_threads(1)
     actor = make_ppo_models(11, 3, num_cells=args.hidden, activation=ACTIVATIONS[args.activation])[0]
@@ -108,10 +116,24 @@ def main() -> None:
         return
     sides = {"actor": (actor, None), "sampler": (TanhNormalSampler(actor), None)}
     med = {f"{name}_x{k}": v for (name, k), v in interleaved_medians(sides, args).items()}
+    extra = {}
+    if args.parallel:
+        if n % args.parallel:
+            raise SystemExit(f"--num-envs {n} is not a multiple of --parallel {args.parallel}")
+
+        def parallel(num_envs: int):
+            return ParallelEnv(args.parallel, functools.partial(make_env, "SafetyHopperVelocity-v1", seed=0,
+                                                                num_envs=num_envs // args.parallel))
+
+        rates = [rate(TanhNormalSampler(actor), n, max(args.frames, 1000 * n), parallel) for _ in range(args.repeats)]
+        med[f"sampler_parallel{args.parallel}_x{n}"] = round(statistics.median(rates), 1)
+        extra[f"sampler_parallel{args.parallel}_x{n}_over_sampler_x1"] = round(
+            med[f"sampler_parallel{args.parallel}_x{n}"] / med["sampler_x1"], 3)
     for key, value in med.items():
         print(f"{key:12s} median {value:8.0f} env steps/s")
     print(json.dumps({**med, "sampler_over_actor_x1": round(med["sampler_x1"] / med["actor_x1"], 3),
-                      f"sampler_x{n}_over_sampler_x1": round(med[f"sampler_x{n}"] / med["sampler_x1"], 3), **net}))
+                      f"sampler_x{n}_over_sampler_x1": round(med[f"sampler_x{n}"] / med["sampler_x1"], 3), **extra,
+                      **net}))
 
 
 if __name__ == "__main__":
