@@ -11,6 +11,8 @@ gradient steps, with ``lagrange`` the multiplier after the batch.
 
 from __future__ import annotations
 
+import contextlib
+
 import functools
 
 import torch
@@ -285,7 +287,7 @@ class PPOAgent(_Agent):
         # buffers off: a harmonic step runs the compiled backward more than once, and dynamo's cache may serve one
         # agent's graphs to another of the same process)
         self.compiled = bool(a.get("compile", False))
-        self._loss_forward = _without_donated_buffers(torch.compile(self.loss)) if self.compiled else self.loss
+        self._loss_forward = torch.compile(self.loss) if self.compiled else self.loss
         self.total_frames = cfg.total_frames
         self.replay_buffer = None  # on-policy: nothing is kept between batches
 
@@ -317,14 +319,17 @@ class PPOAgent(_Agent):
         for _ in range(self.epochs):
             for idx in torch.randperm(flat.shape[0], device=flat.device).split(self.minibatch):
                 self.optimizer.zero_grad(set_to_none=True)
-                out = self._loss_forward(flat[idx])
-                critics = out["loss_critic"] + out["loss_critic_cost"]
-                if self.compiled and actor and self.harmonic is None:  # one backward through the compiled graph
-                    (critics + self._lagrangian_actor_loss(out)).backward()
-                    stats = {}
-                else:  # a compiled graph's saved tensors must outlive the critics' backward for the actor's
-                    critics.backward(retain_graph=self.compiled and actor)
-                    stats = self._actor_backward(out) if actor else {}
+                # compiled: AOTAutograd's donated buffers off while the graphs are built, the backward included
+                # (built at its first call; with donated buffers a compiled backward may run only once)
+                with _no_donated_buffers() if self.compiled else contextlib.nullcontext():
+                    out = self._loss_forward(flat[idx])
+                    critics = out["loss_critic"] + out["loss_critic_cost"]
+                    if self.compiled and actor and self.harmonic is None:  # one backward through the compiled graph
+                        (critics + self._lagrangian_actor_loss(out)).backward()
+                        stats = {}
+                    else:  # a compiled graph's saved tensors must outlive the critics' backward for the actor's
+                        critics.backward(retain_graph=self.compiled and actor)
+                        stats = self._actor_backward(out) if actor else {}
                 self.optimizer.step()  # after every backward (one grouped Adam step)
                 metrics.add({key: out[key].detach() for key in ("loss_objective", "loss_objective_cost", "loss_critic",
                                                                 "loss_critic_cost", "kl_approx")})
@@ -332,15 +337,12 @@ class PPOAgent(_Agent):
         return metrics.result()
 
 
-def _without_donated_buffers(compiled):
-    """``compiled`` with AOTAutograd's donated buffers off (with them, a compiled backward may run only once)."""
+def _no_donated_buffers():
+    """AOTAutograd's donated buffers off, for graphs built inside (with them, a compiled backward may run
+    only once)."""
     import torch._functorch.config as functorch_config
 
-    def forward(*args, **kwargs):
-        with functorch_config.patch(donated_buffer=False):
-            return compiled(*args, **kwargs)
-
-    return forward
+    return functorch_config.patch(donated_buffer=False)
 
 
 PENALIZED_REWARD = "penalized_reward"
