@@ -20,7 +20,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase, is_tensor_collection
+from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
@@ -167,27 +167,19 @@ class WorldsEnv(EnvBase):
         return super()._step_proc_data(next_tensordict) if self.run_type_checks else next_tensordict
 
     def _step_and_maybe_reset(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase]:
-        """EnvBase's ``step``, ``step_mdp`` and ``maybe_reset`` in one pass for what collectors send: a plain
-        TensorDict of the env's batch size and device, with no partial-step mask or preset ``"next"``. The next
-        root carries every root entry except ``"next"``, the done, reset and reward keys (the action and the
-        policy's outputs stay, as ``step_mdp`` keeps them), and the observation and done entries of ``"next"``; the
-        worlds whose episode ended are reset through EnvBase's ``maybe_reset``. Anything else (and
-        ``run_type_checks``) goes through EnvBase's own path; both give the same data
-        (tests/test_envs.py)."""
+        """EnvBase's ``step_and_maybe_reset`` without ``step``'s per-call bookkeeping and ``maybe_reset``'s done
+        reduction, for what collectors send: a plain TensorDict of the env's batch size and device, with no
+        partial-step mask or preset ``"next"``. The step's output goes to ``"next"``, EnvBase's own ``step_mdp``
+        makes the next root, and the worlds whose episode ended (read from the flags buffer) are reset through
+        EnvBase's ``maybe_reset``. Anything else (and ``run_type_checks``) takes EnvBase's whole path; both give
+        the same data (tests/test_envs.py)."""
         if (self.run_type_checks or type(tensordict) is not TensorDict or tensordict.device != self.device
                 or tensordict.batch_size != self.batch_size or self._post_step_mdp_hooks is not None
                 or self.__dict__.get("_torchrl_native_autoreset", False)
                 or "_step" in tensordict.keys() or "next" in tensordict.keys()):
             return super()._step_and_maybe_reset(tensordict)
-        done = self.done_keys  # the specs' keys (top-level strings for these worlds)
-        not_carried = {"next", "_reset", *done, *self.reward_keys}
-        from_next = {*self.observation_keys, *done}
-        next_tensordict = self._step(tensordict)
-        tensordict.set("next", next_tensordict)
-        carried = {key: value.copy() if is_tensor_collection(value) else value
-                   for key, value in tensordict.items() if key not in not_carried}
-        carried.update((key, value) for key, value in next_tensordict.items() if key in from_next)
-        root = TensorDict._new_unsafe(carried, self.batch_size, device=self.device)
+        tensordict.set("next", self._step(tensordict))
+        root = self._step_mdp(tensordict)
         if self._flags[:, 0].any():
             root = self.maybe_reset(root)
         return tensordict, root
