@@ -172,9 +172,9 @@ def _packed_gram(pairs: list[tuple[Tensor, Tensor]]) -> Tensor:
 def _chunk_gram(pieces_r: list[Tensor], pieces_c: list[Tensor], width: int) -> Tensor:
     packed = _gram_buffer(pieces_r[0].dtype).narrow(0, 0, 2 * width)
     torch.cat(pieces_r + pieces_c, out=packed)
-    both = _gram_buffer(torch.float64).narrow(0, 0, 2 * width)
-    both.copy_(packed)  # a no-op read for float64 gradients, which are packed straight into it
-    a, b = both.view(2, width).unbind(0)
+    if packed.dtype != torch.float64:  # float64 gradients are packed straight into the float64 buffer
+        packed = _gram_buffer(torch.float64).narrow(0, 0, 2 * width).copy_(packed)
+    a, b = packed.view(2, width).unbind(0)
     return torch.stack((a.dot(a), a.dot(b), b.dot(b)))
 
 
