@@ -12,7 +12,6 @@ gradient steps, with ``lagrange`` the multiplier after the batch.
 from __future__ import annotations
 
 import contextlib
-
 import functools
 
 import torch
@@ -283,9 +282,8 @@ class PPOAgent(_Agent):
                            (self.critic_optim, (a.critic_lr, a.critic_lr_end))]
         self.epochs, self.minibatch = a.epochs, a.minibatch_size
         # agent.compile: the loss forward as torch.compile'd graphs (their backward computes every input's gradient
-        # at each call, so the minibatch update below makes as few backward calls as the actor rule allows; donated
-        # buffers off: a harmonic step runs the compiled backward more than once, and dynamo's cache may serve one
-        # agent's graphs to another of the same process)
+        # at each call, so the minibatch update in _fit makes as few backward calls as the actor rule allows, with
+        # AOTAutograd's donated buffers off there: a harmonic step runs the compiled backward more than once)
         self.compiled = bool(a.get("compile", False))
         self._loss_forward = torch.compile(self.loss) if self.compiled else self.loss
         self.total_frames = cfg.total_frames
