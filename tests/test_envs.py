@@ -403,7 +403,7 @@ def test_lean_step_is_gymnasiums_step_bit_for_bit(gym_id, kwargs):
     step = lean_step(lean)
     assert step is not None
     rng = np.random.default_rng(0)
-    ends = 0
+    ends = {"terminated": 0, "truncated": 0}
     for episode in range(4):
         ref.reset(seed=episode), lean.reset(seed=episode)
         for _ in range(60):
@@ -420,9 +420,13 @@ def test_lean_step_is_gymnasiums_step_bit_for_bit(gym_id, kwargs):
             np.testing.assert_array_equal(lean.unwrapped.data.qacc, ref.unwrapped.data.qacc)
             np.testing.assert_array_equal(lean.unwrapped.data.cfrc_ext, ref.unwrapped.data.cfrc_ext)
             if expected[2] or expected[3]:
-                ends += 1
+                ends["terminated" if expected[2] else "truncated"] += 1
                 break
-    assert ends == 4
+    # every episode ended within the 60-step limit; Hopper and Walker2d fall under random actions unless told
+    # not to terminate, so both endings are compared where the robot has both
+    assert sum(ends.values()) == 4
+    can_fall = gym_id in ("Hopper-v4", "Walker2d-v4") and kwargs.get("terminate_when_unhealthy", True)
+    assert (ends["terminated"] > 0) == can_fall, ends
     with pytest.raises(ValueError, match="Action dimension mismatch"):
         step(np.zeros(ref.action_space.shape[0] + 1, dtype=np.float32))
 
