@@ -4,6 +4,7 @@ a batch of envs, side by side in one run.
     python bench/collect.py [--frames 8000] [--num-envs 16] [--repeats 3] [--hidden 256 256 256 --activation gelu]
     python bench/collect.py --baseline REV [...]
     python bench/collect.py --parallel 2 [...]
+    python bench/collect.py --physics [--repeats 5]
 
 
 For each policy (the ``ProbabilisticActor`` the losses use, and ``TanhNormalSampler``, the collector's) and
@@ -14,6 +15,9 @@ interleaved. The last line is a JSON object with the rates and the ratios.
 
 With ``--parallel W``: also the sampler over TorchRL's ``ParallelEnv`` of W worker processes of
 ``num_envs / W`` worlds each (after the interleaved configurations, ``--repeats`` times).
+
+With ``--physics``: only one Hopper world's step, in microseconds: MuJoCo's physics alone, ``lean_step`` and
+Gymnasium's ``TimeLimit.step``, interleaved.
 
 With ``--baseline REV``: the same collector with git revision REV's sampler and env (``hcrl_torchrl/modules.py``
 and ``hcrl_torchrl/envs/worlds.py`` as REV has them, loaded beside the working tree's) against the working
@@ -79,6 +83,35 @@ def old_sides(revision: str, actor, workdir: Path):
     return sampler, make
 
 
+def world_step_us(repeats: int, steps: int = 2000) -> dict:
+    """Microseconds per step of one Hopper world: MuJoCo's physics alone (``mj_step`` over the frame skip),
+    the world's step through ``lean_step`` and through Gymnasium (``TimeLimit.step``), interleaved, random
+    actions, resets outside the timed calls."""
+    import mujoco
+    import numpy as np
+
+    from hcrl_torchrl.envs.lean_step import lean_step
+
+    world = make_env("SafetyHopperVelocity-v1", seed=0).worlds[0]
+    env, lean = world.unwrapped, lean_step(world)
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, 3)).astype(np.float32)
+    ways = {"physics": lambda a: mujoco.mj_step(env.model, env.data, nstep=env.frame_skip),
+            "lean_step": lean, "gymnasium_step": world.step}
+    samples = {name: [] for name in ways}
+    for _ in range(repeats):
+        for name, step in ways.items():
+            world.reset(seed=0)
+            total = 0.0
+            for a in actions:
+                start = time.perf_counter()
+                out = step(a)
+                total += time.perf_counter() - start
+                if out is not None and (out[2] or out[3]) or env.data.qpos[1] < 0.7:
+                    world.reset()
+            samples[name].append(total / steps * 1e6)
+    return {name: round(statistics.median(v), 1) for name, v in samples.items()}
+
+
 def interleaved_medians(sides: dict, args) -> dict:
     """Median env steps/s of each side ``name: (policy, env maker or None)`` at 1 env and ``args.num_envs``,
     the configurations interleaved (reversed every other repeat); keyed ``(name, num_envs)``."""
@@ -100,10 +133,15 @@ def main() -> None:
     parser.add_argument("--hidden", type=int, nargs="+", default=[256, 256, 256])
     parser.add_argument("--activation", default="gelu", choices=sorted(ACTIVATIONS))
     parser.add_argument("--baseline", metavar="REV", help="compare with this git revision's sampler and env")
+    parser.add_argument("--physics", action="store_true",
+                        help="only time one Hopper world's step: MuJoCo's physics, lean_step, Gymnasium's step")
     parser.add_argument("--parallel", type=int, metavar="W", default=0,
                         help="also time the sampler over TorchRL's ParallelEnv of W processes of num_envs / W worlds")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    if args.physics:
+        print(json.dumps({"world_step_us": world_step_us(args.repeats)}))
+        return
     actor = make_ppo_models(11, 3, num_cells=args.hidden, activation=ACTIVATIONS[args.activation])[0]
     n, net = args.num_envs, {"hidden": args.hidden, "activation": args.activation}
     if args.baseline:
