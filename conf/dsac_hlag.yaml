@@ -13,6 +13,8 @@ defaults:
 rho0: 0.9                  # harmonic trust region (paper default 0.9)
 seed: 0
 total_frames: 1000000      # env steps (paper: 1M off-policy)
+schedule_frames: null      # env steps the lr schedules decay over (null: total_frames; e.g. 1M with
+                           # total_frames 300k = the first 30% of the paper's run, resumable to 1M)
 cost_limit: 0.0            # d (paper main tables: 0)
 device: auto               # cuda when available
 resume: null               # a run dir to continue

@@ -12,6 +12,8 @@ defaults:
 rho0: 0.9
 seed: 0
 total_frames: 10000000     # env steps (paper: 10M on-policy)
+schedule_frames: null      # env steps the lr schedules decay over (null: total_frames; e.g. 1M with
+                           # total_frames 300k = the first 30% of the paper's run, resumable to 1M)
 cost_limit: 0.0
 device: auto
 resume: null

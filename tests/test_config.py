@@ -168,3 +168,12 @@ def test_ppo_entropy_bonus_follows_its_coefficient(coeff):
     assert agent.loss.entropy_bonus == (coeff > 0)
     assert agent.reward_keys == (["loss_objective", "loss_entropy"] if coeff > 0 else ["loss_objective"])
     assert agent.harmonic.reward_key == agent.reward_keys
+
+
+def test_schedule_horizon_is_schedule_frames_or_total_frames():
+    from omegaconf import OmegaConf
+
+    from hcrl_torchrl.training.agents import schedule_horizon
+    assert schedule_horizon(OmegaConf.create({"total_frames": 300, "schedule_frames": None})) == 300
+    assert schedule_horizon(OmegaConf.create({"total_frames": 300})) == 300
+    assert schedule_horizon(OmegaConf.create({"total_frames": 300, "schedule_frames": 1000})) == 1000

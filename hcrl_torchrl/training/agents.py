@@ -156,6 +156,14 @@ class _Agent:
         self._share_groups()
 
 
+def schedule_horizon(cfg: DictConfig) -> int:
+    """The env steps over which the learning-rate (and multiplier-rate) schedules decay: ``schedule_frames``, or
+    ``total_frames`` when it is unset. A run with ``total_frames=300_000, schedule_frames=1_000_000`` is the
+    first 30% of a 1M-step run (rates still near 70% of their start), resumable to the full budget later."""
+    horizon = cfg.get("schedule_frames")
+    return int(cfg.total_frames if horizon is None else horizon)
+
+
 def _grouped_state(states: list[dict]) -> dict:
     """The state dict of ``group_optimizers(*optims)`` from the optimizers' own state dicts."""
     grouped: dict = {"state": {}, "param_groups": []}
@@ -198,6 +206,7 @@ class SACAgent(_Agent):
         self.updates = 0
         self.replay_buffer = make_replay_buffer(cfg, device)
         self.total_frames, self.init_random_frames = cfg.total_frames, cfg.init_random_frames
+        self.schedule_frames = schedule_horizon(cfg)
         self.frames_per_update, self.multiplier_warmup = cfg.frames_per_update, cfg.multiplier_warmup
 
     def random_frames(self, frames: int) -> int:
@@ -212,7 +221,7 @@ class SACAgent(_Agent):
         metrics = _Mean()
         warm = frames >= self.init_random_frames
         if warm:
-            self.schedule(frames / self.total_frames)
+            self.schedule(frames / self.schedule_frames)
             for _ in range(max(data.numel() // self.frames_per_update, 1)):
                 metrics.add(self.gradient_step(self.replay_buffer.sample()))
         lam = self.update_multiplier(data) if warm or self.multiplier_warmup else self.loss.multiplier.value
@@ -286,7 +295,7 @@ class PPOAgent(_Agent):
         # AOTAutograd's donated buffers off there: a harmonic step runs the compiled backward more than once)
         self.compiled = bool(a.get("compile", False))
         self._loss_forward = torch.compile(self.loss) if self.compiled else self.loss
-        self.total_frames = cfg.total_frames
+        self.total_frames, self.schedule_frames = cfg.total_frames, schedule_horizon(cfg)
         self.replay_buffer = None  # on-policy: nothing is kept between batches
 
     def random_frames(self, frames: int) -> int:
@@ -295,7 +304,7 @@ class PPOAgent(_Agent):
     def train_on_batch(self, data: TensorDictBase, frames: int) -> dict[str, torch.Tensor]:
         """Schedules, then ``epochs`` passes of minibatch updates over the batch (advantages computed once),
         then the multiplier step."""
-        self.schedule(frames / self.total_frames)
+        self.schedule(frames / self.schedule_frames)
         metrics = self.update(data)
         return {**metrics, "lagrange": self.update_multiplier(data)}
 

@@ -25,6 +25,8 @@ def check_config(cfg: DictConfig, algorithm: str | None = None) -> None:
     _number(cfg, "cost_limit", low=0.0)
     _number(cfg, "seed", low=0, integer=True)
     _number(cfg, "total_frames", low=0, low_open=True, integer=True)
+    if cfg.get("schedule_frames") is not None:
+        _number(cfg, "schedule_frames", low=0, low_open=True, integer=True)
     constraint_spec(cfg.constraint.name).check(cfg.constraint, algorithm)
     if cfg.env.id not in available_envs():
         raise ValueError(f"unknown env id {cfg.env.id!r}; available: {', '.join(available_envs())}")
