@@ -39,9 +39,12 @@ __all__ = ["CampaignError", "Job", "build_jobs", "expected_seconds", "run_campai
            "status_table"]
 
 ROOT = Path(__file__).resolve().parents[2]
-SCRIPTS = {"dsac": "dsac_hlag.py", "ppo": "ppo_hlag.py"}
+SCRIPTS = {"dsac": "dsac_hlag.py", "ppo": "ppo_hlag.py", "random": "random_baseline.py"}
+RANDOM = "random"  # the uniform-random policy: evaluated once per (task, seed), nothing trained
 LOCK = "run.lock"
-_GRID_KEYS = {"algorithm", "envs", "constraints", "seeds", "rho0", "total_frames", "num_envs", "overrides"}
+_GRID_KEYS = {"algorithm", "envs", "constraints", "seeds", "rho0", "total_frames", "schedule_frames", "num_envs",
+              "overrides", "variants"}
+_RANDOM_KEYS = {"algorithm", "envs", "constraints", "seeds", "overrides"}
 
 
 class CampaignError(ValueError):
@@ -63,6 +66,9 @@ class Job:
     run_dir: Path = Path()
     num_envs: int = 1  # env.num_envs: worlds collected in one batched env
     results_dir: Path | None = None  # where the run's small files are copied (committed)
+    schedule_frames: int | None = None  # the lr schedules' horizon (None: the script's default, total_frames)
+    variant: str = ""  # the name of the grid's variant (its overrides are in ``overrides``), part of the run name
+    grid: int = 0  # the index of the grid that declared the run (the runner's order follows the file)
 
     @property
     def name(self) -> str:
@@ -71,10 +77,20 @@ class Job:
     @property
     def stem(self) -> str:
         """The run name without its seed: ``<algorithm>_<constraint>``, then ``_rho<rho0>`` for the methods with
-        a trust region (the harmonic ones) and ``_x<num_envs>`` for batched collection."""
+        a trust region (the harmonic ones), ``_x<num_envs>`` for batched collection and ``_<variant>`` for a
+        grid's named variant; ``random`` for the random policy."""
+        if self.algorithm == RANDOM:
+            return RANDOM
         rho = f"_rho{self.rho0:g}" if constraint_spec(self.constraint).harmonic else ""
         envs = f"_x{self.num_envs}" if self.num_envs > 1 else ""
-        return f"{self.algorithm}_{self.constraint}{rho}{envs}"
+        variant = f"_{self.variant}" if self.variant else ""
+        return f"{self.algorithm}_{self.constraint}{rho}{envs}{variant}"
+
+    @property
+    def settings(self) -> tuple:
+        """What the run is, beyond its directory (two grids declaring one run must agree on it)."""
+        return (self.algorithm, self.env, self.constraint, self.seed, self.rho0, self.total_frames,
+                self.schedule_frames, self.num_envs, tuple(self.overrides))
 
     @property
     def run_overrides(self) -> list[str]:
@@ -84,8 +100,9 @@ class Job:
     def command(self, *, stop_at: float | None, resume: bool) -> list[str]:
         args = [sys.executable, str(ROOT / "sota-implementations" / SCRIPTS[self.algorithm]),
                 f"env={self.env}", f"constraint={self.constraint}", f"seed={self.seed}", f"rho0={self.rho0}",
-                f"total_frames={self.total_frames}", f"hydra.run.dir={self.run_dir}", "progress_bar=false",
-                *self.run_overrides]
+                *([] if self.algorithm == RANDOM else [f"total_frames={self.total_frames}"]),
+                *([] if self.schedule_frames is None else [f"schedule_frames={self.schedule_frames}"]),
+                f"hydra.run.dir={self.run_dir}", "progress_bar=false", *self.run_overrides]
         if stop_at is not None:
             args.append(f"stop_at={stop_at:.0f}")
         if resume:
@@ -116,16 +133,74 @@ def build_jobs(campaign: DictConfig, root: Path, conf_dir: Path = ROOT / "conf",
     grids = campaign.get("grids")
     if not grids:
         raise CampaignError(f"campaign {campaign.name!r} declares no grids")
-    jobs, seen = [], set()
+    jobs, seen = [], {}
     for i, grid in enumerate(grids):
         for job in _grid_jobs(grid, i, env_ids):
             job.run_dir = Path(root) / str(campaign.name) / job.env_id / job.name
             if results is not None:
                 job.results_dir = Path(results) / str(campaign.name) / job.env_id / job.name
             if job.run_dir not in seen:  # the same run may be declared by two grids (e.g. rho0=0.9 in both)
-                seen.add(job.run_dir)
+                seen[job.run_dir] = job
                 jobs.append(job)
+            elif seen[job.run_dir].settings != job.settings:  # ... but not as two different runs
+                raise CampaignError(f"grids[{seen[job.run_dir].grid}] and grids[{i}] both declare {job.env_id}/"
+                                    f"{job.name} with other settings ({seen[job.run_dir].settings} against "
+                                    f"{job.settings}); give one of them a variant (variants: {{<name>: [overrides]}})")
     return jobs
+
+
+def _positive_int(value) -> bool:
+    return not isinstance(value, bool) and isinstance(value, int) and value > 0
+
+
+def _variants(grid, i: int) -> list[tuple[str, list[str]]]:
+    """The grid's variants, ``{name: [overrides]}`` (one run per variant, named ``..._<name>``), in file order;
+    none declared: one unnamed variant."""
+    variants = grid.get("variants")
+    if variants is None:
+        return [("", [])]
+    if not isinstance(variants, (dict, DictConfig)) or not variants:
+        raise CampaignError(f"grids[{i}].variants must be a non-empty mapping {{name: [overrides]}}, got {variants!r}")
+    out = []
+    for name, extra in variants.items():
+        if not str(name).replace("_", "").replace(".", "").isalnum():
+            raise CampaignError(f"grids[{i}].variants: a variant name must be letters, digits, _ and ., got {name!r}")
+        if not isinstance(extra, (list, ListConfig)) or not extra:
+            raise CampaignError(f"grids[{i}].variants.{name} must be a non-empty list of overrides, got {extra!r}")
+        out.append((str(name), [str(o) for o in extra]))
+    return out
+
+
+def _random_jobs(grid, i: int, env_ids: dict[str, str]) -> list[Job]:
+    """A random-policy grid: one evaluation per (task, seed) by sota-implementations/random_baseline.py, with
+    the trained runs' evaluation protocol (Run.evaluate on the eval env of that seed); nothing to train, so no
+    budget, rho0, variants or batched envs."""
+    unknown = set(grid) - _RANDOM_KEYS
+    if unknown:
+        raise CampaignError(f"grids[{i}]: a random-policy grid takes only {sorted(_RANDOM_KEYS)}, not {sorted(unknown)}")
+    if list(_as_list(grid.get("constraints", "none"), "constraints", i)) != ["none"]:
+        raise CampaignError(f"grids[{i}]: a random-policy grid has no constraint handling (constraints: [none])")
+    seeds = _seeds(grid, i)
+    overrides = [str(o) for o in grid.get("overrides", [])]
+    jobs = []
+    for env in _envs(grid, i, env_ids):
+        jobs += [Job(RANDOM, env, env_ids[env], "none", seed, 0.9, 0, overrides, grid=i) for seed in seeds]
+    return jobs
+
+
+def _seeds(grid, i: int) -> list:
+    seeds = _as_list(grid.get("seeds"), "seeds", i)
+    if any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
+        raise CampaignError(f"grids[{i}].seeds must be integers >= 0, got {list(seeds)!r}")
+    return seeds
+
+
+def _envs(grid, i: int, env_ids: dict[str, str]) -> list:
+    envs = _as_list(grid.get("envs"), "envs", i)
+    for env in envs:
+        if env not in env_ids:
+            raise CampaignError(f"grids[{i}]: unknown env {env!r}; env configs: {', '.join(env_ids)}")
+    return envs
 
 
 def _grid_jobs(grid, i: int, env_ids: dict[str, str]) -> list[Job]:
@@ -135,20 +210,23 @@ def _grid_jobs(grid, i: int, env_ids: dict[str, str]) -> list[Job]:
     algorithm = grid.get("algorithm")
     if algorithm not in SCRIPTS:
         raise CampaignError(f"grids[{i}].algorithm must be one of {sorted(SCRIPTS)}, got {algorithm!r}")
+    if algorithm == RANDOM:
+        return _random_jobs(grid, i, env_ids)
     total = grid.get("total_frames")
-    if isinstance(total, bool) or not isinstance(total, int) or total <= 0:
+    if not _positive_int(total):
         raise CampaignError(f"grids[{i}].total_frames must be a positive integer, got {total!r}")
+    horizon = grid.get("schedule_frames")
+    if horizon is not None and not _positive_int(horizon):
+        raise CampaignError(f"grids[{i}].schedule_frames must be a positive integer (or absent: total_frames), "
+                            f"got {horizon!r}")
+    variants = _variants(grid, i)
     overrides = [str(o) for o in grid.get("overrides", [])]
     num_envs = _as_list(grid.get("num_envs", 1), "num_envs", i)
     if any(isinstance(n, bool) or not isinstance(n, int) or n < 1 for n in num_envs):
         raise CampaignError(f"grids[{i}].num_envs values must be integers >= 1, got {list(num_envs)!r}")
-    seeds = _as_list(grid.get("seeds"), "seeds", i)
-    if any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
-        raise CampaignError(f"grids[{i}].seeds must be integers >= 0, got {list(seeds)!r}")
+    seeds = _seeds(grid, i)
     jobs = []
-    for env in _as_list(grid.get("envs"), "envs", i):
-        if env not in env_ids:
-            raise CampaignError(f"grids[{i}]: unknown env {env!r}; env configs: {', '.join(env_ids)}")
+    for env in _envs(grid, i, env_ids):
         for constraint in _as_list(grid.get("constraints"), "constraints", i):
             try:
                 spec = constraint_spec(constraint)
@@ -160,8 +238,9 @@ def _grid_jobs(grid, i: int, env_ids: dict[str, str]) -> list[Job]:
             rhos = _as_list(grid.get("rho0", 0.9), "rho0", i) if spec.harmonic else [0.9]
             if any(isinstance(r, bool) or not isinstance(r, (int, float)) or not 0 <= r < 1 for r in rhos):
                 raise CampaignError(f"grids[{i}].rho0 values must be numbers in [0, 1), got {list(rhos)!r}")
-            jobs += [Job(algorithm, env, env_ids[env], constraint, seed, float(rho0), total, overrides, num_envs=n)
-                     for n in num_envs for rho0 in rhos for seed in seeds]
+            jobs += [Job(algorithm, env, env_ids[env], constraint, seed, float(rho0), total, [*overrides, *extra],
+                         num_envs=n, schedule_frames=horizon, variant=variant, grid=i)
+                     for n in num_envs for rho0 in rhos for variant, extra in variants for seed in seeds]
     return jobs
 
 
@@ -259,12 +338,14 @@ def _recorded_rate(job: Job) -> float | None:
 
 def expected_seconds(job: Job, jobs: list[Job], rates: dict[Path, float | None] | None = None) -> float | None:
     """The wall seconds the run's frames left are expected to take: the median seconds per frame of the
-    campaign's runs of the same method (run name without seed) on the same task, else of the same algorithm
-    and env count on the task; None when no run of either has recorded its time. ``rates``: each run's
+    campaign's runs of the same method (run name without seed) on the same task, else of the same algorithm,
+    env count and overrides on the task (a variant that changes the updates per frame has a rate of its own);
+    None when no run of either has recorded its time. ``rates``: each run's
     recorded rate by run directory, when the caller has read them already (one read per run and decision)."""
     rates = {j.run_dir: _recorded_rate(j) for j in jobs} if rates is None else rates
     frames_left = job.total_frames - job_state(job)[1]
-    for same in (lambda j: j.stem == job.stem, lambda j: (j.algorithm, j.num_envs) == (job.algorithm, job.num_envs)):
+    for same in (lambda j: j.stem == job.stem,
+                 lambda j: (j.algorithm, j.num_envs, j.overrides) == (job.algorithm, job.num_envs, job.overrides)):
         found = sorted(rates[j.run_dir] for j in jobs
                        if j.env_id == job.env_id and same(j) and rates[j.run_dir] is not None)
         if found:
@@ -273,10 +354,12 @@ def expected_seconds(job: Job, jobs: list[Job], rates: dict[Path, float | None] 
 
 
 def _order(jobs: list[Job]) -> list[Job]:
-    """Partial runs first (finish what was started), then by seed, so every method gets its seed 0 first."""
+    """Partial runs first (finish what was started), then grid by grid in the file's order, and within a grid
+    by seed (every method of the grid gets its seed 0 first), else in the grid's order. So a campaign is
+    ordered by how it lists its grids: e.g. baselines, then seed 0 of every task, then seed 1."""
     states = {id(j): job_state(j)[0] for j in jobs}
     todo = [j for j in jobs if states[id(j)] in ("partial", "pending")]
-    return sorted(todo, key=lambda j: (states[id(j)] != "partial", j.seed))
+    return sorted(todo, key=lambda j: (states[id(j)] != "partial", j.grid, j.seed))  # stable: the grid's order
 
 
 def run_campaign(cfg: DictConfig, *, log=print) -> dict:
@@ -390,7 +473,7 @@ def slurm_commands(cfg: DictConfig) -> list[list[str]]:
     seeds: dict[tuple, list[int]] = {}
     first: dict[tuple, Job] = {}
     for job in jobs:
-        key = (job.env, job.stem, job.total_frames, tuple(job.overrides))  # one sweep over the seeds of a run stem
+        key = (job.env, job.stem, job.total_frames, job.schedule_frames, tuple(job.overrides))  # one sweep per stem
         seeds.setdefault(key, []).append(job.seed)
         first.setdefault(key, job)
     commands = []
@@ -398,7 +481,9 @@ def slurm_commands(cfg: DictConfig) -> list[list[str]]:
         commands.append([
             sys.executable, str(ROOT / "sota-implementations" / SCRIPTS[job.algorithm]), "-m",
             "hydra/launcher=submitit_slurm", f"env={job.env}", f"constraint={job.constraint}", f"rho0={job.rho0}",
-            f"seed={','.join(map(str, sorted(seeds[key])))}", f"total_frames={job.total_frames}",
+            f"seed={','.join(map(str, sorted(seeds[key])))}",
+            *([] if job.algorithm == RANDOM else [f"total_frames={job.total_frames}"]),
+            *([] if job.schedule_frames is None else [f"schedule_frames={job.schedule_frames}"]),
             "progress_bar=false", f"hydra.sweep.dir={job.run_dir.parent}",
             f"hydra.sweep.subdir={job.stem}_seed${{seed}}", *job.run_overrides,
         ])
