@@ -12,15 +12,19 @@ import math
 from collections.abc import Callable, Sequence
 
 import torch
-from tensordict.nn import TensorDictModule, TensorDictModuleBase
+from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule, TensorDictModuleBase
 from torch import nn
 from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.modules.distributions.continuous import SafeTanhTransform
+from torchrl.modules.distributions.utils import safetanh_noeps
 
+from .fastpath import FastPath, ModuleTreeGuard, UpstreamPin, decide
 from .validation import check_choice
 
-__all__ = ["ACTIVATIONS", "GaussianParams", "TanhNormalSampler", "make_ppo_models",
-           "make_sac_models", "prebound_forward", "tanh_normal_parts", "tanh_normal_rsample"]
+__all__ = ["ACTIVATIONS", "TANH_NORMAL_PIN", "GaussianParams", "TanhNormalSampler", "make_ppo_models",
+           "make_sac_models", "prebound_forward", "tanh_normal_decline_reason", "tanh_normal_guard", "tanh_normal_parts",
+           "tanh_normal_rsample"]
 
 #: the hidden-layer activations the configs name (``agent.activation``); GELU is the paper's
 ACTIVATIONS = {"gelu": nn.GELU, "tanh": nn.Tanh, "relu": nn.ReLU}
@@ -111,24 +115,80 @@ def tanh_normal_rsample(loc: torch.Tensor, scale: torch.Tensor) -> tuple[torch.T
     return action, log_normal.sum(-1).sub(log_det.sum(-1))
 
 
-def tanh_normal_parts(actor) -> tuple[nn.Module, str] | None:
-    """(network, observation key) of an actor whose draw :func:`tanh_normal_rsample` computes: a
-    ProbabilisticActor of one TensorDictModule reading one key and writing (loc, scale), then a TanhNormal on
-    [-1, 1] with TorchRL's safe tanh and no ``tanh_loc``. None for any other actor (its own distribution
-    must be used)."""
-    modules = getattr(actor, "module", None)
-    if not isinstance(actor, ProbabilisticActor) or not isinstance(modules, nn.ModuleList) or len(modules) != 2:
-        return None
+#: TorchRL's TanhNormal draw, whose arithmetic :func:`tanh_normal_rsample` repeats
+TANH_NORMAL_PIN = UpstreamPin(
+    "TorchRL's TanhNormal draw (TanhNormal, SafeTanhTransform, safetanh_noeps)",
+    lambda: [TanhNormal, SafeTanhTransform, safetanh_noeps],
+    {"bf474f0c5b76a56b"}, "torchrl 0.15.0")
+
+# the TanhNormal keyword arguments the draw reads, with the values tanh_normal_rsample computes for
+_TANH_NORMAL_KWARGS = {"low": -1.0, "high": 1.0, "tanh_loc": False, "safe_tanh": True, "event_dims": 1,
+                       "upscale": None}  # upscale only acts with tanh_loc
+
+
+def _equals_everywhere(value, target: float) -> bool:
+    return bool(torch.as_tensor(value).eq(target).all())
+
+
+def tanh_normal_decline_reason(actor, *, collecting: bool = False) -> str | None:
+    """Why :func:`tanh_normal_rsample` cannot stand for ``actor``'s draw, or None when it can: a
+    ProbabilisticActor (or the ProbabilisticTensorDictSequential of TorchRL's ``tanh_normal`` model config) of one TensorDictModule reading one key and writing (loc, scale), then a TanhNormal on
+    [-1, 1] (number or tensor bounds) with TorchRL's safe tanh and no ``tanh_loc``, one sample, no generator, no
+    spec projection; with ``collecting`` (the exploration forward) also ``return_log_prob=True``. Call it
+    through :func:`~hcrl_torchrl.fastpath.decide`, which turns an exception into a decline."""
+    mismatch = TANH_NORMAL_PIN.mismatch()
+    if mismatch:
+        return mismatch
+    if type(actor) not in (ProbabilisticActor, ProbabilisticTensorDictSequential):  # a subclass may compute otherwise
+        return f"the actor is a {type(actor).__name__}, not a ProbabilisticActor or ProbabilisticTensorDictSequential"
+    modules = actor.module
+    if not isinstance(modules, nn.ModuleList) or len(modules) != 2:
+        return "the actor is not one network module followed by its distribution module"
     params, probabilistic = modules
     if type(params) is not TensorDictModule or len(params.in_keys) != 1 or len(params.out_keys) != 2:
+        return f"the network module is a {type(params).__name__} of keys {params.in_keys} -> {params.out_keys}, " \
+               "not a TensorDictModule of one key -> (loc, scale)"
+    if probabilistic.distribution_class is not TanhNormal:
+        return f"the distribution is {getattr(probabilistic.distribution_class, '__name__', probabilistic.distribution_class)}, not TanhNormal"
+    kwargs = dict(probabilistic.distribution_kwargs or {})
+    unknown = sorted(set(kwargs) - set(_TANH_NORMAL_KWARGS))
+    if unknown:
+        return f"TanhNormal keyword arguments {unknown} are not ones the shortcut knows"
+    if not (_equals_everywhere(kwargs.get("low", -1.0), -1.0) and _equals_everywhere(kwargs.get("high", 1.0), 1.0)):
+        return "the action bounds are not [-1, 1] (TanhNormal then rescales its draw)"
+    for name in ("tanh_loc", "safe_tanh"):
+        if name in kwargs and kwargs[name] is not _TANH_NORMAL_KWARGS[name]:
+            return f"TanhNormal {name}={kwargs[name]!r}"
+    if kwargs.get("event_dims") not in (None, 1):
+        return f"TanhNormal event_dims={kwargs['event_dims']!r}"
+    if dict(zip(probabilistic.dist_keys, probabilistic.in_keys)) != dict(zip(("loc", "scale"), params.out_keys)):
+        return f"the distribution reads {probabilistic.in_keys}, not the network's (loc, scale) {params.out_keys}"
+    if getattr(probabilistic, "num_samples", None) is not None or getattr(probabilistic, "generator", None) is not None:
+        return "the distribution module draws several samples or from its own generator"
+    if getattr(actor, "_spec", None) is not None and getattr(actor, "safe", False):
+        return "the actor projects its action on its spec (safe=True)"
+    if collecting and not probabilistic.return_log_prob:
+        return "the actor does not write its log-probability (return_log_prob=False)"
+    return None
+
+
+def tanh_normal_parts(actor) -> tuple[nn.Module, str] | None:
+    """(network, observation key) of an actor whose draw :func:`tanh_normal_rsample` computes
+    (:func:`tanh_normal_decline_reason`), or None for any other actor (its own distribution must be used);
+    never raises."""
+    if not decide("tanh_normal_parts", lambda: tanh_normal_decline_reason(actor)):
         return None
-    kwargs = probabilistic.distribution_kwargs or {}
-    if (probabilistic.distribution_class is not TanhNormal or kwargs.get("low", -1.0) != -1.0
-            or kwargs.get("high", 1.0) != 1.0 or kwargs.get("tanh_loc", False) or not kwargs.get("safe_tanh", True)
-            or kwargs.get("event_dims", 1) != 1
-            or dict(zip(probabilistic.dist_keys, probabilistic.in_keys)) != dict(zip(("loc", "scale"), params.out_keys))):
-        return None
+    params = actor.module[0]
     return params.module, params.in_keys[0]
+
+
+def tanh_normal_guard(actor) -> ModuleTreeGuard:
+    """What a TanhNormal shortcut inspected of ``actor`` and a user could change afterwards."""
+    probabilistic = actor.module[1]
+    return ModuleTreeGuard(actor, attributes=[(probabilistic, "distribution_class"),
+                                              (probabilistic, "distribution_kwargs"),
+                                              (probabilistic, "return_log_prob")],
+                           mappings=[probabilistic.distribution_kwargs or {}])
 
 
 #: activation module types the pre-bound forward calls as plain functions
@@ -168,32 +228,47 @@ def prebound_forward(net: nn.Module) -> tuple[list[Callable], tuple[dict, ...]] 
             return False
         return True
 
-    return (steps, tuple(hooks)) if walk(net) and steps else None
+    try:
+        recognised = walk(net)
+    except Exception:  # noqa: BLE001 - a module this walk cannot read is one it does not recognise
+        return None
+    return (steps, tuple(hooks)) if recognised and steps else None
 
 
 class TanhNormalSampler(TensorDictModuleBase):
-    """The exploration forward of an actor built by :func:`make_sac_models` / :func:`make_ppo_models`, without
-    TorchRL's distribution objects: the same network and parameters, the same random draw and the same
+    """The exploration forward of a TanhNormal actor (e.g. from :func:`make_sac_models` or TorchRL's scripts),
+    without TorchRL's distribution objects: the same network and parameters, the same random draw and the same
     arithmetic as ``TanhNormal.rsample_and_log_prob`` (bit-for-bit equal ``loc``, ``scale``, ``action`` and
     ``action_log_prob``; tests/test_objectives.py), at a fraction of the per-call cost that dominates
     collection at batch 1. A network of the builders' shape (:func:`prebound_forward`) runs as plain
     functions on its own parameters, unless a forward hook is registered on it. For exploration types other
-    than RANDOM, and for actors of another shape (:func:`tanh_normal_parts`), it calls the actor itself. Pass
-    it to the collector; keep the actor for the losses.
+    than RANDOM, and for actors the shortcut does not recognise (:func:`tanh_normal_decline_reason`), it calls
+    the actor itself; ``fast_path`` says which and why. A submodule or distribution setting of the actor
+    changed afterwards makes it decide again at the next call. Pass it to the collector; keep the actor for
+    the losses.
     """
 
     def __init__(self, actor: ProbabilisticActor) -> None:
         super().__init__()
         self.actor = actor
         self.in_keys, self.out_keys = list(actor.in_keys), list(actor.out_keys)
-        parts = tanh_normal_parts(actor)
-        self.fast = parts is not None
-        if self.fast:
+        self._decide()
+
+    def _decide(self) -> None:
+        actor = self.actor
+        self.fast_path: FastPath = decide("TanhNormalSampler", lambda: tanh_normal_decline_reason(actor, collecting=True))
+        self._guard = None
+        if self.fast_path:
             params, probabilistic = actor.module
-            self.net, self.in_keys = parts[0], [parts[1]]
+            self._guard = tanh_normal_guard(actor)
+            self.net, self._obs_key = params.module, params.in_keys[0]
             self._loc_key, self._scale_key = params.out_keys
             self._action_key, self._log_prob_key = probabilistic.out_keys[0], probabilistic.log_prob_key
             self._steps, self._hooks = prebound_forward(self.net) or (None, ())
+
+    @property
+    def fast(self) -> bool:
+        return self.fast_path.active
 
     def _net_forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         if self._steps is None or any(self._hooks):
@@ -203,9 +278,11 @@ class TanhNormalSampler(TensorDictModuleBase):
         return x
 
     def forward(self, tensordict):
-        if not self.fast or exploration_type() != ExplorationType.RANDOM:
+        if self._guard is not None and self._guard.changed():
+            self._decide()
+        if not self.fast_path or exploration_type() != ExplorationType.RANDOM:
             return self.actor(tensordict)
-        loc, scale = self._net_forward(tensordict.get(self.in_keys[0]))
+        loc, scale = self._net_forward(tensordict.get(self._obs_key))
         action, log_prob = tanh_normal_rsample(loc, scale)
         tensordict.set(self._loc_key, loc)
         tensordict.set(self._scale_key, scale)

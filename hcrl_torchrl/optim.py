@@ -38,6 +38,10 @@ _FREED_HINT = (
 )
 
 _BACKWARD_MODES = ("auto", "batched", "sequential")
+# the unscaled cost objectives' names before the losses followed TorchRL's loss_* convention (0.1.x), and back:
+# a key missing from the loss mapping is looked up under its other name, with a DeprecationWarning
+_RENAMED = {"loss_actor_cost": "actor_cost", "loss_objective_cost": "objective_cost"}
+_RENAMED.update({new: old for old, new in list(_RENAMED.items())})
 _NONFINITE_POLICIES = ("raise", "skip")
 
 
@@ -123,7 +127,7 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         >>> net = torch.nn.Linear(3, 1)
         >>> opt = HarmonicGradientOptimizerWrapper(torch.optim.Adam(net.parameters(), lr=1e-3))
         >>> x = torch.randn(8, 3)
-        >>> losses = {"loss_actor": net(x).mean(), "loss_actor_cost": (net(x) ** 2).mean(),
+        >>> losses = {"loss_actor": net(x).mean(), "actor_cost": (net(x) ** 2).mean(),
         ...           "lagrange": torch.tensor(0.5)}
         >>> opt.zero_grad()
         >>> opt.backward(losses)   # h added to .grad; True unless a non-finite step was skipped
@@ -138,7 +142,7 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         optimizer: Optimizer,
         *,
         reward_key: Any = "loss_actor",
-        cost_key: Any = "loss_actor_cost",
+        cost_key: Any = "actor_cost",
         multiplier_key: Any = "lagrange",
         rho0: float = 0.9,
         adaptive_rho: bool = True,
@@ -165,6 +169,7 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         self.nonfinite = nonfinite
         self.backward_mode = backward
         self.skipped_steps = 0
+        self._read_as: dict = {}
         self.last_stats: dict[str, Tensor] = {}
         self._batched_ok: bool | None = None if backward != "sequential" else False  # None: not yet probed
         # What Optimizer.__init__ sets up for hooks, without copying the inner optimizer's param groups.
@@ -290,13 +295,21 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
             total = value if total is None else total + value
         return total
 
-    @staticmethod
-    def _scalar(loss_td: Mapping, role: str, key) -> Tensor:
+    def _scalar(self, loss_td: Mapping, role: str, key) -> Tensor:
         try:
             value = loss_td[key]
         except KeyError:
             keys = list(loss_td.keys())
-            raise KeyError(f"the {role} key {key!r} is not in the loss mapping; its keys are {keys}") from None
+            other = _RENAMED.get(key) if isinstance(key, str) else None
+            if other is None or other not in keys:
+                raise KeyError(f"the {role} key {key!r} is not in the loss mapping; its keys are {keys}") from None
+            warnings.warn(f"the {role} key {key!r} is not in the loss mapping; reading {other!r}, its name "
+                          f"{'before' if other.startswith('loss_') else 'since'} the losses' loss_* entries became the "
+                          "plain Lagrangian terms (the unscaled cost objective has no loss_ prefix now: 'actor_cost', "
+                          "'objective_cost'); the old names are accepted until the next release",
+                          DeprecationWarning, stacklevel=4)
+            value = loss_td[other]
+            self._read_as[key] = other  # error messages name the entry that was read
         if not isinstance(value, Tensor) or value.numel() != 1:
             shape = tuple(value.shape) if isinstance(value, Tensor) else type(value).__name__
             raise ValueError(f"the {role} {key!r} must be a scalar tensor, got {shape}")
@@ -379,12 +392,13 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         """Name what is non-finite, for the error message (runs only once something is)."""
         if not bool(torch.isfinite(multiplier)):
             return f"multiplier {self.multiplier_key!r} ({float(multiplier)})"
-        for name, key, loss in (("reward", self.reward_key, loss_r), ("cost", self.cost_key, loss_c)):
+        read_as = lambda key: self._read_as.get(key, key) if isinstance(key, str) else key  # noqa: E731
+        for name, key, loss in (("reward", read_as(self.reward_key), loss_r), ("cost", read_as(self.cost_key), loss_c)):
             if not bool(torch.isfinite(loss)):
                 return f"value of the {name} loss {key!r} ({float(loss)})"
         bad = [
             f"the {name} loss {key!r}"
-            for name, key, grads in (("reward", self.reward_key, grads_r), ("cost", self.cost_key, grads_c))
+            for name, key, grads in (("reward", read_as(self.reward_key), grads_r), ("cost", read_as(self.cost_key), grads_c))
             if any(g is not None and not bool(torch.isfinite(g).all()) for g in grads)
         ]
         # a batched backward spreads a NaN of one loss's graph to both rows, so several may be named

@@ -82,7 +82,7 @@ def test_ppo_functional_false_is_the_same_loss_and_state_dicts_load_across():
         torch.manual_seed(7)
         out = loss(loss.compute_advantages(data.clone()))
         total = out["loss_objective"] + out["loss_entropy"] + out["loss_critic"] + out["loss_critic_cost"] \
-            + out["loss_objective_cost"]
+            + out["objective_cost"]
         params = [p for name in loss._NETWORKS for p in loss.network_parameters(name)]
         outs.append(out)
         grads.append(torch.autograd.grad(total, params))
@@ -186,7 +186,7 @@ def test_sac_cost_critic_count_is_its_own(critic):
         assert loss.cost_qvalue_network_params.batch_size == loss.target_cost_qvalue_network_params.batch_size == (1,)
         torch.manual_seed(1)
         losses[reduction] = loss(batch.clone())
-    for key in ("loss_qvalue", "loss_qvalue_cost", "loss_actor", "loss_actor_cost"):
+    for key in ("loss_qvalue", "loss_qvalue_cost", "loss_actor", "actor_cost"):
         assert torch.equal(losses["max"][key], losses["mean"][key]), key
     if critic == "sac":  # the TD loss against an independently computed target
         nxt = batch["next"]
@@ -294,7 +294,7 @@ def test_ppo_one_actor_forward_serves_both_surrogates(functional):
     handle = ours.actor_network.module[0].register_forward_hook(lambda *a: calls.append(1))
     out = ours(data)
     handle.remove()
-    assert len(calls) == 1 and torch.isfinite(out["loss_objective_cost"])
+    assert len(calls) == 1 and torch.isfinite(out["objective_cost"])
     log_probs = []
     dist_class = ours.actor_network.module[-1].distribution_class
     original = dist_class.log_prob

@@ -139,10 +139,14 @@ def test_sac_out_keys_shapes_and_lagrangian(critic):
     assert all(out[k].shape == () for k in out.keys())
     assert td["td_error"].shape == (16,)
     assert float(out["lagrange"]) == pytest.approx(0.3, rel=1e-5)
-    assert float(out["discounted_cost_estimate"]) == pytest.approx(float(out["loss_actor_cost"].detach()))
-    expected = (out["loss_actor"] + out["lagrange"] * out["loss_actor_cost"] + out["loss_qvalue"]
+    assert float(out["discounted_cost_estimate"]) == pytest.approx(float(out["actor_cost"].detach()))
+    expected = (out["loss_actor"] + out["lagrange"] * out["actor_cost"] + out["loss_qvalue"]
                 + out["loss_qvalue_cost"] + out["loss_alpha"])
     torch.testing.assert_close(loss.lagrangian(out), expected)
+    # TorchRL's convention: the loss_* entries sum to the plain Lagrangian (the penalty is lambda x actor_cost)
+    torch.testing.assert_close(out["loss_actor_penalty"], out["lagrange"] * out["actor_cost"])
+    torch.testing.assert_close(sum(out[k] for k in out.keys() if k.startswith("loss_")), expected)
+    assert loss.harmonic_keys == {"reward_key": ["loss_actor"], "cost_key": "actor_cost"}
 
 
 @pytest.mark.parametrize("critic", ["dsac-t", "sac"])
@@ -155,7 +159,7 @@ def test_each_sac_loss_trains_only_its_own_parameters(critic):
         "qc": list(loss.cost_qvalue_network_params.values(True, True)),
         "alpha": [loss.log_alpha],
     }
-    owner = {"loss_actor": "actor", "loss_actor_cost": "actor", "loss_qvalue": "q", "loss_qvalue_cost": "qc",
+    owner = {"loss_actor": "actor", "actor_cost": "actor", "loss_actor_penalty": "actor", "loss_qvalue": "q", "loss_qvalue_cost": "qc",
              "loss_alpha": "alpha"}
     for key, own in owner.items():
         for name, params in groups.items():
@@ -285,12 +289,14 @@ def ppo_loss(**kwargs):
 def test_ppo_out_keys_and_lagrangian():
     loss = ppo_loss()
     out = loss(transitions())
-    for key in ("loss_objective", "loss_objective_cost", "loss_critic", "loss_critic_cost", "loss_entropy",
+    for key in ("loss_objective", "objective_cost", "loss_objective_penalty", "loss_critic", "loss_critic_cost", "loss_entropy",
                 "lagrange", "discounted_cost_estimate", "clip_fraction", "kl_approx", "ESS", "entropy"):
         assert key in out.keys() and out[key].shape == (), key
-    expected = (out["loss_objective"] + out["lagrange"] * out["loss_objective_cost"] + out["loss_critic"]
+    expected = (out["loss_objective"] + out["lagrange"] * out["objective_cost"] + out["loss_critic"]
                 + out["loss_critic_cost"] + out["loss_entropy"])
     torch.testing.assert_close(loss.lagrangian(out), expected)
+    torch.testing.assert_close(sum(out[k] for k in out.keys() if k.startswith("loss_")), expected)
+    assert loss.harmonic_keys == {"reward_key": ["loss_objective", "loss_entropy"], "cost_key": "objective_cost"}
 
 
 @pytest.mark.parametrize("norm", ["center", "none", "standardize"])
@@ -312,7 +318,7 @@ def test_ppo_cost_surrogate_matches_a_hand_computation(norm):
         dist = loss.actor_network.get_dist(td.clone())
     ratio = (dist.log_prob(td["action"]) - td["action_log_prob"]).exp().unsqueeze(-1)
     expected = torch.maximum(ratio * adv, ratio.clamp(0.9, 1.1) * adv).mean()
-    torch.testing.assert_close(out["loss_objective_cost"], expected, rtol=1e-4, atol=1e-6)
+    torch.testing.assert_close(out["objective_cost"], expected, rtol=1e-4, atol=1e-6)
     torch.testing.assert_close(out["discounted_cost_estimate"], ref["cost_value_target"].mean())
 
 
@@ -323,7 +329,7 @@ def test_ppo_with_the_harmonic_wrapper_and_precomputed_advantages():
     td["cost_value_target"] = torch.randn(16, 1)
     actor_params = list(loss.actor_network_params.values(True, True))
     opt = HarmonicGradientOptimizerWrapper(torch.optim.Adam(actor_params, lr=1e-3), reward_key="loss_objective",
-                                           cost_key="loss_objective_cost")
+                                           cost_key="objective_cost")
     out = loss(td)
     before = [p.detach().clone() for p in actor_params]
     opt.step(out)
@@ -442,11 +448,11 @@ def test_sac_fast_paths_equal_torchrls_distribution_and_vmap(deactivate_vmap):
     for module in (loss, reference):
         torch.manual_seed(11)
         out = module(batch.clone())
-        total = out["loss_actor"] + out["loss_actor_cost"] + out["loss_qvalue"] + out["loss_qvalue_cost"] + out["loss_alpha"]
+        total = out["loss_actor"] + out["actor_cost"] + out["loss_qvalue"] + out["loss_qvalue_cost"] + out["loss_alpha"]
         params = [p for p in module.parameters() if p.requires_grad]
         results.append((out, torch.autograd.grad(total, params, allow_unused=True)))
     (got, got_grads), (want, want_grads) = results
-    for key in ("loss_actor", "loss_actor_cost", "loss_qvalue", "loss_qvalue_cost", "loss_alpha", "entropy"):
+    for key in ("loss_actor", "actor_cost", "loss_qvalue", "loss_qvalue_cost", "loss_alpha", "entropy"):
         torch.testing.assert_close(got[key], want[key], rtol=1e-4, atol=1e-5, msg=key)
     assert len(got_grads) == len(want_grads)
     for a, b in zip(got_grads, want_grads):

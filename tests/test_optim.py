@@ -4,6 +4,7 @@ import copy
 import gc
 import io
 import weakref
+import warnings
 
 import pytest
 import torch
@@ -415,7 +416,7 @@ def test_bad_arguments():
     with pytest.raises(TypeError, match="does not take a closure"):
         opt.step(lambda: model.losses(x)["loss_actor"])
     td = model.losses(x)
-    with pytest.raises(KeyError, match="cost loss key 'loss_actor_cost' is not in the loss mapping"):
+    with pytest.raises(KeyError, match="cost loss key 'actor_cost' is not in the loss mapping"):
         opt.step(td.exclude("loss_actor_cost"))
     td = model.losses(x, lam=-1.0)
     with pytest.raises(ValueError, match="multiplier 'lagrange' must be >= 0, got -1.0"):
@@ -492,3 +493,25 @@ def test_combination_is_written_into_owned_gradient_buffers_only():
                                   torch.tensor(0.5, dtype=torch.float64))
     assert batched.tolist() == [[1.0, 2.0], [3.0, 4.0]] and expanded.tolist() == [1.0, 1.0]
     assert params[1].grad.tolist() == [7.0, 14.0] and params[2].grad.tolist() == [7.0, 12.0]
+
+
+def test_renamed_cost_keys_are_read_under_either_name_with_a_deprecation():
+    """The unscaled cost objective was 'loss_actor_cost' / 'loss_objective_cost' before the losses' loss_* entries
+    became the plain Lagrangian terms; a mapping under one name is read for the other, with a DeprecationWarning,
+    and the step is the same."""
+    grads = []
+    for key, cost_key in (("actor_cost", "actor_cost"), ("loss_actor_cost", "actor_cost"),
+                          ("actor_cost", "loss_actor_cost"), ("objective_cost", "loss_objective_cost")):
+        model, x = make(3)
+        opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1), cost_key=cost_key)
+        td = model.losses(x)
+        td = td.rename_key_("loss_actor_cost", key) if key != "loss_actor_cost" else td
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            opt.backward(td)
+        renamed = [w for w in caught if issubclass(w.category, DeprecationWarning)]
+        assert bool(renamed) == (key != cost_key), (key, cost_key)
+        grads.append([p.grad.clone() for p in model.parameters() if p.grad is not None])
+    for other in grads[1:]:
+        for a, b in zip(grads[0], other):
+            assert torch.equal(a, b)

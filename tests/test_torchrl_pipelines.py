@@ -162,7 +162,7 @@ def ppo_setup(entropy_coeff: float, seed: int = 0, functional: bool = True):
         critic_optim = torch.optim.Adam([*loss_module.critic_network.parameters(),
                                          *loss_module.cost_critic_network.parameters()], lr=1e-3)
     harmonic = HarmonicGradientOptimizerWrapper(actor_optim, reward_key=["loss_objective", "loss_entropy"],
-                                                cost_key="loss_objective_cost")
+                                                cost_key="objective_cost")
     return actor, loss_module, harmonic, critic_optim
 
 
@@ -219,13 +219,13 @@ def test_ppo_entropy_gradient_reaches_the_policy(functional):
     torch.manual_seed(4)
     out = loss_module(data)
     g_r = torch.autograd.grad(out["loss_objective"] + out["loss_entropy"], params, retain_graph=True)
-    g_c = torch.autograd.grad(out["loss_objective_cost"], params)
+    g_c = torch.autograd.grad(out["objective_cost"], params)
     flat_r, flat_c = torch.cat([g.reshape(-1) for g in g_r]), torch.cat([g.reshape(-1) for g in g_c])
     h = harmonic_gradient(flat_r, flat_c, 0.5, adaptive_rho(flat_r, flat_c, 0.9))
     torch.testing.assert_close(torch.cat([g.reshape(-1) for g in with_entropy]), h, rtol=1e-5, atol=1e-7)
 
     objective_only = HarmonicGradientOptimizerWrapper(copy.copy(harmonic.optimizer), reward_key="loss_objective",
-                                                      cost_key="loss_objective_cost")
+                                                      cost_key="objective_cost")
     objective_only.zero_grad()
     torch.manual_seed(4)
     objective_only.backward(loss_module(data))

@@ -33,13 +33,27 @@ def finished_episode_cost(data: TensorDictBase, episode_cost_key=("next", "episo
 class LagrangianMixin:
     """Multiplier handling for a LossModule with one reward objective and one cost objective.
 
-    Subclasses set ``reward_objective_key`` and ``cost_objective_key`` (the two actor losses whose
-    gradients are g_r and g_c). Every other ``loss_*`` entry trains its own parameters only, so the plain
-    Lagrangian update is the sum of all ``loss_*`` entries with the cost objective scaled by lambda.
+    Subclasses set ``reward_objective_keys`` (the entries summed into the reward objective, gradient g_r),
+    ``cost_objective_key`` (the unscaled cost objective, gradient g_c: no ``loss_`` prefix) and ``penalty_key``
+    (the ``loss_*`` entry lambda x cost objective). Every ``loss_*`` entry trains its own parameters only, so
+    the plain Lagrangian update is the sum of all ``loss_*`` entries, TorchRL's convention.
     """
 
-    reward_objective_key: str
+    reward_objective_keys: list[str]
     cost_objective_key: str
+    penalty_key: str
+
+    @property
+    def harmonic_keys(self) -> dict:
+        """The keyword arguments that point :class:`~hcrl_torchrl.HarmonicGradientOptimizerWrapper` at this
+        loss's two objectives: ``HarmonicGradientOptimizerWrapper(actor_optim, **loss.harmonic_keys)``."""
+        return {"reward_key": list(self.reward_objective_keys), "cost_key": self.cost_objective_key}
+
+    @property
+    def actor_loss_keys(self) -> list[str]:
+        """The ``loss_*`` entries that train the actor (the reward objective and the penalty): a harmonic step
+        replaces their backward; every other ``loss_*`` entry is backpropagated as it is."""
+        return [*self.reward_objective_keys, self.penalty_key]
 
     def _init_lagrangian(self, multiplier, cost_limit) -> None:
         if not isinstance(multiplier, Multiplier):
@@ -54,7 +68,7 @@ class LagrangianMixin:
         self.cost_limit = check_number("cost_limit", cost_limit, low=0.0)
 
     def _lagrange(self, like: Tensor) -> Tensor:
-        return self.multiplier.value.reshape(()).to(device=like.device, dtype=like.dtype)
+        return self.multiplier.value.detach().reshape(()).to(device=like.device, dtype=like.dtype)
 
     def update_multiplier(self, episode_cost) -> Tensor:
         """One multiplier step lambda <- lambda + beta (J_c - d); returns the new lambda.
@@ -66,20 +80,17 @@ class LagrangianMixin:
         return self.multiplier.update(episode_cost, self.cost_limit)
 
     def lagrangian(self, loss_td: TensorDictBase) -> Tensor:
-        """The plain Lagrangian total: every ``loss_*`` entry, with the cost objective weighted by lambda.
+        """The plain Lagrangian total: the sum of every ``loss_*`` entry (the penalty is lambda x the cost
+        objective).
 
         ``lagrangian(loss_td).backward(); optimizer.step()`` is the naive-Lagrangian update (the
         harmonic update replaces it with :class:`~hcrl_torchrl.HarmonicGradientOptimizerWrapper` on the two
         objective keys).
         """
-        lam = loss_td.get("lagrange")
         total = None
         for key in loss_td.keys():
-            if not (isinstance(key, str) and key.startswith("loss_")):
-                continue
-            term = loss_td.get(key)
-            term = lam * term if key == self.cost_objective_key else term
-            total = term if total is None else total + term
+            if isinstance(key, str) and key.startswith("loss_"):
+                total = loss_td.get(key) if total is None else total + loss_td.get(key)
         if total is None:
             raise KeyError(f"no loss_* entries in {list(loss_td.keys())}")
         return total

@@ -22,6 +22,8 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
 
+from ..fastpath import ModuleTreeGuard
+
 __all__ = ["EnsembleLoop", "ParamSlots"]
 
 
@@ -67,8 +69,12 @@ class EnsembleLoop:
     def __init__(self, module: nn.Module, params: TensorDictBase) -> None:
         self.module, self.slots = module, ParamSlots(module, params)
         self.out_keys = list(module.out_keys)
+        self._guard = ModuleTreeGuard(module)
 
     def __call__(self, td: TensorDictBase, params: TensorDictBase) -> TensorDictBase:
+        if self._guard.changed():  # a submodule swapped since: find the slots again (as to_module would)
+            self.slots, self.out_keys, self._guard = ParamSlots(self.module, params), list(self.module.out_keys), \
+                ModuleTreeGuard(self.module)
         # unbind: one backward node per stacked tensor, whose backward stacks the members' gradients (indexing
         # would zero-fill a full-size gradient per member)
         members = list(zip(*(tensor.unbind(0) for tensor in self.slots.tensors(params))))

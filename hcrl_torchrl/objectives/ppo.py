@@ -34,8 +34,10 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
     ``loss_objective``, ``loss_entropy``, ``loss_critic`` and the diagnostics are ClipPPOLoss's, bit for bit);
     the loss adds
 
-    * ``loss_objective_cost``: the *unscaled* cost surrogate E[max(r A_c, clip(r) A_c)], whose gradient is
-      g_c. The max is the pessimistic clip for a quantity that is minimised (no credit for a cost decrease
+    * ``loss_objective_penalty``: lambda times the cost surrogate (lambda detached), the Lagrangian's cost
+      term, so that the sum of every ``loss_*`` entry is the plain Lagrangian objective (TorchRL's convention);
+    * ``objective_cost`` (no ``loss_`` prefix: not in that sum): the *unscaled* cost surrogate
+      E[max(r A_c, clip(r) A_c)], whose gradient is g_c. The max is the pessimistic clip for a quantity that is minimised (no credit for a cost decrease
       beyond the trust region); r is the same ratio pi / pi_old, from the policy's public ``get_dist``
       (one actor forward and one log-probability serve both surrogates: ClipPPOLoss's hook
       ``_get_cur_log_prob`` returns them);
@@ -62,7 +64,7 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
 
     With :class:`~hcrl_torchrl.HarmonicGradientOptimizerWrapper` pass
     ``reward_key=["loss_objective", "loss_entropy"]`` (the entropy bonus is part of g_r) and
-    ``cost_key="loss_objective_cost"``.
+    ``cost_key="objective_cost"`` (``loss.harmonic_keys`` holds both).
 
     Example:
         >>> from tensordict import TensorDict
@@ -80,7 +82,7 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
         >>> td = loss.compute_advantages(td)   # on the whole batch, before minibatching
         >>> out = loss(td[:8])
         >>> sorted(k for k in out.keys() if k.startswith("loss_"))
-        ['loss_critic', 'loss_critic_cost', 'loss_entropy', 'loss_objective', 'loss_objective_cost']
+        ['loss_critic', 'loss_critic_cost', 'loss_entropy', 'loss_objective', 'loss_objective_penalty']
     """
 
     @dataclass
@@ -94,8 +96,13 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
-    reward_objective_key = "loss_objective"
-    cost_objective_key = "loss_objective_cost"
+    cost_objective_key = "objective_cost"
+    penalty_key = "loss_objective_penalty"
+
+    @property
+    def reward_objective_keys(self) -> list[str]:
+        """The entries summed into the reward objective (g_r): the surrogate and, with the bonus, the entropy."""
+        return ["loss_objective"] + (["loss_entropy"] if self.entropy_bonus else [])
 
     cost_critic_network: TensorDictModule
     cost_critic_network_params: TensorDictParams
@@ -176,7 +183,7 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
 
     @property
     def out_keys(self):
-        return [*super().out_keys, "loss_objective_cost", "loss_critic_cost", "lagrange", "discounted_cost_estimate"]
+        return [*super().out_keys, "loss_objective_penalty", "objective_cost", "loss_critic_cost", "lagrange", "discounted_cost_estimate"]
 
     @out_keys.setter
     def out_keys(self, values):
@@ -309,9 +316,11 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
         finally:
             self._shared_policy = None
         loss_cost = self._reduce_loss(self.cost_objective(tensordict, dist, log_prob), tensordict).squeeze(-1)
-        td_out.set("loss_objective_cost", loss_cost)
+        lagrange = self._lagrange(td_out.get("loss_objective"))
+        td_out.set("loss_objective_penalty", lagrange * loss_cost)
+        td_out.set("objective_cost", loss_cost)
         td_out.set("loss_critic_cost", self.loss_critic_cost(tensordict))
-        td_out.set("lagrange", self._lagrange(td_out.get("loss_objective")))
+        td_out.set("lagrange", lagrange)
         td_out.set("discounted_cost_estimate", tensordict.get(self.tensor_keys.cost_value_target).detach().mean())
         self._clear_weakrefs(tensordict, td_out, "actor_network_params", "cost_critic_network_params",
                              "target_cost_critic_network_params")

@@ -14,7 +14,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import ValueEstimators, _cache_values, _vmap_func, distance_loss
 
-from ..modules import tanh_normal_parts, tanh_normal_rsample
+from ..fastpath import FastPath, decide
+from ..modules import tanh_normal_decline_reason, tanh_normal_guard, tanh_normal_rsample
 from ..validation import check_choice, check_number
 from .common import LagrangianMixin
 from .functional import EnsembleLoop, ParamSlots
@@ -88,8 +89,12 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
     One loss entry per objective, each training only its own parameters:
 
     * ``loss_actor``: E[alpha log pi(a|s) - min_j Q_j(s, a)], a ~ pi (reparametrised), critics frozen: g_r;
-    * ``loss_actor_cost``: E[Qc(s, a)] on the same actions, the *unscaled* cost term whose gradient is g_c;
-      the cost ensemble is reduced pessimistically (``cost_reduction="max"``, default) or by its mean;
+    * ``loss_actor_penalty``: lambda E[Qc(s, a)] on the same actions (lambda detached), the Lagrangian's cost
+      term, so that the sum of every ``loss_*`` entry is the plain Lagrangian objective (TorchRL's convention,
+      what its ``DefaultOptimizationStepper`` backpropagates);
+    * ``actor_cost`` (no ``loss_`` prefix: not part of that sum): E[Qc(s, a)], the *unscaled* cost objective
+      whose gradient is g_c, for the harmonic step; the cost ensemble is reduced pessimistically
+      (``cost_reduction="max"``, default) or by its mean;
     * ``loss_qvalue``, ``loss_qvalue_cost``: the reward and cost critics;
     * ``loss_alpha``: -log alpha E[log pi + H_target].
 
@@ -138,7 +143,7 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         ...              "terminated": torch.zeros(8, 1, dtype=torch.bool)}}, [8])
         >>> out = loss(td)
         >>> sorted(k for k in out.keys() if k.startswith("loss_"))
-        ['loss_actor', 'loss_actor_cost', 'loss_alpha', 'loss_qvalue', 'loss_qvalue_cost']
+        ['loss_actor', 'loss_actor_penalty', 'loss_alpha', 'loss_qvalue', 'loss_qvalue_cost']
     """
 
     @dataclass
@@ -159,8 +164,9 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
-    reward_objective_key = "loss_actor"
-    cost_objective_key = "loss_actor_cost"
+    reward_objective_keys = ["loss_actor"]
+    cost_objective_key = "actor_cost"
+    penalty_key = "loss_actor_penalty"
 
     actor_network: TensorDictModule
     qvalue_network: TensorDictModule
@@ -273,11 +279,37 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         self._make_vmap()
         # the CPU paths (bench/ensemble.py): critic ensembles evaluated member by member, and a TanhNormal
         # actor's draw without TorchRL's distribution objects (a tuple: not a registered submodule)
-        self._loop_q = EnsembleLoop(self.qvalue_network, self.qvalue_network_params)
-        self._loop_qc = EnsembleLoop(self.cost_qvalue_network, self.cost_qvalue_network_params)
-        parts = tanh_normal_parts(self.actor_network)
-        self._fast_actor = None if parts is None else (*parts, ParamSlots(self.actor_network,
-                                                                           self.actor_network_params))
+        loops = []
+
+        def build_loops() -> None:
+            loops.extend((EnsembleLoop(self.qvalue_network, self.qvalue_network_params),
+                          EnsembleLoop(self.cost_qvalue_network, self.cost_qvalue_network_params)))
+
+        if deactivate_vmap:  # asked for: a critic the loop cannot evaluate raises here
+            build_loops()
+            self.ensemble_fast_path = FastPath("LagrangianSACLoss critic ensembles as a loop", True, "deactivate_vmap=True")
+        else:
+            self.ensemble_fast_path = decide("LagrangianSACLoss critic ensembles as a loop", build_loops)
+        self._loop_q, self._loop_qc = loops if self.ensemble_fast_path else (None, None)
+        self._decide_actor_path()
+
+    def _decide_actor_path(self) -> None:
+        """Whether the actor's draw runs as :func:`~hcrl_torchrl.modules.tanh_normal_rsample` on its network
+        (``actor_fast_path`` says which path and why; decided again when the actor's structure changes)."""
+        actor = self.actor_network
+        parts = []
+
+        def check():
+            reason = tanh_normal_decline_reason(actor)
+            if reason is None:
+                params = actor.module[0]
+                parts.extend((params.module, params.in_keys[0], ParamSlots(actor, self.actor_network_params)))
+            return reason
+
+        self.actor_fast_path = decide("LagrangianSACLoss actor draw", check)
+        # a tuple, not a registered submodule; the guard re-checks the structure the decision read
+        self._fast_actor = tuple(parts) if self.actor_fast_path else None
+        self._actor_guard = tanh_normal_guard(actor) if self.actor_fast_path else None
 
     def _make_vmap(self) -> None:
         """The vmapped critic ensembles (rebuilt by ``set_vmap_randomness``)."""
@@ -290,6 +322,8 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         gives every member its own draws, vmap's ``"different"``)."""
         if self.deactivate_vmap is not None:
             return self.deactivate_vmap
+        if not self.ensemble_fast_path:
+            return False  # vmap, TorchRL's path
         if torch.compiler.is_compiling() or self.vmap_randomness == "same":
             return False
         return next(iter(params.values(True, True))).device.type == "cpu"
@@ -326,7 +360,7 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
 
     @property
     def out_keys(self):
-        return ["loss_actor", "loss_actor_cost", "loss_qvalue", "loss_qvalue_cost", "loss_alpha",
+        return ["loss_actor", "loss_actor_penalty", "actor_cost", "loss_qvalue", "loss_qvalue_cost", "loss_alpha",
                 "alpha", "entropy", "lagrange", "discounted_cost_estimate"]
 
     # --- pieces ----------------------------------------------------------------------------------------
@@ -342,6 +376,8 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         (:func:`~hcrl_torchrl.modules.tanh_normal_parts`) outside ``torch.compile``, its network under ``params``
         and :func:`~hcrl_torchrl.modules.tanh_normal_rsample` (TanhNormal's ``rsample_and_log_prob``
         arithmetic); else the actor's own distribution."""
+        if self._actor_guard is not None and not torch.compiler.is_compiling() and self._actor_guard.changed():
+            self._decide_actor_path()
         if self._fast_actor is not None and not torch.compiler.is_compiling():
             net, obs_key, slots = self._fast_actor
             with slots.bound(slots.tensors(params)):
@@ -359,8 +395,11 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
                                                                              preserve_module_state=False):
             # a shallow selection: the actor's loc/scale (which carry grad) are not written into the input
             dist = self.actor_network.get_dist(tensordict.select(*self.actor_network.in_keys, strict=False))
-            action = dist.rsample()
-            log_prob = dist.log_prob(action)
+            if callable(getattr(type(dist), "rsample_and_log_prob", None)):  # the draw's own log-probability
+                action, log_prob = dist.rsample_and_log_prob()  # (TanhNormal: from the pre-tanh value)
+            else:
+                action = dist.rsample()
+                log_prob = dist.log_prob(action)
         return action, log_prob
 
     def _critic_outputs(self, objective: str, params, tensordict: TensorDictBase, action: Tensor):
@@ -398,7 +437,7 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         return values.max(0).values if self.cost_reduction == "max" else values.mean(0)
 
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor, dict]:
-        """``loss_actor`` (reward objective, with entropy) and ``loss_actor_cost`` (unscaled cost objective)."""
+        """``loss_actor`` (reward objective, with entropy) and ``actor_cost`` (unscaled cost objective)."""
         weights = self._maybe_get_priority_weight(tensordict)
         action, log_prob = self._sample(tensordict, self.actor_network_params)
         q, _ = self._critic_outputs("reward", self._detached_qvalue_params, tensordict, action)
@@ -493,17 +532,19 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         loss_q, loss_qc, meta_q = self.qvalue_loss(tensordict)
         loss_actor, loss_cost, meta_a = self.actor_loss(tensordict)
         loss_alpha = self.alpha_loss(meta_a["log_prob"])
+        lagrange = self._lagrange(loss_actor)
         tensordict.set(self.tensor_keys.priority, meta_q["td_error"])
         out = TensorDict(
             {
                 "loss_actor": loss_actor,
-                "loss_actor_cost": loss_cost,
+                "loss_actor_penalty": lagrange * loss_cost,
+                "actor_cost": loss_cost,
                 "loss_qvalue": loss_q,
                 "loss_qvalue_cost": loss_qc,
                 "loss_alpha": loss_alpha,
                 "alpha": self._alpha,
                 "entropy": -meta_a["log_prob"].mean(),
-                "lagrange": self._lagrange(loss_actor),
+                "lagrange": lagrange,
                 "discounted_cost_estimate": loss_cost.detach(),
             },
             batch_size=[],

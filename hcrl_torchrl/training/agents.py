@@ -88,7 +88,7 @@ class _Agent:
     then one ``optimizer.step()`` of the ``group_optimizers`` of all the agent's Adam optimizers.
     """
 
-    loss: torch.nn.Module  # a Lagrangian loss: its reward_objective_key / cost_objective_key name g_r, g_c
+    loss: torch.nn.Module  # a Lagrangian loss: its reward_objective_keys / cost_objective_key name g_r, g_c
     reward_keys: list[str]  # the losses summed into the reward objective (g_r)
 
     def _init_actor_update(self, cfg: DictConfig, actor_params: list, lr: float) -> None:
@@ -191,7 +191,7 @@ class SACAgent(_Agent):
         self.policy = self.loss.actor_network
         self.exploration_policy = TanhNormalSampler(self.policy)  # the collector's: same outputs, less overhead
         self.target_updater = SoftUpdate(self.loss, tau=a.tau)
-        self.reward_keys = [self.loss.reward_objective_key]
+        self.reward_keys = list(self.loss.reward_objective_keys)
         self._init_actor_update(cfg, _params(self.loss.actor_network_params), a.actor_lr)
         self.critic_optim = _adam(
             _params(self.loss.qvalue_network_params) + _params(self.loss.cost_qvalue_network_params), a.critic_lr)
@@ -240,7 +240,7 @@ class SACAgent(_Agent):
             out = loss(batch)
             (out["loss_qvalue"] + out["loss_qvalue_cost"] + out["loss_alpha"]).backward()
             metrics = self._actor_backward(out)
-            metrics.update({k: out[k].detach() for k in ("loss_actor", "loss_actor_cost", "loss_alpha", "alpha")})
+            metrics.update({k: out[k].detach() for k in ("loss_actor", "actor_cost", "loss_alpha", "alpha")})
         else:
             loss_q, loss_qc, _ = loss.qvalue_loss(batch)
             (loss_q + loss_qc).backward()
@@ -282,7 +282,7 @@ class PPOAgent(_Agent):
         self.policy = self.loss.actor_network
         self.exploration_policy = TanhNormalSampler(self.policy)  # the collector's: same outputs, less overhead
         # the entropy bonus is part of the reward objective (as the entropy term is for SAC)
-        self.reward_keys = ["loss_objective"] + (["loss_entropy"] if self.loss.entropy_bonus else [])
+        self.reward_keys = list(self.loss.reward_objective_keys)
         self._init_actor_update(cfg, self.loss.network_parameters("actor_network"), a.actor_lr)
         self.critic_optim = _adam(self.loss.network_parameters("critic_network")
                                   + self.loss.network_parameters("cost_critic_network"), a.critic_lr)
@@ -338,7 +338,7 @@ class PPOAgent(_Agent):
                         critics.backward(retain_graph=self.compiled and actor)
                         stats = self._actor_backward(out) if actor else {}
                 self.optimizer.step()  # after every backward (one grouped Adam step)
-                metrics.add({key: out[key].detach() for key in ("loss_objective", "loss_objective_cost", "loss_critic",
+                metrics.add({key: out[key].detach() for key in ("loss_objective", "objective_cost", "loss_critic",
                                                                 "loss_critic_cost", "kl_approx")})
                 metrics.add(stats)
         return metrics.result()
