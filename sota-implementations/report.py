@@ -16,7 +16,8 @@ def main():
     args = parser.parse_args()
     table = write_report(args.runs, args.out)
     print(open(f"{args.out}/report.md").read())
-    print(f"{len(table['rows'])} cells -> {args.out}/report.md, report.csv, tar_cost.png, curves.png")
+    print(f"{len(table['rows'])} cells -> {args.out}/report.md, report.csv, tar_cost.png, curves.png, "
+          "curves_updates.png")
 
 
 if __name__ == "__main__":

@@ -199,3 +199,68 @@ def test_only_selects_runs_and_refuses_a_pattern_that_selects_none(tmp_path):
     assert "4 runs (1 selected by only=['dsac_lag_seed1'])" in proc.stdout
     started = sorted(p.name for p in (tmp_path / "runs" / "t" / "SafetyHopperVelocity-v1").iterdir())
     assert started == ["dsac_lag_seed1"]
+
+
+def test_schedule_frames_variants_and_the_order_of_the_file(tmp_path):
+    """schedule_frames reaches the command (validated like total_frames); a grid's variants are runs of their
+    own, named by the variant; the runner's queue follows the grids in file order, each grid by seed; two
+    grids declaring one run with other settings are refused."""
+    from hcrl_torchrl.training.campaign import _order
+
+    with pytest.raises(CampaignError, match="schedule_frames must be a positive integer"):
+        build_jobs(campaign(schedule_frames=0), tmp_path)
+    with pytest.raises(CampaignError, match="variants.fpu1 must be a non-empty list"):
+        build_jobs(campaign(variants={"fpu1": []}), tmp_path)
+    camp = OmegaConf.create({"name": "t", "grids": [
+        {"algorithm": "random", "envs": ["hopper", "point_goal1"], "seeds": [0, 1]},
+        {"algorithm": "dsac", "envs": ["hopper"], "constraints": ["lag"], "seeds": [0, 1], "total_frames": 400,
+         "schedule_frames": 4000, "variants": {"fpu1": ["frames_per_update=1"], "fpu20": ["frames_per_update=20"]},
+         "overrides": TINY_RUN},
+        {"algorithm": "ppo", "envs": ["hopper"], "constraints": ["lag"], "seeds": [0], "total_frames": 400}]})
+    jobs = build_jobs(camp, tmp_path)
+    assert [j.name for j in _order(jobs)] == [
+        "random_seed0", "random_seed0", "random_seed1", "random_seed1",
+        "dsac_lag_fpu1_seed0", "dsac_lag_fpu20_seed0", "dsac_lag_fpu1_seed1", "dsac_lag_fpu20_seed1", "ppo_lag_seed0"]
+    fpu1 = next(j for j in jobs if j.name == "dsac_lag_fpu1_seed0").command(stop_at=None, resume=False)
+    assert "schedule_frames=4000" in fpu1 and "total_frames=400" in fpu1 and fpu1[-1] == "frames_per_update=1"
+    random = jobs[0].command(stop_at=None, resume=False)
+    assert random[1].endswith("random_baseline.py") and not any(a.startswith(("total_frames", "schedule")) for a in random)
+    assert not any(a.startswith("schedule_frames=") for a in jobs[-1].command(stop_at=None, resume=False))
+    assert any("schedule_frames=4000" in c for c in slurm_commands(OmegaConf.create({"campaign": camp, "root": str(tmp_path)})))
+    with pytest.raises(CampaignError, match="a random-policy grid takes only"):
+        build_jobs(OmegaConf.create({"name": "t", "grids": [{"algorithm": "random", "envs": ["hopper"], "seeds": [0],
+                                                              "total_frames": 10}]}), tmp_path)
+    twice = OmegaConf.create({"name": "t", "grids": [campaign().grids[0], {**campaign().grids[0], "total_frames": 800}]})
+    with pytest.raises(CampaignError, match=r"grids\[0\] and grids\[1\] both declare .*dsac_lag_seed0 with other"):
+        build_jobs(twice, tmp_path)
+    same = OmegaConf.create({"name": "t", "grids": [campaign().grids[0], campaign(constraints=["lag"]).grids[0]]})
+    assert len(build_jobs(same, tmp_path)) == 2  # one run declared twice alike: once
+
+
+def test_a_variant_with_other_updates_per_frame_is_not_estimated_from_the_other(tmp_path):
+    results = tmp_path / "results" / "t" / "SafetyHopperVelocity-v1" / "dsac_lag_fpu20_seed0"
+    results.mkdir(parents=True)
+    (results / "progress.json").write_text(json.dumps({"frames": 400, "train_time_s": 40.0}))
+    camp = campaign(constraints=["lag", "hlag"], variants={"fpu1": ["frames_per_update=1"],
+                                                           "fpu20": ["frames_per_update=20"]})
+    jobs = build_jobs(camp, tmp_path / "runs", results=tmp_path / "results")
+    expected = {j.name: expected_seconds(j, jobs) for j in jobs}
+    assert expected["dsac_hlag_rho0.9_fpu20_seed0"] == pytest.approx(40.0)  # the same overrides: its rate
+    assert expected["dsac_lag_fpu1_seed0"] is None and expected["dsac_hlag_rho0.9_fpu1_seed0"] is None
+
+
+def test_the_all_tasks_campaign_parses_in_its_order():
+    """conf/campaign/all_tasks.yaml (issue 26): random baselines on all ten tasks first, then the replay-ratio
+    runs, then seed 0 of every task, then seed 1."""
+    from hcrl_torchrl.training.campaign import _order
+
+    jobs = _order(build_jobs(OmegaConf.load(ROOT / "conf" / "campaign" / "all_tasks.yaml"), Path("/nonexistent")))
+    envs = {p.stem for p in (ROOT / "conf" / "env").glob("*.yaml")}
+    assert len(jobs) == 20 + 12 + 20 + 8 + 20
+    assert {j.env for j in jobs[:20]} == envs and all(j.algorithm == "random" for j in jobs[:20])
+    ratio = jobs[20:32]
+    assert {j.variant for j in ratio} == {"fpu1", "fpu20"} and {j.env for j in ratio} == {"hopper"}
+    assert [j.seed for j in ratio] == [0] * 4 + [1] * 4 + [2] * 4
+    assert all(j.seed == 0 for j in jobs[32:60]) and all(j.seed == 1 for j in jobs[60:])
+    assert {j.env for j in jobs[32:52]} == envs == {j.env for j in jobs[60:]}
+    assert all(j.schedule_frames == {"dsac": 1_000_000, "ppo": 10_000_000}[j.algorithm] for j in jobs[20:])

@@ -1,48 +1,243 @@
-"""The report: the paper's numbers come from its data file only, unfinished runs are reported as such,
-missing cells are named, and the curves carry a band over seeds."""
+"""The report: every paper value it prints is the data file's (read back from the printed tables), unfinished
+runs are reported as such, missing cells are named, random-policy rows per task, env steps and gradient
+updates as shares of the paper's budget (the updates checked against the agents' own count), and the
+lr-schedule horizon of each cell."""
 
 import json
 import re
+from pathlib import Path
 
+import pytest
+import torch
 from omegaconf import OmegaConf
 
-from hcrl_torchrl.training.report import PAPER, write_report
+from hcrl_torchrl.training.report import PAPER, PAPER_FILE, gradient_updates, write_report
+
+ROOT = Path(__file__).resolve().parents[1]
+WALKER, HOPPER = "SafetyWalker2dVelocity-v1", "SafetyHopperVelocity-v1"
 
 
-def fake_run(root, env, algorithm, constraint, seed, tar, cost, frames, finished=True):
-    run = root / env / f"{algorithm}_{constraint}_seed{seed}"
+def fake_run(root, env, algorithm, constraint, seed, tar, cost, frames, finished=True, name=None, rho0=0.9,
+             schedule_frames=None, cost_limit=0.0, lambda0=0.1, beta1=1e-5, frames_per_update=20):
+    run = root / env / (name or f"{algorithm}_{constraint}_seed{seed}")
     run.mkdir(parents=True)
-    history = [{"TAR": tar * f / frames, "cost": cost, "frames": f, "episodes": 1} for f in (frames // 2, frames)]
+    history = [{"TAR": tar * f / frames if frames else tar, "cost": cost, "frames": f, "episodes": 1}
+               for f in ((frames // 2, frames) if frames else (0,))]
+    spec = {"name": constraint}
+    if constraint in ("lag", "hlag"):
+        spec.update(lambda0=lambda0, lr=beta1)
+    elif constraint == "pid":
+        spec.update(lambda0=lambda0)
+    config = {"algorithm": {"name": algorithm if algorithm != "random" else "ppo"}, "constraint": spec,
+              "env": {"id": env, "num_envs": 1}, "seed": seed, "rho0": rho0, "cost_limit": cost_limit,
+              "total_frames": frames or 10_000_000, "schedule_frames": schedule_frames, "frames_per_batch": 1000,
+              "frames_per_update": frames_per_update, "init_random_frames": 10_000,
+              "agent": {"epochs": 10, "minibatch_size": 64}}
+    if algorithm == "ppo":
+        config["frames_per_batch"] = 20_000
+    OmegaConf.save(OmegaConf.create(config), run / "config.yaml")
     if finished:
         (run / "eval.json").write_text(json.dumps({**history[-1], "algorithm": algorithm, "constraint": constraint,
-                                                   "env": env, "seed": seed, "rho0": 0.9, "history": history}))
+                                                   "env": env, "seed": seed, "rho0": rho0, "cost_limit": cost_limit,
+                                                   "history": history}))
     else:
-        OmegaConf.save(OmegaConf.create({"algorithm": {"name": algorithm}, "constraint": {"name": constraint},
-                                         "env": {"id": env}, "seed": seed, "rho0": 0.9, "cost_limit": 0.0}),
-                       run / "config.yaml")
         (run / "progress.json").write_text(json.dumps({"frames": frames, "total_frames": 2 * frames,
                                                        "history": history}))
 
 
-def test_report_tables_budget_partial_runs_and_paper_values(tmp_path):
+def tables(text: str) -> dict[str, list[dict]]:
+    """Every markdown table of the report under its '## ' heading, as rows of {column: cell}."""
+    out, heading, header = {}, None, None
+    for line in text.splitlines():
+        if line.startswith("## "):
+            heading, header = line[3:], None
+        elif line.startswith("|") and header is None:
+            header = [c.strip() for c in line.strip("|").split("|")]
+            out[heading] = []
+        elif line.startswith("|---"):
+            continue
+        elif line.startswith("|"):
+            out[heading].append(dict(zip(header, (c.strip() for c in line.strip("|").split("|")))))
+        else:
+            header = None if not line.strip() else header
+    return out
+
+
+def pm(cell: str) -> list[float]:
+    mean, std = cell.split(" ± ")
+    return [float(mean), float(std)]
+
+
+def at_paper_settings(method: str) -> bool:
+    """No setting in the name other than the paper's defaults (rho0 0.9, cost limit 0, lambda0 0.1, beta1 1e-5)."""
+    wanted = {"rho0": "0.9", "d": "0", "lambda0": "0.1", "beta1": "1e-05"}
+    return all(wanted.get(k, v) == v for k, v in re.findall(r"(rho0|d|lambda0|beta1)=([^,)]+)", method))
+
+
+def base(method: str) -> str:
+    return method.split(" (")[0]
+
+
+def expected_paper_entry(heading: str, row: dict) -> dict | None:
+    """The data file's entry for a printed row, looked up here from the row's own labels."""
+    if heading.startswith("Per task"):
+        table = "table6_off_policy" if base(row["method"]).startswith("DSAC") else "table7_on_policy"
+        return PAPER[table].get(base(row["method"]), {}).get(row["task"])
+    if heading.startswith("Mean over tasks"):
+        return PAPER["table2_mean_over_10_tasks"].get(base(row["method"]))
+    setting = row["setting"]
+    if heading.startswith("Table 3"):
+        return PAPER["table3_rho_walker2d_dsac_hlag"][setting.removeprefix("rho0=")]
+    if heading.startswith("Table 4"):
+        keys = {"lambda0=0.1, beta1=1e-05": "lambda0=0.1 (default)", "lambda0=1, beta1=1e-05": "lambda0=1.0",
+                "lambda0=0.1, beta1=0.0001": "beta1=1e-4"}
+        return PAPER["table4_multiplier_walker2d_dsac_hlag"][keys[setting]]
+    if heading.startswith("Table 5"):
+        method, limit = setting.split(", d=")
+        default = " (default)" if limit == "0" else ""
+        return PAPER["table5_cost_limit_walker2d"][f"{method}, cost limit {limit}{default}"]
+    raise AssertionError(f"unexpected table {heading!r}")
+
+
+def test_paper_data_file_is_the_shared_copy_and_names_its_source():
+    shared = ROOT.parent / "shared" / "paper" / "results.json"
+    if shared.exists():
+        assert PAPER_FILE.read_bytes() == shared.read_bytes()
+    assert "Harmonic Constrained Reinforcement Learning" in PAPER["source"]
+    assert len(PAPER["table6_off_policy"]["DSAC-HLag"]) == 10 and len(PAPER["table7_on_policy"]["PPO-HLag"]) == 10
+
+
+def test_report_tables_paper_values_budgets_partial_runs_and_random_rows(tmp_path):
     root = tmp_path / "results"
     for seed, tar in ((0, 100.0), (1, 200.0)):
-        fake_run(root, "SafetyHopperVelocity-v1", "dsac", "hlag", seed, tar, 2.0, 300_000)
-        fake_run(root, "SafetyHopperVelocity-v1", "dsac", "lag", seed, tar / 2, 8.0, 300_000)
-    fake_run(root, "SafetyWalker2dVelocity-v1", "dsac", "hlag", 0, 50.0, 1.0, 100_000, finished=False)
+        fake_run(root, HOPPER, "dsac", "hlag", seed, tar, 2.0, 300_000)
+        fake_run(root, HOPPER, "dsac", "lag", seed, tar / 2, 8.0, 300_000)
+        fake_run(root, HOPPER, "random", "none", seed, 10.0 + seed, 0.0, 0, name=f"random_seed{seed}")
+        fake_run(root, WALKER, "random", "none", seed, 1.0, 0.5, 0, name=f"random_seed{seed}")
+    fake_run(root, HOPPER, "ppo", "lag", 0, 900.0, 3.0, 300_000, schedule_frames=10_000_000)
+    fake_run(root, WALKER, "dsac", "hlag", 0, 50.0, 1.0, 100_000, finished=False)
+    for rho0 in (0.1, 0.5):  # Table 3
+        fake_run(root, WALKER, "dsac", "hlag", 0, 40.0, 1.0, 300_000, rho0=rho0, name=f"rho{rho0}")
+    fake_run(root, WALKER, "dsac", "hlag", 0, 41.0, 1.0, 300_000, lambda0=1.0, name="lambda1")  # Table 4
+    fake_run(root, WALKER, "dsac", "hlag", 0, 42.0, 1.0, 300_000, beta1=1e-4, name="beta1e-4")
+    fake_run(root, WALKER, "dsac", "hlag", 0, 43.0, 1.0, 300_000, cost_limit=20.0, name="hlag_d20")  # Table 5
+    fake_run(root, WALKER, "dsac", "pid", 0, 44.0, 1.0, 300_000, cost_limit=20.0, name="pid_d20")
+    fake_run(root, WALKER, "dsac", "pid", 0, 45.0, 1.0, 300_000, name="pid_d0")
     out = write_report([root], tmp_path / "report")
     text = (tmp_path / "report" / "report.md").read_text()
-    hopper = next(r for r in out["rows"] if r["task"] == "SafetyHopperVelocity-v1" and r["method"] == "DSAC-HLag")
-    assert hopper["TAR_mean"] == 150.0 and hopper["TAR_std"] == 50.0 and hopper["seeds"] == 2
-    assert "150.0 ± 50.0 / 2.0 ± 0.0<br>n=2, 300k steps, 30% of the paper's" in text
-    assert "100k steps, 10% of the paper's, 1 unfinished" in text  # the Walker run from its progress.json
-    assert out["missing"] == ["SafetyWalker2dVelocity-v1 × DSAC-Lag"] and "Missing cells" in text
-    # every number in the paper column is the data file's, and methods without one print '-'
-    paper_column = [line.rsplit("|", 2)[-2].strip() for line in text.splitlines()
-                    if line.startswith("| DSAC")]
-    typed = {str(v) for row in PAPER["table2"].values() for v in row.values()}
-    assert paper_column == ["1646.7 ± 30.5 / 12.5 ± 5.7", "–"]  # DSAC-HLag, DSAC-Lag
-    for cell in paper_column:
-        assert set(re.findall(r"\d+(?:\.\d+)?", cell)) <= typed
-    for name in ("report.csv", "tar_cost.png", "curves.png"):
+    printed = tables(text)
+    per_task = printed["Per task (layout of the paper's Tables 6 and 7)"]
+    hopper = {r["method"]: r for r in per_task if r["task"] == HOPPER}
+    row = hopper["DSAC-HLag (rho0=0.9, lr over total, d=0, lambda0=0.1, beta1=1e-05)"]
+    assert row["n"] == "2" and row["ours: TAR"] == "150.0 ± 50.0" and row["ours: cost"] == "2.0 ± 0.0"
+    assert row["env steps (share of paper's)"] == "300k (30% of 1M)"
+    # 291 batches of 1,000 frames after the 10k warm-up, 50 updates each, of the paper's 1M iterations
+    assert row["gradient updates (share of paper's)"] == "14.55k (1.46% of 1M)"
+    assert row["lr schedule over"] == "300k (= total_frames)"
+    ppo = next(r for m, r in hopper.items() if m.startswith("PPO-Lag"))
+    assert ppo["lr schedule over"] == "10M" and ppo["env steps (share of paper's)"] == "300k (3% of 10M)"
+    assert ppo["gradient updates (share of paper's)"] == "46.95k (paper's: unknown)"  # 15 x 10 x ceil(20000/64)
+    # one random-policy row per task, first, with no budget and no paper value
+    randoms = [r for r in per_task if r["method"] == "Random (uniform)"]
+    assert [r["task"] for r in randoms] == [HOPPER, WALKER]
+    assert randoms[0]["ours: TAR"] == "10.5 ± 0.5" and randoms[0]["paper: TAR"] == "–"
+    assert randoms[0]["gradient updates (share of paper's)"] == "0"
+    assert per_task[0]["method"] == "Random (uniform)"
+    walker = next(r for r in per_task if r["task"] == WALKER and r["n"].endswith("(1 unfinished)"))
+    assert walker["env steps (share of paper's)"] == "100k (10% of 1M)"
+    assert "Missing cells" in text and f"{WALKER} × DSAC-Lag" in ", ".join(out["missing"])
+    # every printed paper value is the data file's; every cell at the paper's settings has one
+    checked = 0
+    for heading, rows in printed.items():
+        for r in rows:
+            entry = expected_paper_entry(heading, r) if r.get("method") != "Random (uniform)" else None
+            if heading.startswith("Per task") and at_paper_settings(r["method"]) and entry is not None:
+                assert r["paper: TAR"] != "–", r
+            if r["paper: TAR"] == "–":
+                assert r["paper: cost"] == "–"
+                continue
+            assert entry is not None, (heading, r)
+            assert pm(r["paper: TAR"]) == entry["tar"] and pm(r["paper: cost"]) == entry["cost"], (heading, r)
+            checked += 2
+    assert {h.split(":")[0] for h in printed} >= {"Table 3", "Table 4", "Table 5"}
+    assert len(printed["Table 4: multiplier initial value and rate (DSAC-HLag, Walker2d)"]) == 3
+    assert checked >= 2 * (3 + 3 + 3 + 4 + 3)  # per-task, mean, Tables 3, 4 (3 rows), 5 (4 rows)
+    assert "1M DSAC-T iterations" in text and "PPO, unknown" in text  # the updates assumption is stated
+    for name in ("report.csv", "tar_cost.png", "curves.png", "curves_updates.png"):
         assert (tmp_path / "report" / name).stat().st_size > 0
+
+
+@pytest.mark.parametrize("algo,overrides,expected", [
+    # 3 batches of 200 frames; the warm-up ends inside the second: 2 batches of 200 // 20 updates
+    ("dsac", ["frames_per_batch=200", "init_random_frames=300", "frames_per_update=20"], 2 * 10),
+    ("dsac", ["frames_per_batch=200", "init_random_frames=200", "frames_per_update=500"], 3 * 1),  # >= 1 a batch
+    # 3 batches x 2 epochs x 4 minibatches (64, 64, 64 and a short 8)
+    ("ppo", ["frames_per_batch=200", "agent.epochs=2", "agent.minibatch_size=64"], 3 * 2 * 4),
+])
+def test_gradient_updates_match_the_agents_own_count(tmp_path, monkeypatch, algo, overrides, expected):
+    """The report's arithmetic against the updates a tiny real run makes, counted where they happen
+    (SACAgent.gradient_step; one PPO loss forward per minibatch)."""
+    from hydra import compose, initialize_config_dir
+
+    from hcrl_torchrl.objectives import LagrangianPPOLoss
+    from hcrl_torchrl.training.agents import SACAgent
+    from hcrl_torchrl.training.loop import train
+
+    count = {"n": 0}
+    cls, attr = (SACAgent, "gradient_step") if algo == "dsac" else (LagrangianPPOLoss, "forward")
+    original = getattr(cls, attr)
+
+    def counted(self, *args, **kwargs):
+        count["n"] += 1
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(cls, attr, counted)
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose(f"{algo}_hlag", overrides=["constraint=lag", "total_frames=600", "eval_every=600",
+                                                 "eval_episodes=1", "checkpoint_every=600", "agent.num_cells=[8]",
+                                                 "agent.batch_size=16", "agent.buffer_size=1000", "logger=none",
+                                                 "progress_bar=false", "device=cpu", *overrides]
+                      if algo == "dsac" else ["constraint=lag", "total_frames=600", "eval_every=600",
+                                              "eval_episodes=1", "checkpoint_every=600", "agent.num_cells=[8]",
+                                              "logger=none", "progress_bar=false", "device=cpu", *overrides])
+    torch.manual_seed(0)
+    result = train(cfg, algo, tmp_path / "run")
+    assert result["frames"] == 600
+    config = OmegaConf.to_container(OmegaConf.load(tmp_path / "run" / "config.yaml"))
+    assert gradient_updates(config, algo, 600) == count["n"] > 0
+    assert count["n"] == expected
+
+
+def test_report_script_prints_and_names_its_files(tmp_path, monkeypatch, capsys):
+    import runpy
+    import sys
+
+    root = tmp_path / "results"
+    fake_run(root, HOPPER, "random", "none", 0, 10.0, 0.0, 0, name="random_seed0")
+    fake_run(root, HOPPER, "dsac", "lag", 0, 10.0, 0.0, 20_000, frames_per_update=1)
+    monkeypatch.setattr(sys, "argv", ["report.py", str(root), "--out", str(tmp_path / "out")])
+    runpy.run_path(str(ROOT / "sota-implementations" / "report.py"), run_name="__main__")
+    printed = capsys.readouterr().out
+    assert "| SafetyHopperVelocity-v1 | DSAC-Lag | 1 |" in printed
+    assert "11k (1.1% of 1M)" in printed  # 11 batches of 1,000 frames from the 10k warm-up on, 1 update a frame
+    assert "curves_updates.png" in printed
+
+
+def test_random_baseline_is_the_trained_runs_evaluation_of_a_random_policy(tmp_path):
+    """random_baseline writes an eval.json as a finished run does (frames 0, eval_episodes episodes), through
+    Run: the same seed gives the same result, another seed another."""
+    from hydra import compose, initialize_config_dir
+
+    from hcrl_torchrl.training.random_baseline import evaluate_random
+
+    results = []
+    for seed, name in ((0, "a"), (0, "b"), (1, "c")):
+        with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+            cfg = compose("ppo_hlag", overrides=["constraint=none", f"seed={seed}", "eval_episodes=2", "device=cpu",
+                                                 "progress_bar=false"])
+        evaluate_random(cfg, tmp_path / name)
+        results.append(json.loads((tmp_path / name / "eval.json").read_text()))
+    assert results[0]["algorithm"] == "random" and results[0]["frames"] == 0 and results[0]["episodes"] == 2
+    assert results[0]["TAR"] == results[1]["TAR"] != results[2]["TAR"]
+    out = write_report([tmp_path], tmp_path / "report")
+    assert [r["method"] for r in out["rows"]] == ["Random (uniform)"] and out["rows"][0]["seeds"] == 3

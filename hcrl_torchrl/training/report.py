@@ -1,19 +1,26 @@
 """Aggregate training runs into the paper's tables and figures, beside the paper's own numbers.
 
-Runs are grouped by task and method (algorithm, constraint handling and, when runs differ in it, rho0).
-A finished run contributes its final evaluation (``eval.json``); an unfinished one (``progress.json`` and
-``config.yaml``, as the campaign runner leaves them) its latest evaluation, and the tables say so. Each cell
-is mean +- std over seeds of TAR and episode cost, with the env steps reached and their fraction of the
-paper's budget (1M off-policy, 10M on-policy). Written: the per-task table (the layout of the paper's Tables
-6 and 7), the mean over tasks (Table 2) with the paper's values beside ours (``data/paper_results.json``,
-typed once; '-' where the paper's value is not in our sources), the TAR-cost plane (Fig. 5) and learning
-curves with a +-std band over seeds (Fig. 7).
+Runs are grouped by task and method (algorithm and constraint handling, then whatever the runs differ in:
+rho0, frames per update, the lr-schedule horizon, cost limit, lambda0, beta1, batched envs). A finished run
+contributes its final evaluation (``eval.json``); an unfinished one (``progress.json`` and ``config.yaml``,
+as the campaign runner leaves them) its latest evaluation, and the tables say so. Random-policy evaluations
+(``sota-implementations/random_baseline.py``, the trained runs' evaluation protocol) are a row per task.
+
+Each cell: mean +- std over seeds of TAR and episode cost; the paper's value beside it (from
+``data/paper_results.json``, a byte copy of the project's ``shared/paper/results.json``: the paper's Tables
+2-8 as printed); the env steps reached and the gradient updates reached (:func:`gradient_updates`, from the
+run's ``config.yaml``), each as a share of the paper's; and the horizon the lr schedules decayed over
+(``schedule_frames``, or ``total_frames`` when unset). Written: the per-task table (the layout of the paper's
+Tables 6 and 7), the mean over tasks (Table 2), the ablations when runs of them exist (Tables 3, 4 and 5, on
+Walker2d), the TAR-cost plane (Fig. 5) and learning curves with a +-std band over seeds against env steps
+(Fig. 7) and against gradient updates.
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import math
 from collections import defaultdict
 from pathlib import Path
 
@@ -26,9 +33,95 @@ from omegaconf import OmegaConf  # noqa: E402
 
 from ..constraints import constraint_spec  # noqa: E402
 
-__all__ = ["PAPER", "find_runs", "method_name", "write_report"]
+__all__ = ["PAPER", "PAPER_STEPS", "PAPER_UPDATES", "RANDOM", "find_runs", "gradient_updates", "method_name",
+           "paper_value", "write_report"]
 
-PAPER = json.loads((Path(__file__).parent / "data" / "paper_results.json").read_text())
+PAPER_FILE = Path(__file__).parent / "data" / "paper_results.json"
+PAPER = json.loads(PAPER_FILE.read_text())
+RANDOM = "random"  # eval.json's algorithm for the random policy (training/random_baseline.py)
+RANDOM_NAME = "Random (uniform)"
+WALKER = "SafetyWalker2dVelocity-v1"  # the task of the paper's ablations (Tables 3-5)
+PAPER_STEPS = {"dsac": PAPER["table8_budgets"]["off_policy_env_steps"],
+               "ppo": PAPER["table8_budgets"]["on_policy_env_steps"]}
+
+
+def _paper_ppo_updates() -> int | None:
+    """The paper's PPO minibatch updates, when its Table 8 in the data file gives batch, epochs and minibatch
+    (it gives the env steps only: then None, printed as unknown)."""
+    b = PAPER["table8_budgets"]
+    keys = ("on_policy_frames_per_batch", "on_policy_epochs", "on_policy_minibatch_size")
+    if not all(k in b for k in keys):
+        return None
+    batches = math.ceil(b["on_policy_env_steps"] / b[keys[0]])
+    return batches * b[keys[1]] * math.ceil(b[keys[0]] / b[keys[2]])
+
+
+# DSAC: the paper's "1M" taken as 1M DSAC-T iterations of one gradient update each (the reference trainer's unit;
+# shared/design/hcrl-notes.md section 3), an assumption every table's caption states
+PAPER_UPDATES = {"dsac": PAPER_STEPS["dsac"], "ppo": _paper_ppo_updates()}
+UPDATES_NOTE = (f"Paper's gradient updates: DSAC, {PAPER_UPDATES['dsac']:,} (assumed: its \"1M\" read as 1M DSAC-T "
+                "iterations of one update each, the reference trainer's unit; hcrl-notes section 3); PPO, "
+                + (f"{PAPER_UPDATES['ppo']:,} (Table 8)" if PAPER_UPDATES["ppo"] else
+                   "unknown (the data file's Table 8 gives its env steps only)") + ". Ours are counted from each "
+                "run's config.yaml and frames: DSAC, max(frames_per_batch // frames_per_update, 1) per batch once "
+                "the warm-up (init_random_frames) is reached; PPO, epochs x ceil(frames_per_batch / minibatch_size) "
+                "minibatch updates per batch (CPO: its critics'; its actor takes one step per batch).")
+# the paper's default settings (Table 3's rho0; Tables 4 and 5 mark the others "(default)"): a cell at other
+# settings has no per-task paper value
+DEFAULTS = {"rho0": 0.9, "cost_limit": 0.0, "lambda0": 0.1, "beta1": 1e-5}
+
+
+# --- runs ------------------------------------------------------------------------------------------------
+def _config(run_dir: Path) -> dict | None:
+    """The run's config (a resumed run's later config over its first), as a plain dict; None without one."""
+    if not (run_dir / "config.yaml").exists():
+        return None
+    cfg = OmegaConf.load(run_dir / "config.yaml")
+    if (run_dir / "config_resumed.yaml").exists():
+        cfg = OmegaConf.merge(cfg, OmegaConf.load(run_dir / "config_resumed.yaml"))
+    return OmegaConf.to_container(cfg)
+
+
+def gradient_updates(cfg: dict | None, algorithm: str, frames: int) -> int | None:
+    """The gradient updates a run made in its first ``frames`` env steps, counted from its config as the
+    agents make them: DSAC (``SACAgent.train_on_batch``): each batch of ``frames_per_batch`` whose end reaches
+    ``init_random_frames`` gives ``max(batch // frames_per_update, 1)``; PPO (``PPOAgent._fit``): each batch
+    gives ``epochs`` passes of ``ceil(batch / minibatch_size)`` minibatches. None without a config."""
+    if algorithm == RANDOM:
+        return 0
+    if cfg is None:
+        return None
+    per_batch = int(cfg["frames_per_batch"])
+    sizes = [per_batch] * (frames // per_batch) + ([frames % per_batch] if frames % per_batch else [])
+    if algorithm == "dsac":
+        warmup, per_update = int(cfg["init_random_frames"]), int(cfg["frames_per_update"])
+        total, seen = 0, 0
+        for size in sizes:
+            seen += size
+            if seen >= warmup:
+                total += max(size // per_update, 1)
+        return total
+    epochs, minibatch = int(cfg["agent"]["epochs"]), int(cfg["agent"]["minibatch_size"])
+    return sum(epochs * math.ceil(size / minibatch) for size in sizes)
+
+
+def _horizon(cfg: dict | None) -> int | None:
+    if cfg is None:
+        return None
+    horizon = cfg.get("schedule_frames")
+    return int(cfg["total_frames"] if horizon is None else horizon)
+
+
+def _settings(record: dict, cfg: dict | None) -> None:
+    """The run's settings the tables group by, from its config (eval.json keeps only some)."""
+    constraint = (cfg or {}).get("constraint", {})
+    record["config"] = cfg
+    record["frames_per_update"] = cfg.get("frames_per_update") if cfg and record["algorithm"] == "dsac" else None
+    record["schedule_frames"] = None if record["algorithm"] == RANDOM else _horizon(cfg)
+    record["total_frames_cfg"] = None if cfg is None else int(cfg["total_frames"])
+    record["lambda0"] = constraint.get("lambda0")
+    record["beta1"] = constraint.get("lr")  # the multiplier's rate, the paper's beta1
+    record["updates"] = gradient_updates(cfg, record["algorithm"], int(record["frames"]))
 
 
 def _from_progress(run_dir: Path) -> dict | None:
@@ -45,7 +138,7 @@ def _from_progress(run_dir: Path) -> dict | None:
 
 def find_runs(paths) -> list[dict]:
     """Every run under the given run, sweep or results directories (finished: eval.json; unfinished:
-    progress.json with at least one evaluation)."""
+    progress.json with at least one evaluation), with its settings and gradient updates."""
     runs = []
     for path in map(Path, paths):
         if not path.exists():
@@ -60,6 +153,7 @@ def find_runs(paths) -> list[dict]:
                 if record is None:
                     continue
             record["run_dir"] = str(run_dir)
+            _settings(record, _config(run_dir))
             runs.append(record)
     if not runs:
         raise FileNotFoundError(f"no eval.json or progress.json under {[str(p) for p in paths]}: are these run, "
@@ -67,62 +161,196 @@ def find_runs(paths) -> list[dict]:
     return runs
 
 
-def method_name(run: dict, show_rho: bool) -> str:
+# --- methods ---------------------------------------------------------------------------------------------
+def _count(n: float) -> str:
+    if n >= 1e6:
+        return f"{n / 1e6:.4g}M"
+    if n >= 1e3:
+        return f"{n / 1e3:.4g}k"
+    return f"{n:.0f}"
+
+
+def _features(run: dict) -> dict[str, str]:
+    """The settings a method name may show (those that the runs reported together differ in)."""
+    if run["algorithm"] == RANDOM:
+        return {}
     spec = constraint_spec(run["constraint"])
-    name = spec.display(run["algorithm"])
-    if show_rho and spec.harmonic:
-        name += f" (rho0={run['rho0']:g})"
+    out = {}
+    if spec.harmonic:
+        out["rho0"] = f"rho0={run['rho0']:g}"
+    if run.get("frames_per_update") is not None:
+        out["fpu"] = f"fpu={run['frames_per_update']}"
+    horizon, total = run.get("schedule_frames"), run.get("total_frames_cfg")
+    if horizon is not None:
+        out["horizon"] = "lr over total" if horizon == total else f"lr over {_count(horizon)}"
+    out["cost_limit"] = f"d={run.get('cost_limit', 0.0):g}"
+    if run.get("lambda0") is not None:
+        out["lambda0"] = f"lambda0={run['lambda0']:g}"
+    if run.get("beta1") is not None:
+        out["beta1"] = f"beta1={run['beta1']:g}"
+    return out
+
+
+def _shown(runs: list[dict]) -> set[str]:
+    values = defaultdict(set)
+    for run in runs:
+        for key, label in _features(run).items():
+            values[key].add(label)
+    return {key for key, labels in values.items() if len(labels) > 1}
+
+
+def base_name(run: dict) -> str:
+    """The paper's name of the run's method (DSAC-HLag, PPO-Lag, CPO, ...; the random policy's row name)."""
+    if run["algorithm"] == RANDOM:
+        return RANDOM_NAME
+    return constraint_spec(run["constraint"]).display(run["algorithm"])
+
+
+def method_name(run: dict, show=False) -> str:
+    """The method's display name; ``show``: True (rho0, as before) or the set of settings to name."""
+    shown = {"rho0"} if show is True else set(show or ())
+    labels = [label for key, label in _features(run).items() if key in shown]
+    name = base_name(run) + (f" ({', '.join(labels)})" if labels else "")
     if run.get("num_envs", 1) > 1:  # batched collection sees other data per update: a method of its own
         name += f" ({run['num_envs']} envs)"
     return name
+
+
+def _at_defaults(run: dict, *keys) -> bool:
+    values = {"rho0": run["rho0"] if constraint_spec(run["constraint"]).harmonic else DEFAULTS["rho0"],
+              "cost_limit": run.get("cost_limit", 0.0), "lambda0": run.get("lambda0"), "beta1": run.get("beta1")}
+    return all(values[k] is None or math.isclose(values[k], DEFAULTS[k]) for k in keys)
+
+
+def paper_value(table: str, *keys) -> dict | None:
+    """An entry of the paper's data file ({"tar": [mean, std], "cost": [mean, std]}), or None."""
+    node = PAPER.get(table)
+    for key in keys:
+        if not isinstance(node, dict) or key not in node:
+            return None
+        node = node[key]
+    return node
+
+
+def _paper_task(run: dict) -> dict | None:
+    """The paper's per-task value of the run's method (Table 6 off-policy, 7 on-policy), at its defaults only."""
+    if run["algorithm"] == RANDOM or not _at_defaults(run, "rho0", "cost_limit", "lambda0", "beta1"):
+        return None
+    table = "table6_off_policy" if run["algorithm"] == "dsac" else "table7_on_policy"
+    return paper_value(table, base_name(run), run["env"])
+
+
+def _paper_mean(run: dict) -> dict | None:
+    if run["algorithm"] == RANDOM or not _at_defaults(run, "rho0", "cost_limit", "lambda0", "beta1"):
+        return None
+    return paper_value("table2_mean_over_10_tasks", base_name(run))
+
+
+# --- cells -----------------------------------------------------------------------------------------------
+def _cells(runs: list[dict]) -> tuple[dict, list[str], list[str]]:
+    shown = _shown(runs)
+    cells: dict[tuple[str, str], list[dict]] = defaultdict(list)
+    for run in runs:
+        cells[(run["env"], method_name(run, shown))].append(run)
+    methods = sorted({m for _, m in cells}, key=lambda m: (m != RANDOM_NAME, m))  # the random row first
+    return cells, sorted({env for env, _ in cells}), methods
+
+
+def _share(value, paper) -> str:
+    return f"{100 * value / paper:.3g}% of {_count(paper)}" if paper else "paper's: unknown"
+
+
+def _row(env: str, method: str, group: list[dict], paper: dict | None) -> dict:
+    tar, cost = [g["TAR"] for g in group], [g["cost"] for g in group]
+    first = group[0]
+    frames = min(g["frames"] for g in group)
+    updates = [g["updates"] for g in group]
+    updates = None if any(u is None for u in updates) else min(updates)
+    horizons = sorted({g["schedule_frames"] for g in group if g.get("schedule_frames") is not None})
+    random = first["algorithm"] == RANDOM
+    steps_paper, updates_paper = PAPER_STEPS.get(first["algorithm"]), PAPER_UPDATES.get(first["algorithm"])
+    return {"task": env, "method": method, "algorithm": first["algorithm"], "TAR_mean": float(np.mean(tar)),
+            "TAR_std": float(np.std(tar)), "cost_mean": float(np.mean(cost)), "cost_std": float(np.std(cost)),
+            "seeds": len(group), "partial": sum(g["partial"] for g in group),
+            "paper_TAR": None if paper is None else paper["tar"][0],
+            "paper_TAR_std": None if paper is None else paper["tar"][1],
+            "paper_cost": None if paper is None else paper["cost"][0],
+            "paper_cost_std": None if paper is None else paper["cost"][1],
+            "frames": frames, "budget_fraction": frames / steps_paper if steps_paper and not random else None,
+            "updates": updates,
+            "updates_fraction": updates / updates_paper if updates is not None and updates_paper else None,
+            "schedule_frames": ";".join(map(str, horizons)),
+            "schedule_is_total": all(g.get("schedule_frames") in (None, g.get("total_frames_cfg")) for g in group)}
 
 
 def _pm(mean, std) -> str:
     return f"{mean:.1f} ± {std:.1f}"
 
 
-def _paper_cell(method: str) -> str:
-    # the paper's HLag rows are at its default rho0 = 0.9, which the name shows when the runs differ in rho0
-    value = PAPER["table2"].get(method.removesuffix(" (rho0=0.9)"))
-    if value is None:
+def _paper_pm(pair) -> str:
+    return f"{pair[0]} ± {pair[1]}"  # as typed in the data file (the test reads them back)
+
+
+def _steps_cell(row: dict) -> str:
+    if row["algorithm"] == RANDOM:
+        return "0 (no training)"
+    return f"{_count(row['frames'])} ({_share(row['frames'], PAPER_STEPS.get(row['algorithm']))})"
+
+
+def _updates_cell(row: dict) -> str:
+    if row["algorithm"] == RANDOM:
+        return "0"
+    if row["updates"] is None:
+        return "unknown (no config.yaml)"
+    return f"{_count(row['updates'])} ({_share(row['updates'], PAPER_UPDATES.get(row['algorithm']))})"
+
+
+def _horizon_cell(row: dict) -> str:
+    if row["algorithm"] == RANDOM:
         return "–"
-    tar = f"{value['TAR']}" + (f" ± {value['TAR_std']}" if "TAR_std" in value else "")
-    cost = f"{value['cost']}" + (f" ± {value['cost_std']}" if "cost_std" in value else "")
-    return f"{tar} / {cost}"
+    if not row["schedule_frames"]:
+        return "unknown"
+    values = " / ".join(_count(int(v)) for v in row["schedule_frames"].split(";"))
+    return values + (" (= total_frames)" if row["schedule_is_total"] else "")
 
 
-def _cells(runs: list[dict]) -> tuple[dict, list[str], list[str]]:
-    show_rho = len({r["rho0"] for r in runs if constraint_spec(r["constraint"]).harmonic}) > 1
-    cells: dict[tuple[str, str], list[dict]] = defaultdict(list)
-    for run in runs:
-        cells[(run["env"], method_name(run, show_rho))].append(run)
-    return cells, sorted({env for env, _ in cells}), sorted({m for _, m in cells})
+def _n_cell(row: dict) -> str:
+    return f"{row['seeds']}" + (f" ({row['partial']} unfinished)" if row["partial"] else "")
 
 
-def _row(env: str, method: str, group: list[dict]) -> dict:
-    tar, cost = [g["TAR"] for g in group], [g["cost"] for g in group]
-    frames = min(g["frames"] for g in group)
-    budget = PAPER["budget_frames"].get(group[0]["algorithm"])
-    return {"task": env, "method": method, "TAR_mean": float(np.mean(tar)), "TAR_std": float(np.std(tar)),
-            "cost_mean": float(np.mean(cost)), "cost_std": float(np.std(cost)), "seeds": len(group),
-            "frames": frames, "budget_fraction": frames / budget if budget else None,
-            "partial": sum(g["partial"] for g in group)}
+_COLUMNS = ("n | ours: TAR | ours: cost | paper: TAR | paper: cost | env steps (share of paper's) | "
+            "gradient updates (share of paper's) | lr schedule over")
 
 
-def _budget(row: dict) -> str:
-    fraction = f", {100 * row['budget_fraction']:.0f}% of the paper's" if row["budget_fraction"] else ""
-    partial = f", {row['partial']} unfinished" if row["partial"] else ""
-    return f"{row['frames'] / 1e3:.0f}k steps{fraction}{partial}"
+def _cells_md(row: dict) -> str:
+    paper_tar = "–" if row["paper_TAR"] is None else _paper_pm((row["paper_TAR"], row["paper_TAR_std"]))
+    paper_cost = "–" if row["paper_cost"] is None else _paper_pm((row["paper_cost"], row["paper_cost_std"]))
+    return " | ".join([_n_cell(row), _pm(row["TAR_mean"], row["TAR_std"]), _pm(row["cost_mean"], row["cost_std"]),
+                       paper_tar, paper_cost, _steps_cell(row), _updates_cell(row), _horizon_cell(row)])
+
+
+def _caption_common() -> str:
+    return ("TAR / episode cost: mean ± std over seeds (n) of the deterministic policy's final evaluation (an "
+            "unfinished run: its latest). Paper: mean ± std over 5 runs at its full budget, from "
+            f"`hcrl_torchrl/training/data/paper_results.json` (source: {PAPER['source']}); '–' where the paper "
+            "has no value for the cell (a method or a setting it did not report). Env steps and gradient updates: "
+            "the smallest over the seeds, as a share of the paper's budget (env steps: 1M off-policy, 10M "
+            f"on-policy, Table 8). {UPDATES_NOTE} lr schedule over: the env steps the learning-rate and "
+            "multiplier-rate schedules decay over (`schedule_frames`; '= total_frames' when unset), so a cell at "
+            "a horizon longer than its steps is the first part of a longer run, not a whole run annealed early.")
 
 
 def write_report(paths, out_dir) -> dict:
-    """Write report.md, report.csv, tar_cost.png and curves.png into ``out_dir``; returns the rows."""
+    """Write report.md, report.csv, tar_cost.png, curves.png and curves_updates.png into ``out_dir``; returns
+    the rows."""
     runs = find_runs(paths)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cells, envs, methods = _cells(runs)
-    rows = [_row(env, m, cells[(env, m)]) for env in envs for m in methods if (env, m) in cells]
-    lines = _task_table(rows, envs, methods) + _mean_table(rows, methods)
+    rows = [_row(env, m, cells[(env, m)], _paper_task(cells[(env, m)][0]))
+            for env in envs for m in methods if (env, m) in cells]
+    lines = _task_table(rows, envs, methods) + _mean_table(runs, rows, methods, cells)
+    lines += _ablations(runs)
     missing = [f"{env} × {m}" for env in envs for m in methods if (env, m) not in cells]
     if missing:
         lines += ["", "Missing cells (no run with an evaluation yet): " + ", ".join(missing) + "."]
@@ -131,42 +359,110 @@ def write_report(paths, out_dir) -> dict:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    _plane(rows, methods, out_dir / "tar_cost.png")
-    _curves(cells, envs, methods, out_dir / "curves.png")
+    trained = [m for m in methods if m != RANDOM_NAME]
+    _plane([r for r in rows if r["method"] != RANDOM_NAME], trained, out_dir / "tar_cost.png")
+    _curves(cells, envs, methods, out_dir / "curves.png", by_updates=False)
+    _curves(cells, envs, methods, out_dir / "curves_updates.png", by_updates=True)
     return {"methods": methods, "envs": envs, "rows": rows, "missing": missing}
 
 
 def _task_table(rows: list[dict], envs: list[str], methods: list[str]) -> list[str]:
     by_cell = {(r["task"], r["method"]): r for r in rows}
-    lines = ["## Per task (layout of the paper's Tables 6 and 7)", "",
-             "TAR / episode cost, mean ± std over seeds, deterministic policy; under each cell the seeds, the "
-             "env steps reached (the smallest over seeds) and their share of the paper's budget. The paper's "
-             "per-task values are not in our sources (`hcrl_torchrl/training/data/paper_results.json`).", "",
-             "| task | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
+    lines = ["## Per task (layout of the paper's Tables 6 and 7)", "", _caption_common(), "",
+             f"| task | method | {_COLUMNS} |", "|---|---|" + "---|" * 8]
     for env in envs:
-        row = [env]
         for m in methods:
             r = by_cell.get((env, m))
-            row.append("–" if r is None else f"{_pm(r['TAR_mean'], r['TAR_std'])} / {_pm(r['cost_mean'], r['cost_std'])}"
-                       f"<br>n={r['seeds']}, {_budget(r)}")
-        lines.append("| " + " | ".join(row) + " |")
+            if r is not None:
+                lines.append(f"| {env} | {m} | {_cells_md(r)} |")
     return lines
 
 
-def _mean_table(rows: list[dict], methods: list[str]) -> list[str]:
+def _mean_table(runs, rows: list[dict], methods: list[str], cells) -> list[str]:
     lines = ["", "## Mean over tasks (layout of the paper's Table 2)", "",
-              "Ours: the mean over the tasks we ran of the per-task means (tasks listed); paper: its mean over "
-              "its 10 tasks at its full budget, 5 seeds ('–': not in our sources).", "",
-              "| method | ours: TAR / cost | tasks | budget | paper: TAR / cost |", "|---|---|---|---|---|"]
+             "Ours: the mean over the tasks we ran (counted) of the per-task means; budget: the smallest over "
+             "those tasks. Paper: its mean over its 10 tasks at its full budget, 5 seeds.", "",
+             "| method | tasks | ours: TAR | ours: cost | paper: TAR | paper: cost | env steps (share of paper's) | "
+             "gradient updates (share of paper's) |", "|---|---|---|---|---|---|---|---|"]
     for m in methods:
         per_env = [r for r in rows if r["method"] == m]
-        tar = np.mean([r["TAR_mean"] for r in per_env])
-        cost = np.mean([r["cost_mean"] for r in per_env])
+        if m == RANDOM_NAME or not per_env:
+            continue
+        example = next(group[0] for (env, name), group in cells.items() if name == m)
+        paper = _paper_mean(example)
+        tar, cost = np.mean([r["TAR_mean"] for r in per_env]), np.mean([r["cost_mean"] for r in per_env])
         budget = min(per_env, key=lambda r: r["frames"])
-        lines.append(f"| {m} | {tar:.1f} / {cost:.1f} | {len(per_env)} | {_budget(budget)} | {_paper_cell(m)} |")
+        paper_cells = ("–", "–") if paper is None else (_paper_pm(paper["tar"]), _paper_pm(paper["cost"]))
+        lines.append(f"| {m} | {len(per_env)} | {tar:.1f} | {cost:.1f} | {paper_cells[0]} | {paper_cells[1]} | "
+                     f"{_steps_cell(budget)} | {_updates_cell(budget)} |")
     return lines
 
 
+# --- ablations (Tables 3-5, Walker2d) --------------------------------------------------------------------
+def _parse_setting(key: str) -> tuple[str, float]:
+    """'lambda0=1.0', 'beta1=1e-5 (default)' -> ('lambda0', 1.0), ('beta1', 1e-05)."""
+    name, value = key.split(" ")[0].split("=")
+    return name, float(value)
+
+
+def _table4_entry(lambda0: float, beta1: float) -> dict | None:
+    for key, entry in PAPER["table4_multiplier_walker2d_dsac_hlag"].items():
+        name, value = _parse_setting(key)
+        setting = {"lambda0": DEFAULTS["lambda0"], "beta1": DEFAULTS["beta1"], name: value}
+        if math.isclose(setting["lambda0"], lambda0) and math.isclose(setting["beta1"], beta1):
+            return entry
+    return None
+
+
+def _table5_entry(method: str, cost_limit: float) -> dict | None:
+    for key, entry in PAPER["table5_cost_limit_walker2d"].items():
+        name, limit = key.split(", cost limit ")
+        if name == method and math.isclose(float(limit.split(" ")[0]), cost_limit):
+            return entry
+    return None
+
+
+def _ablation(title: str, note: str, runs: list[dict], setting, paper) -> list[str]:
+    """One ablation table: rows by (setting, method), printed when the runs cover more than one setting."""
+    if len({setting(r) for r in runs}) < 2:
+        return []
+    shown = _shown(runs)
+    groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
+    for run in runs:
+        groups[(setting(run), method_name(run, shown))].append(run)
+    lines = ["", f"## {title}", "", note + " Columns as in the per-task table.", "",
+             f"| setting | method | {_COLUMNS} |", "|---|---|" + "---|" * 8]
+    for (label, method), group in sorted(groups.items()):
+        row = _row(WALKER, method, group, paper(group[0]))
+        lines.append(f"| {label} | {method} | {_cells_md(row)} |")
+    return lines
+
+
+def _ablations(runs: list[dict]) -> list[str]:
+    walker = [r for r in runs if r["env"] == WALKER and r["algorithm"] == "dsac"]
+    hlag = [r for r in walker if r["constraint"] == "hlag"]
+    rho = [r for r in hlag if _at_defaults(r, "cost_limit", "lambda0", "beta1")]
+    lines = _ablation("Table 3: rho0 (DSAC-HLag, Walker2d)", "The paper's Table 3 beside ours.", rho,
+                      lambda r: f"rho0={r['rho0']:g}",
+                      lambda r: paper_value("table3_rho_walker2d_dsac_hlag", f"{r['rho0']:g}"))
+    mult = [r for r in hlag if _at_defaults(r, "rho0", "cost_limit")]
+
+    def mult_label(r):
+        return f"lambda0={r.get('lambda0') or DEFAULTS['lambda0']:g}, beta1={r.get('beta1') or DEFAULTS['beta1']:g}"
+
+    lines += _ablation("Table 4: multiplier initial value and rate (DSAC-HLag, Walker2d)",
+                       "The paper's Table 4 beside ours (its rows vary one of lambda0, beta1 from the default).",
+                       mult, mult_label,
+                       lambda r: _table4_entry(r.get("lambda0") or DEFAULTS["lambda0"], r.get("beta1") or DEFAULTS["beta1"]))
+    limit = [r for r in walker if r["constraint"] in ("pid", "hlag") and _at_defaults(r, "rho0", "lambda0", "beta1")]
+    if any(not math.isclose(r.get("cost_limit", 0.0), 0.0) for r in limit):
+        lines += _ablation("Table 5: cost limit (Walker2d)", "The paper's Table 5 beside ours.", limit,
+                           lambda r: f"{base_name(r)}, d={r.get('cost_limit', 0.0):g}",
+                           lambda r: _table5_entry(base_name(r), r.get("cost_limit", 0.0)))
+    return lines
+
+
+# --- figures ---------------------------------------------------------------------------------------------
 def _plane(rows, methods, path) -> None:
     """Fig. 5: the TAR-cost plane, one point per (task, method), error bars over seeds."""
     fig, ax = plt.subplots(figsize=(6, 4.5))
@@ -176,14 +472,16 @@ def _plane(rows, methods, path) -> None:
                     yerr=[r["TAR_std"] for r in pts], fmt="o", capsize=3, color=f"C{k % 10}", label=m)
     ax.set_xlabel("episode cost")
     ax.set_ylabel("TAR")
-    ax.legend(fontsize=8)
+    if methods:
+        ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def _curves(cells, envs, methods, path) -> None:
-    """Fig. 7: evaluation TAR and cost against env steps, mean ± std over the seeds evaluated at each step."""
+def _curves(cells, envs, methods, path, *, by_updates: bool) -> None:
+    """Fig. 7: evaluation TAR and cost against env steps (or gradient updates, log scale), mean ± std over the
+    seeds evaluated at each step; the random policy as a dashed line."""
     fig, axes = plt.subplots(len(envs), 2, figsize=(10, 3.2 * len(envs)), squeeze=False)
     colors = {m: f"C{k % 10}" for k, m in enumerate(methods)}  # one colour per method across the panels
     for i, env in enumerate(envs):
@@ -191,15 +489,34 @@ def _curves(cells, envs, methods, path) -> None:
             group = cells.get((env, m), [])
             if not group:
                 continue
-            frames = sorted({h["frames"] for g in group for h in g["history"]})
             for j, key in enumerate(("TAR", "cost")):
-                values = [[h[key] for g in group for h in g["history"] if h["frames"] == f] for f in frames]
-                mean, std = np.array([np.mean(v) for v in values]), np.array([np.std(v) for v in values])
-                axes[i][j].plot(frames, mean, lw=1.5, color=colors[m], label=f"{m} (n={len(group)})")
-                axes[i][j].fill_between(frames, mean - std, mean + std, color=colors[m], alpha=0.2)
-                axes[i][j].set_title(f"{env}: {key}", fontsize=9)
-                axes[i][j].set_xlabel("env steps")
+                ax = axes[i][j]
+                if group[0]["algorithm"] == RANDOM:
+                    ax.axhline(np.mean([g[key] for g in group]), ls="--", lw=1, color="grey", label=m)
+                    continue
+                xs = _curve_points(group, key, by_updates)
+                if not xs:
+                    continue
+                x, mean, std = (np.array(v) for v in zip(*xs))
+                ax.plot(x, mean, lw=1.5, color=colors[m], label=f"{m} (n={len(group)})")
+                ax.fill_between(x, mean - std, mean + std, color=colors[m], alpha=0.2)
+                if by_updates:
+                    ax.set_xscale("log")
+        for j, key in enumerate(("TAR", "cost")):
+            axes[i][j].set_title(f"{env}: {key}", fontsize=9)
+            axes[i][j].set_xlabel("gradient updates" if by_updates else "env steps")
         axes[i][0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _curve_points(group, key, by_updates) -> list[tuple[float, float, float]]:
+    """(x, mean, std) over the seeds at each evaluation: x the env steps, or the updates made by then."""
+    values = defaultdict(list)
+    for g in group:
+        for h in g["history"]:
+            x = gradient_updates(g.get("config"), g["algorithm"], int(h["frames"])) if by_updates else h["frames"]
+            if x is not None and (x > 0 or not by_updates):
+                values[x].append(h[key])
+    return [(x, float(np.mean(v)), float(np.std(v))) for x, v in sorted(values.items())]
