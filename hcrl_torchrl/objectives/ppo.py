@@ -10,14 +10,20 @@ from tensordict import TensorDictBase, TensorDictParams, is_tensor_collection
 from tensordict.nn import TensorDictModule, dispatch
 from tensordict.utils import NestedKey
 from torch import Tensor
-from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives import ClipPPOLoss, PPOLoss
 from torchrl.objectives.utils import _cache_values, distance_loss
 from torchrl.objectives.value import GAE
 
+from ..fastpath import UpstreamPin, decide
 from ..validation import check_choice, check_number
 from .common import LagrangianMixin
 
-__all__ = ["LagrangianPPOLoss"]
+__all__ = ["CLIP_PPO_PIN", "LagrangianPPOLoss"]
+
+#: what the shared actor forward relies on: ClipPPOLoss.forward asks PPOLoss._get_cur_log_prob for the current
+#: policy's log-probability of the input's own action tensor
+CLIP_PPO_PIN = UpstreamPin("TorchRL's ClipPPOLoss.forward and PPOLoss._get_cur_log_prob",
+                           lambda: [ClipPPOLoss.forward, PPOLoss._get_cur_log_prob], {"5559e6ca0c308beb"}, "torchrl 0.15.0")
 
 _COST_ADV_NORM = ("center", "standardize", "none")
 # ClipPPOLoss options whose reward surrogate the cost surrogate below does not reproduce
@@ -132,7 +138,10 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
             raise ValueError("LagrangianPPOLoss needs both a reward critic and a cost critic")
         super().__init__(actor_network, critic_network, **kwargs)
         self._init_lagrangian(multiplier, cost_limit)
-        self._shared_policy = None  # (actor inputs, action, dist, log-prob) while forward runs: _get_cur_log_prob
+        # one actor forward for both surrogates: ClipPPOLoss's _get_cur_log_prob hook returns forward's (policy_sharing
+        # says whether, and why not); one (actor inputs, action, dist, log-prob) entry per forward in progress
+        self.policy_sharing = decide("LagrangianPPOLoss one actor forward for both surrogates", CLIP_PPO_PIN.mismatch)
+        self._shared_policies: list[tuple] = []
         if self.functional:  # like the reward critic: functionalised, or the module itself (functional=False)
             self.convert_to_functional(cost_critic_network, "cost_critic_network")
         else:
@@ -254,16 +263,27 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
 
     def _get_cur_log_prob(self, tensordict: TensorDictBase, params: TensorDictParams | None = None):
         """ClipPPOLoss's hook for the current policy's log-probability of the actions (and its distribution).
-        While :meth:`forward` runs, a call on its tensordict (the same action and actor-input tensors, the current
-        parameters) returns what ``forward`` computed: both surrogates share one actor forward and one
-        log-probability. Any other call computes as ClipPPOLoss does."""
-        shared = self._shared_policy
-        if shared is not None and params is None:
-            inputs, action, dist, log_prob = shared
-            if (tensordict.get(self.tensor_keys.action, None) is action
-                    and all(tensordict.get(k, None) is v for k, v in inputs.items())):
-                return log_prob, dist, False
+        While a :meth:`forward` runs, a call on its tensordict (the same action and actor-input tensors, the
+        current parameters; a shallow copy holds the same tensors) returns what that ``forward`` computed: both
+        surrogates share one actor forward and one log-probability. Any other call (other tensors, a clone,
+        other parameters) computes as ClipPPOLoss does; nested forwards each find their own entry."""
+        if params is None:
+            action = tensordict.get(self.tensor_keys.action, None)
+            for inputs, shared_action, dist, log_prob in reversed(self._shared_policies):
+                if action is shared_action and all(tensordict.get(k, None) is v for k, v in inputs.items()):
+                    return log_prob, dist, False
         return super()._get_cur_log_prob(tensordict, params)
+
+    @contextlib.contextmanager
+    def sharing_policy(self, tensordict: TensorDictBase, dist, log_prob: Tensor):
+        """Within the block, :meth:`_get_cur_log_prob` on ``tensordict``'s tensors returns ``(log_prob, dist)``
+        instead of a second actor forward (scoped to the block, re-entrant)."""
+        inputs = {key: tensordict.get(key, None) for key in self.actor_network.in_keys}
+        self._shared_policies.append((inputs, tensordict.get(self.tensor_keys.action), dist, log_prob))
+        try:
+            yield
+        finally:
+            self._shared_policies.pop()
 
     def cost_objective(self, tensordict: TensorDictBase, dist=None, log_prob: Tensor | None = None) -> Tensor:
         """Per-sample cost surrogate max(r A_c, clip(r) A_c), r = pi(a|s) / pi_old(a|s) with grad (``dist``: the
@@ -308,13 +328,10 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
         dist = self._policy(tensordict)
         action = tensordict.get(self.tensor_keys.action)
         log_prob = dist.log_prob(action)
-        if not action.requires_grad:  # (ClipPPOLoss refuses such actions: its own call raises)
-            inputs = {key: tensordict.get(key, None) for key in self.actor_network.in_keys}
-            self._shared_policy = (inputs, action, dist, log_prob)
-        try:
+        # (an action that requires grad: ClipPPOLoss refuses it, its own call raises)
+        share = self.policy_sharing and not action.requires_grad
+        with self.sharing_policy(tensordict, dist, log_prob) if share else contextlib.nullcontext():
             td_out = super().forward(tensordict)  # TorchRL's ClipPPOLoss: the reward side
-        finally:
-            self._shared_policy = None
         loss_cost = self._reduce_loss(self.cost_objective(tensordict, dist, log_prob), tensordict).squeeze(-1)
         lagrange = self._lagrange(td_out.get("loss_objective"))
         td_out.set("loss_objective_penalty", lagrange * loss_cost)
