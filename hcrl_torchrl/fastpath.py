@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 from torch import nn
 
-__all__ = ["FastPath", "ModuleTreeGuard", "UpstreamPin", "decide", "declining"]
+__all__ = ["FastPath", "ModuleTreeGuard", "UpstreamPin", "class_functions", "decide", "declining"]
 
 log = logging.getLogger("hcrl_torchrl.fastpath")
 _declining: ContextVar[bool] = ContextVar("hcrl_torchrl_fastpath_declining", default=False)
@@ -69,6 +69,18 @@ def decide(name: str, check: Callable[[], str | None]) -> FastPath:
     decision = FastPath(name, reason is None, reason or "")
     log.debug("%s", decision)
     return decision
+
+
+def class_functions(cls: type) -> list:
+    """The functions (and property getters) ``cls`` defines now, by name: what to pin of a class, so that a
+    method patched onto it is seen (the class's own source text would not change)."""
+    members = []
+    for name in sorted(vars(cls)):
+        value = vars(cls)[name]
+        value = value.fget if isinstance(value, property) else getattr(value, "__func__", value)
+        if inspect.isfunction(value):
+            members.append(value)
+    return members
 
 
 def _source_digest(objects: Iterable) -> str:

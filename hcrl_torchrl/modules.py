@@ -19,7 +19,7 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.modules.distributions.continuous import SafeTanhTransform
 from torchrl.modules.distributions.utils import safetanh_noeps
 
-from .fastpath import FastPath, ModuleTreeGuard, UpstreamPin, decide
+from .fastpath import FastPath, ModuleTreeGuard, UpstreamPin, class_functions, decide
 from .validation import check_choice
 
 __all__ = ["ACTIVATIONS", "TANH_NORMAL_PIN", "GaussianParams", "TanhNormalSampler", "make_ppo_models",
@@ -118,8 +118,8 @@ def tanh_normal_rsample(loc: torch.Tensor, scale: torch.Tensor) -> tuple[torch.T
 #: TorchRL's TanhNormal draw, whose arithmetic :func:`tanh_normal_rsample` repeats
 TANH_NORMAL_PIN = UpstreamPin(
     "TorchRL's TanhNormal draw (TanhNormal, SafeTanhTransform, safetanh_noeps)",
-    lambda: [TanhNormal, SafeTanhTransform, safetanh_noeps],
-    {"bf474f0c5b76a56b"}, "torchrl 0.15.0")
+    lambda: [*class_functions(TanhNormal), *class_functions(SafeTanhTransform), safetanh_noeps],
+    {"7f1bd9a2fa579966"}, "torchrl 0.15.0")
 
 # the TanhNormal keyword arguments the draw reads, with the values tanh_normal_rsample computes for
 _TANH_NORMAL_KWARGS = {"low": -1.0, "high": 1.0, "tanh_loc": False, "safe_tanh": True, "event_dims": 1,

@@ -450,3 +450,63 @@ def test_lean_step_declines_other_worlds_and_is_used_by_the_velocity_tasks():
     assert all(s.world is w for s, w in zip(twin._world_steps, twin.worlds))
     ant = make_env("SafetyAntVelocity-v1", seed=0)
     assert ant._world_steps[0] == ant.worlds[0].step
+
+
+def test_env_shortcuts_forced_to_decline_give_the_same_rollout():
+    """Built inside fastpath.declining(), a velocity task steps through Gymnasium's own step and EnvBase's
+    whole step pass; its rollout (resets included) equals the shortcuts' bit for bit."""
+    from hcrl_torchrl.fastpath import declining
+
+    def rollout(env):
+        torch.manual_seed(0)
+        td, out = env.reset(), []
+        for _ in range(150):
+            data, td = env.step_and_maybe_reset(env.rand_action(td))
+            out.append(data.clone())
+        return out
+
+    fast = make_env("SafetyHopperVelocity-v1", seed=0, num_envs=2)
+    with declining():
+        public = make_env("SafetyHopperVelocity-v1", seed=0, num_envs=2)
+    assert fast.one_pass_step and not public.one_pass_step
+    assert all(s == w.step for s, w in zip(public._world_steps, public.worlds))
+    got, want = rollout(fast), rollout(public)
+    assert sum(int(d["next", "done"].sum()) for d in want) >= 2  # episodes ended and were reset
+    for a, b in zip(got, want):
+        assert set(a.keys(True, True)) == set(b.keys(True, True))
+        for key in b.keys(True, True):
+            assert torch.equal(a[key], b[key]), key
+
+
+def test_env_shortcuts_decline_when_the_upstream_code_changed(monkeypatch):
+    """A Gymnasium or TorchRL whose mirrored code is not the pinned one (here: a step replaced) makes lean_step
+    and the one-pass step decline, naming why."""
+    from gymnasium.envs.mujoco.hopper_v4 import HopperEnv
+    from torchrl.envs import EnvBase
+
+    from hcrl_torchrl.envs.lean_step import GYMNASIUM_STEP_PIN, lean_step_decision
+    from hcrl_torchrl.envs.worlds import ENVBASE_STEP_PIN
+
+    original_step, original_env_step = HopperEnv.step, EnvBase.step
+
+    def patched_step(self, action):  # same behaviour, other source: the pin cannot tell, so it declines
+        return original_step(self, action)
+
+    def patched_env_step(self, tensordict):
+        return original_env_step(self, tensordict)
+
+    monkeypatch.setattr(HopperEnv, "step", patched_step)
+    monkeypatch.setattr(EnvBase, "step", patched_env_step)
+    for pin in (GYMNASIUM_STEP_PIN, ENVBASE_STEP_PIN):
+        pin.reset()
+    try:
+        env = make_env("SafetyHopperVelocity-v1", seed=0)
+        assert not env.one_pass_step and "not the code this shortcut mirrors" in env.one_pass_step.reason
+        decision = lean_step_decision(env.worlds[0])
+        assert not decision and "not the code this shortcut mirrors" in decision.reason
+        assert env._world_steps[0] == env.worlds[0].step
+        env.rollout(20)  # and it runs, through the public paths
+    finally:
+        monkeypatch.undo()
+        for pin in (GYMNASIUM_STEP_PIN, ENVBASE_STEP_PIN):
+            pin.reset()

@@ -20,25 +20,47 @@ import mujoco
 import numpy as np
 from gymnasium.envs.mujoco.half_cheetah_v4 import HalfCheetahEnv
 from gymnasium.envs.mujoco.hopper_v4 import HopperEnv
+from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 from gymnasium.envs.mujoco.swimmer_v4 import SwimmerEnv
 from gymnasium.envs.mujoco.walker2d_v4 import Walker2dEnv
 from gymnasium.wrappers import TimeLimit
 
-__all__ = ["lean_step"]
+from ..fastpath import UpstreamPin, class_functions, decide
+
+__all__ = ["GYMNASIUM_STEP_PIN", "lean_step"]
+
+#: the Gymnasium code lean_step re-implements: the four robots (step, health, observation, costs), MujocoEnv's
+#: simulation step and dt, TimeLimit's step
+GYMNASIUM_STEP_PIN = UpstreamPin(
+    "Gymnasium's v4 Swimmer/HalfCheetah/Hopper/Walker2d step, MujocoEnv.do_simulation and TimeLimit.step",
+    lambda: [*(f for cls in (SwimmerEnv, HalfCheetahEnv, HopperEnv, Walker2dEnv) for f in class_functions(cls)),
+             MujocoEnv.do_simulation, MujocoEnv._step_mujoco_simulation, MujocoEnv.dt.fget, TimeLimit.step],
+    {"cb3d7d6781cb2a96"}, "gymnasium 1.4")
 
 Step = Callable[[np.ndarray], tuple]
 
 
 def lean_step(world: gym.Env) -> Step | None:
     """``world.step`` as one function, for ``TimeLimit(env)`` with ``env`` exactly one of Gymnasium's v4
-    Swimmer, HalfCheetah, Hopper or Walker2d and no render mode; None for anything else."""
-    if type(world) is not TimeLimit:
-        return None
-    env = world.env
-    build = _BUILDERS.get(type(env))
-    if build is None or env.render_mode is not None:
-        return None
-    return build(world, env)
+    Swimmer, HalfCheetah, Hopper or Walker2d and no render mode, while the installed Gymnasium's code is the
+    one it mirrors (:data:`GYMNASIUM_STEP_PIN`); None for anything else (:func:`lean_step_decision` says why)."""
+    return _BUILDERS[type(world.env)](world, world.env) if lean_step_decision(world) else None
+
+
+def lean_step_decision(world: gym.Env):
+    """Whether :func:`lean_step` applies to ``world``, as a :class:`~hcrl_torchrl.fastpath.FastPath`."""
+
+    def check() -> str | None:
+        if type(world) is not TimeLimit:
+            return f"the world is a {type(world).__name__}, not a TimeLimit over the robot"
+        env = world.env
+        if type(env) not in _BUILDERS:
+            return f"{type(env).__name__} is not one of Gymnasium's v4 Swimmer, HalfCheetah, Hopper, Walker2d"
+        if env.render_mode is not None:
+            return f"render_mode={env.render_mode!r}"
+        return GYMNASIUM_STEP_PIN.mismatch()
+
+    return decide("lean_step", check)
 
 
 def _simulate(env, action: np.ndarray) -> None:

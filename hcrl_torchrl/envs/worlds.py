@@ -24,10 +24,17 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from ..fastpath import UpstreamPin, decide
 from ..state import generator_state, mujoco_state, set_generator_state, set_mujoco_state
 from ..validation import check_number
 
-__all__ = ["WorldsEnv", "load_world", "snapshot_world"]
+__all__ = ["ENVBASE_STEP_PIN", "WorldsEnv", "load_world", "snapshot_world"]
+
+#: the EnvBase code WorldsEnv's one-pass step re-implements (step_and_maybe_reset, step, maybe_reset) or skips
+#: (the step output's processing, which its buffers make redundant)
+ENVBASE_STEP_PIN = UpstreamPin("TorchRL's EnvBase._step_and_maybe_reset, step, maybe_reset and _step_proc_data",
+                               lambda: [EnvBase._step_and_maybe_reset, EnvBase.step, EnvBase.maybe_reset,
+                                        EnvBase._step_proc_data], {"cdb3c2a455003c42"}, "torchrl 0.15.0")
 
 _PLAIN = (bool, int, float, str)
 
@@ -111,6 +118,8 @@ class WorldsEnv(EnvBase):
             raise TypeError(f"step_of must be a function of a world, got {type(step_of).__name__}")
         batch = torch.Size([]) if num_envs == 1 else torch.Size([num_envs])
         super().__init__(device=device, batch_size=batch)
+        # the one-pass step and the skipped output processing: while EnvBase is the code they mirror
+        self.one_pass_step = decide("WorldsEnv one-pass step_and_maybe_reset", ENVBASE_STEP_PIN.mismatch)
         self.worlds = [make_world() for _ in range(num_envs)]
         # each world's step: ``step_of(world)`` where it gives one (an equal, leaner step), else world.step
         self._world_steps = [(step_of(world) if step_of is not None else None) or world.step for world in self.worlds]
@@ -164,7 +173,9 @@ class WorldsEnv(EnvBase):
         """``_output`` writes every reward and done key of the specs in their shapes and dtypes, which is
         what EnvBase's processing of a step's output checks and completes; with ``run_type_checks`` set
         it runs all the same."""
-        return super()._step_proc_data(next_tensordict) if self.run_type_checks else next_tensordict
+        if self.run_type_checks or not self.one_pass_step:
+            return super()._step_proc_data(next_tensordict)
+        return next_tensordict
 
     def _step_and_maybe_reset(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase]:
         """EnvBase's ``step_and_maybe_reset`` without ``step``'s per-call bookkeeping and ``maybe_reset``'s done
@@ -173,7 +184,7 @@ class WorldsEnv(EnvBase):
         makes the next root, and the worlds whose episode ended (read from the flags buffer) are reset through
         EnvBase's ``maybe_reset``. Anything else (and ``run_type_checks``) takes EnvBase's whole path; both give
         the same data (tests/test_envs.py)."""
-        if (self.run_type_checks or type(tensordict) is not TensorDict or tensordict.device != self.device
+        if (self.run_type_checks or not self.one_pass_step or type(tensordict) is not TensorDict or tensordict.device != self.device
                 or tensordict.batch_size != self.batch_size or self._post_step_mdp_hooks is not None
                 or self.__dict__.get("_torchrl_native_autoreset", False)
                 or "_step" in tensordict.keys() or "next" in tensordict.keys()):
