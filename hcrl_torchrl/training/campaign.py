@@ -1,6 +1,12 @@
 """Experiment campaigns: a grid of training runs, advanced a few hours at a time, resumable, never repeated.
 
-A campaign (``conf/campaign/<name>.yaml``) lists grids of (algorithm, env, constraint, seed, rho0, budget).
+A campaign (``conf/campaign/<name>.yaml``) lists grids of (algorithm, env, constraint, seed, rho0, budget);
+a grid may also set ``schedule_frames`` (the lr schedules' horizon, passed to the run), ``num_envs``,
+``overrides`` and ``variants`` (``{name: [overrides]}``: one run per variant, named ``..._<name>``, e.g.
+``fpu1: [frames_per_update=1]``). ``algorithm: random`` is a random-policy grid: one evaluation per (task,
+seed) by ``sota-implementations/random_baseline.py`` under the trained runs' evaluation protocol. The runner
+takes the runs grid by grid in the file's order, each grid by seed (partial runs first), so a campaign's
+order, and what a stop leaves, is how it lists its grids.
 :func:`run_campaign` starts or resumes every unfinished run of it, ``jobs`` processes at a time with
 ``threads`` torch threads each, each with ``stop_at`` set to the session's deadline, so that every process
 checkpoints and exits at its first batch after the deadline (resumable); finished runs (an ``eval.json``)
