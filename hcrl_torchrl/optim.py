@@ -11,6 +11,7 @@ The wrapper separates the two jobs of a multi-objective step: computing the per-
 from __future__ import annotations
 
 import warnings
+import weakref
 from collections import OrderedDict
 from collections.abc import Mapping
 from typing import Any
@@ -170,6 +171,7 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         self.backward_mode = backward
         self.skipped_steps = 0
         self._read_as: dict = {}
+        self._written: list | None = None  # what the last backward wrote, until the next one checks it was used
         self.last_stats: dict[str, Tensor] = {}
         self._batched_ok: bool | None = None if backward != "sequential" else False  # None: not yet probed
         # What Optimizer.__init__ sets up for hooks, without copying the inner optimizer's param groups.
@@ -207,7 +209,7 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         self.optimizer.add_param_group(param_group)
 
     def __getstate__(self) -> dict[str, Any]:
-        return self.__dict__.copy()
+        return {**self.__dict__, "_written": None}  # (weak references to this step's gradients)
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
@@ -238,6 +240,7 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
                 "HarmonicGradientOptimizerWrapper.backward takes the loss TensorDict (or a mapping) holding the "
                 f"reward loss, the cost loss and the multiplier, got {type(loss_td).__name__}"
             )
+        self._check_consumed()
         loss_r, loss_c, multiplier = self._read(loss_td)
         if grad_scaler is not None:
             loss_r, loss_c = grad_scaler.scale(loss_r), grad_scaler.scale(loss_c)
@@ -251,7 +254,25 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
                 raise RuntimeError(f"cannot differentiate the losses: {_FREED_HINT}. Autograd said: {err}") from err
             raise
         with torch.no_grad():
-            return self._write_grads(params, loss_r, loss_c, grads_r, grads_c, multiplier, check=grad_scaler is None)
+            written = self._write_grads(params, loss_r, loss_c, grads_r, grads_c, multiplier, check=grad_scaler is None)
+        if written and grad_scaler is None:  # (a scaler may skip a step on purpose: nothing to watch then)
+            self._written = [(p, p._version, weakref.ref(p.grad)) for p in params if p.grad is not None]
+        return written
+
+    def _check_consumed(self) -> None:
+        """Warn when the gradient the previous :meth:`backward` wrote was discarded unused: every ``.grad`` it
+        wrote is gone (zeroed to None or replaced) and no parameter changed since, so no optimizer step read it
+        (e.g. the optimizer stepped *before* ``backward`` and zero_grad ran after it: the actor never moves)."""
+        written, self._written = self._written, None
+        if not written:
+            return
+        stepped = any(p._version != version for p, version, _ in written)
+        discarded = all(p.grad is None or p.grad is not grad() for p, _, grad in written)
+        if discarded and not stepped:
+            warnings.warn(
+                "the harmonic gradient written by the previous backward() was discarded (.grad zeroed) before any "
+                "optimizer step used it: the parameters did not move. Call harmonic.backward(loss_td) after the "
+                "other losses' backward and before the optimizer step, then zero_grad()", stacklevel=3)
 
     def step(self, loss_td: Mapping | None = None, *, grad_scaler=None, closure=None):
         """``backward(loss_td)`` then the wrapped optimizer's step (skipped when ``backward`` skipped).

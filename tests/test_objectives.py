@@ -501,3 +501,22 @@ def test_compiled_critic_loss_follows_copies_of_the_loss(monkeypatch):
             p.add_(1.0)
     assert not torch.allclose(seeded(copied), eager)  # the copy's own (moved) networks, not the original's
     assert calls[-1] is copied
+
+
+def test_a_network_no_optimizer_steps_is_reported_once_by_name():
+    """The cost critic left out of the optimizers (as a converted TorchRL script can leave it): its parameters
+    get gradients at every call and never change; the loss warns once, naming them, and not the stepped ones."""
+    import warnings
+
+    loss = sac_loss("sac")
+    stepped = [p for name, p in loss.named_parameters() if not name.startswith("cost_qvalue")]
+    optim = torch.optim.Adam(stepped, lr=1e-3)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for _ in range(loss.unstepped_after + 3):
+            optim.zero_grad()
+            loss.lagrangian(loss(transitions())).backward()
+            optim.step()
+    messages = [str(w.message) for w in caught if "no optimizer steps them" in str(w.message)]
+    assert len(messages) == 1 and "cost_qvalue_network_params" in messages[0]
+    assert "'qvalue_network_params" not in messages[0] and "actor_network_params" not in messages[0]

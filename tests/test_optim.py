@@ -515,3 +515,31 @@ def test_renamed_cost_keys_are_read_under_either_name_with_a_deprecation():
     for other in grads[1:]:
         for a, b in zip(grads[0], other):
             assert torch.equal(a, b)
+
+
+def test_a_harmonic_gradient_discarded_before_any_step_warns():
+    """Stepping before backward (the gradient is written after the step and zeroed before the next one) moves
+    nothing: the next backward warns. The right order, and accumulation over two backward calls, do not."""
+    model, x = make(4)
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1))
+    before = [p.clone() for p in model.parameters()]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for _ in range(3):  # the wrong order
+            opt.step()
+            opt.backward(model.losses(x))
+            opt.zero_grad()
+    assert any("discarded" in str(w.message) for w in caught)
+    assert all(torch.equal(a, b) for a, b in zip(before, model.parameters()))  # indeed nothing moved
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for _ in range(3):  # the right order, then two accumulated backward calls before one step
+            opt.zero_grad()
+            opt.backward(model.losses(x))
+            opt.step()
+        opt.zero_grad()
+        opt.backward(model.losses(x))
+        opt.backward(model.losses(x))
+        opt.step()
+    assert not [w for w in caught if "discarded" in str(w.message)]

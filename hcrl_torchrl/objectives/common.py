@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import warnings
+
+import torch
 from tensordict import TensorDictBase
 from torch import Tensor, nn
 
@@ -42,6 +45,36 @@ class LagrangianMixin:
     reward_objective_keys: list[str]
     cost_objective_key: str
     penalty_key: str
+    #: calls in a row in which a parameter received a new gradient and did not change before it is reported
+    unstepped_after = 10
+
+    @torch.compiler.disable
+    def _watch_parameters(self) -> None:
+        """Warn once about parameters that keep receiving gradients from this loss but never change: no
+        optimizer steps them (e.g. a cost critic left out of every optimizer). Called by ``forward`` in
+        training mode; reads tensor versions only (no device sync)."""
+        if not self.training or getattr(self, "_unstepped_reported", False):
+            return
+        seen = self.__dict__.setdefault("_param_watch", {})
+        flagged = []
+        for name, p in self.named_parameters():
+            grad = p.grad
+            now = (p._version, grad, None if grad is None else grad._version)
+            before = seen.get(name)
+            count = 0
+            if before is not None and grad is not None:
+                received = grad is not before[1] or grad._version != before[2]
+                count = before[3] + 1 if received and p._version == before[0] else 0
+            seen[name] = (*now, count)
+            if count >= self.unstepped_after:
+                flagged.append(name)
+        if flagged:
+            self._unstepped_reported = True
+            warnings.warn(
+                f"{type(self).__name__}: parameters {flagged} received gradients in {self.unstepped_after} loss calls "
+                "in a row without changing: no optimizer steps them. Add them to an optimizer (for the cost critic: "
+                "the cost_qvalue_network_params / cost_critic_network parameters, next to the reward critic's)",
+                stacklevel=3)
 
     @property
     def harmonic_keys(self) -> dict:

@@ -322,6 +322,7 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        self._watch_parameters()
         tensordict = tensordict.clone(False)
         if not self._check_advantages(tensordict):
             self._cost_gae(tensordict)  # neither given: the cost GAE on this tensordict, as the parent does

@@ -529,6 +529,7 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        self._watch_parameters()
         loss_q, loss_qc, meta_q = self.qvalue_loss(tensordict)
         loss_actor, loss_cost, meta_a = self.actor_loss(tensordict)
         loss_alpha = self.alpha_loss(meta_a["log_prob"])
