@@ -12,7 +12,8 @@ from omegaconf import OmegaConf
 
 from pathlib import Path
 
-from hcrl_torchrl.training.campaign import build_jobs, run_campaign, slurm_commands, status_table, sync_results
+from hcrl_torchrl.training.campaign import (build_jobs, remaining_seconds, run_campaign, slurm_commands,
+                                            status_table, sync_results)
 
 
 @hydra.main(config_path="../conf", config_name="run_campaign", version_base="1.3")
@@ -23,6 +24,10 @@ def main(cfg):
         root, results = Path(cfg.root).absolute(), Path(cfg.results).absolute()
         jobs = build_jobs(cfg.campaign, root, results=results)
         print(status_table(jobs))
+        seconds, unknown = remaining_seconds(jobs)
+        print(f"expected still to run (recorded seconds per frame x frames left): {seconds / 3600:.1f} h of one job"
+              + (f", and {len(unknown)} unfinished runs with no recorded rate of their method on their task"
+                 if unknown else ""))
         print(f"{sync_results(jobs, root, results)} files copied to {cfg.results}")
     elif cfg.launcher == "slurm":
         for command in slurm_commands(cfg):

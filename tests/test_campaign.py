@@ -247,6 +247,11 @@ def test_a_variant_with_other_updates_per_frame_is_not_estimated_from_the_other(
     expected = {j.name: expected_seconds(j, jobs) for j in jobs}
     assert expected["dsac_hlag_rho0.9_fpu20_seed0"] == pytest.approx(40.0)  # the same overrides: its rate
     assert expected["dsac_lag_fpu1_seed0"] is None and expected["dsac_hlag_rho0.9_fpu1_seed0"] is None
+    from hcrl_torchrl.training.campaign import remaining_seconds
+
+    seconds, unknown = remaining_seconds(jobs)  # the fpu20 runs (40 s each), not the two without a rate
+    assert seconds == pytest.approx(80.0) and sorted(j.name for j in unknown) == [
+        "dsac_hlag_rho0.9_fpu1_seed0", "dsac_lag_fpu1_seed0"]
 
 
 def test_the_all_tasks_campaign_parses_in_its_order():

@@ -41,8 +41,8 @@ from ..constraints import constraint_spec
 from ..validation import check_number
 from .run import has_checkpoint
 
-__all__ = ["CampaignError", "Job", "build_jobs", "expected_seconds", "run_campaign", "select_jobs", "slurm_commands",
-           "status_table"]
+__all__ = ["CampaignError", "Job", "build_jobs", "expected_seconds", "remaining_seconds", "run_campaign", "select_jobs",
+           "slurm_commands", "status_table"]
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPTS = {"dsac": "dsac_hlag.py", "ppo": "ppo_hlag.py", "random": "random_baseline.py"}
@@ -357,6 +357,22 @@ def expected_seconds(job: Job, jobs: list[Job], rates: dict[Path, float | None] 
         if found:
             return found[len(found) // 2] * frames_left
     return None
+
+
+def remaining_seconds(jobs: list[Job]) -> tuple[float, list[Job]]:
+    """The wall seconds of one job that the unfinished runs are expected to take (:func:`expected_seconds`),
+    and the unfinished runs with nothing to estimate from (not counted)."""
+    rates = {j.run_dir: _recorded_rate(j) for j in jobs}
+    total, unknown = 0.0, []
+    for job in jobs:
+        if job_state(job)[0] == "done":
+            continue
+        expected = expected_seconds(job, jobs, rates)
+        if expected is None:
+            unknown.append(job)
+        else:
+            total += expected
+    return total, unknown
 
 
 def _order(jobs: list[Job]) -> list[Job]:
