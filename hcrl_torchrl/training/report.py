@@ -447,13 +447,13 @@ def _ablations(runs: list[dict]) -> list[str]:
                       lambda r: paper_value("table3_rho_walker2d_dsac_hlag", f"{r['rho0']:g}"))
     mult = [r for r in hlag if _at_defaults(r, "rho0", "cost_limit")]
 
-    def mult_label(r):
-        return f"lambda0={r.get('lambda0') or DEFAULTS['lambda0']:g}, beta1={r.get('beta1') or DEFAULTS['beta1']:g}"
+    def setting(r, key):
+        return DEFAULTS[key] if r.get(key) is None else r[key]
 
     lines += _ablation("Table 4: multiplier initial value and rate (DSAC-HLag, Walker2d)",
                        "The paper's Table 4 beside ours (its rows vary one of lambda0, beta1 from the default).",
-                       mult, mult_label,
-                       lambda r: _table4_entry(r.get("lambda0") or DEFAULTS["lambda0"], r.get("beta1") or DEFAULTS["beta1"]))
+                       mult, lambda r: f"lambda0={setting(r, 'lambda0'):g}, beta1={setting(r, 'beta1'):g}",
+                       lambda r: _table4_entry(setting(r, "lambda0"), setting(r, "beta1")))
     limit = [r for r in walker if r["constraint"] in ("pid", "hlag") and _at_defaults(r, "rho0", "lambda0", "beta1")]
     if any(not math.isclose(r.get("cost_limit", 0.0), 0.0) for r in limit):
         lines += _ablation("Table 5: cost limit (Walker2d)", "The paper's Table 5 beside ours.", limit,
