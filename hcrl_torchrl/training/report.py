@@ -438,9 +438,18 @@ def _ablation(title: str, note: str, runs: list[dict], setting, paper) -> list[s
     return lines
 
 
+def _paper_methods(table: str, default: str | None = None) -> set[str]:
+    """The method names a paper table's rows start with ("DSAC-HLag, cost limit 20" -> "DSAC-HLag"); a table
+    keyed by setting only (Table 3: rho0 values) is of one method, ``default``."""
+    rows = PAPER.get(table, {})
+    names = {str(key).split(",")[0].strip() for key in rows if not str(key)[:1].isdigit()}
+    return names or ({default} if default else set())
+
+
 def _ablations(runs: list[dict]) -> list[str]:
     walker = [r for r in runs if r["env"] == WALKER and r["algorithm"] == "dsac"]
-    hlag = [r for r in walker if r["constraint"] == "hlag"]
+    # the methods the paper's ablation tables hold rows for, read from its tables (no method named here)
+    hlag = [r for r in walker if base_name(r) in _paper_methods("table3_rho_walker2d_dsac_hlag", "DSAC-HLag")]
     rho = [r for r in hlag if _at_defaults(r, "cost_limit", "lambda0", "beta1")]
     lines = _ablation("Table 3: rho0 (DSAC-HLag, Walker2d)", "The paper's Table 3 beside ours.", rho,
                       lambda r: f"rho0={r['rho0']:g}",
@@ -454,7 +463,8 @@ def _ablations(runs: list[dict]) -> list[str]:
                        "The paper's Table 4 beside ours (its rows vary one of lambda0, beta1 from the default).",
                        mult, lambda r: f"lambda0={setting(r, 'lambda0'):g}, beta1={setting(r, 'beta1'):g}",
                        lambda r: _table4_entry(setting(r, "lambda0"), setting(r, "beta1")))
-    limit = [r for r in walker if r["constraint"] in ("pid", "hlag") and _at_defaults(r, "rho0", "lambda0", "beta1")]
+    limit = [r for r in walker if base_name(r) in _paper_methods("table5_cost_limit_walker2d")
+             and _at_defaults(r, "rho0", "lambda0", "beta1")]
     if any(not math.isclose(r.get("cost_limit", 0.0), 0.0) for r in limit):
         lines += _ablation("Table 5: cost limit (Walker2d)", "The paper's Table 5 beside ours.", limit,
                            lambda r: f"{base_name(r)}, d={r.get('cost_limit', 0.0):g}",
