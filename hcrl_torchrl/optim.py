@@ -20,6 +20,7 @@ import torch
 from torch import Tensor
 from torch.optim import Optimizer
 
+from . import stepwatch
 from .harmonic import check_rho, combination_weights, combine, gram_sum, harmonic_weights
 from .validation import check_bool, check_choice
 
@@ -256,7 +257,9 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         with torch.no_grad():
             written = self._write_grads(params, loss_r, loss_c, grads_r, grads_c, multiplier, check=grad_scaler is None)
         if written and grad_scaler is None:  # (a scaler may skip a step on purpose: nothing to watch then)
-            self._written = [(p, p._version, weakref.ref(p.grad)) for p in params if p.grad is not None]
+            written = [p for p in params if p.grad is not None]
+            stepwatch.watch(written)
+            self._written = [(p, stepwatch.steps_of(p), weakref.ref(p.grad)) for p in written]
         return written
 
     def _check_consumed(self) -> None:
@@ -266,7 +269,7 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         written, self._written = self._written, None
         if not written:
             return
-        stepped = any(p._version != version for p, version, _ in written)
+        stepped = any(stepwatch.steps_of(p) != steps for p, steps, _ in written)
         discarded = all(p.grad is None or p.grad is not grad() for p, _, grad in written)
         if discarded and not stepped:
             warnings.warn(

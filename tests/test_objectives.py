@@ -510,7 +510,7 @@ def test_a_network_no_optimizer_steps_is_reported_once_by_name():
 
     loss = sac_loss("sac")
     stepped = [p for name, p in loss.named_parameters() if not name.startswith("cost_qvalue")]
-    optim = torch.optim.Adam(stepped, lr=1e-3)
+    optim = torch.optim.Adam(stepped, lr=1e-3, fused=True)  # (a fused step leaves version counters alone)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         for _ in range(loss.unstepped_after + 3):

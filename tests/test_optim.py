@@ -531,7 +531,8 @@ def test_a_harmonic_gradient_discarded_before_any_step_warns():
             opt.zero_grad()
     assert any("discarded" in str(w.message) for w in caught)
     assert all(torch.equal(a, b) for a, b in zip(before, model.parameters()))  # indeed nothing moved
-    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1))
+    # fused Adam moves the parameters without bumping their version counters: still seen as a step
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.Adam(model.parameters(), lr=0.1, fused=True))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         for _ in range(3):  # the right order, then two accumulated backward calls before one step

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import warnings
+import weakref
 
 import torch
 from tensordict import TensorDictBase
 from torch import Tensor, nn
 
+from .. import stepwatch
 from ..multipliers import Multiplier
 from ..validation import check_number
 
@@ -48,23 +50,31 @@ class LagrangianMixin:
     #: calls in a row in which a parameter received a new gradient and did not change before it is reported
     unstepped_after = 10
 
+    def __getstate__(self):
+        return {k: v for k, v in super().__getstate__().items() if k != "_param_watch"}  # (weak references)
+
     @torch.compiler.disable
     def _watch_parameters(self) -> None:
         """Warn once about parameters that keep receiving gradients from this loss but never change: no
         optimizer steps them (e.g. a cost critic left out of every optimizer). Called by ``forward`` in
-        training mode; reads tensor versions only (no device sync)."""
+        training mode; reads the optimizer-step counts of :mod:`hcrl_torchrl.stepwatch` (no device sync)."""
         if not self.training or getattr(self, "_unstepped_reported", False):
             return
         seen = self.__dict__.setdefault("_param_watch", {})
         flagged = []
         for name, p in self.named_parameters():
+            if not p.requires_grad:
+                continue
+            stepwatch.watch((p,))
             grad = p.grad
-            now = (p._version, grad, None if grad is None else grad._version)
+            # (a weak reference: the watch must not keep a zeroed gradient alive)
+            now = (stepwatch.steps_of(p), None if grad is None else weakref.ref(grad),
+                   None if grad is None else grad._version)
             before = seen.get(name)
             count = 0
             if before is not None and grad is not None:
-                received = grad is not before[1] or grad._version != before[2]
-                count = before[3] + 1 if received and p._version == before[0] else 0
+                received = before[1] is None or before[1]() is not grad or grad._version != before[2]
+                count = before[3] + 1 if received and now[0] == before[0] else 0
             seen[name] = (*now, count)
             if count >= self.unstepped_after:
                 flagged.append(name)
