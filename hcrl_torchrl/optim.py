@@ -257,9 +257,9 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
         with torch.no_grad():
             written = self._write_grads(params, loss_r, loss_c, grads_r, grads_c, multiplier, check=grad_scaler is None)
         if written and grad_scaler is None:  # (a scaler may skip a step on purpose: nothing to watch then)
-            written = [p for p in params if p.grad is not None]
-            stepwatch.watch(written)
-            self._written = [(p, stepwatch.steps_of(p), weakref.ref(p.grad)) for p in written]
+            holding = [p for p in params if p.grad is not None]
+            stepwatch.watch(holding)
+            self._written = [(p, stepwatch.steps_of(p), weakref.ref(p.grad)) for p in holding]
         return written
 
     def _check_consumed(self) -> None:
