@@ -513,7 +513,7 @@ def test_a_network_no_optimizer_steps_is_reported_once_by_name():
     optim = torch.optim.Adam(stepped, lr=1e-3, fused=True)  # (a fused step leaves version counters alone)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        for _ in range(loss.unstepped_after + 3):
+        for _ in range(4 * loss.unstepped_after + 8):  # (it looks every 4th call)
             optim.zero_grad()
             loss.lagrangian(loss(transitions())).backward()
             optim.step()

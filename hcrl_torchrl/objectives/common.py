@@ -15,6 +15,8 @@ from ..validation import check_number
 
 __all__ = ["LagrangianMixin", "finished_episode_cost"]
 
+_WATCH_EVERY = 4  # the unstepped-parameter watch looks at every 4th loss call
+
 
 def finished_episode_cost(data: TensorDictBase, episode_cost_key=("next", "episode_cost"),
                           done_key=("next", "done")) -> Tensor | None:
@@ -47,8 +49,9 @@ class LagrangianMixin:
     reward_objective_keys: list[str]
     cost_objective_key: str
     penalty_key: str
-    #: calls in a row in which a parameter received a new gradient and did not change before it is reported
-    unstepped_after = 10
+    #: looks (one per _WATCH_EVERY loss calls) in a row at which a parameter had received a new gradient and
+    #: had not been stepped, before it is reported
+    unstepped_after = 4
 
     def __getstate__(self):
         return {k: v for k, v in super().__getstate__().items() if k != "_param_watch"}  # (weak references)
@@ -57,46 +60,39 @@ class LagrangianMixin:
     def _watch_parameters(self) -> None:
         """Warn once about parameters that keep receiving gradients from this loss but never change: no
         optimizer steps them (e.g. a cost critic left out of every optimizer). Called by ``forward`` in
-        training mode; reads the optimizer-step counts of :mod:`hcrl_torchrl.stepwatch` (no device sync)."""
-        if not self.training or getattr(self, "_unstepped_reported", False):
+        training mode, looking every ``_WATCH_EVERY``-th call; reads the optimizer-step counts of
+        :mod:`hcrl_torchrl.stepwatch` (no device sync)."""
+        if not self.training or self.__dict__.get("_unstepped_reported", False):
             return
-        seen = self.__dict__.setdefault("_param_watch", {})
+        calls = self.__dict__["_watch_calls"] = self.__dict__.get("_watch_calls", -1) + 1
+        if calls % _WATCH_EVERY:
+            return
+        watch = self.__dict__.get("_param_watch")
+        if watch is None:  # the parameters, once: (name, parameter, [steps, gradient ref, its version, count])
+            watch = self.__dict__["_param_watch"] = [(n, p, [0, None, None, 0]) for n, p in self.named_parameters()
+                                                     if p.requires_grad]
+            stepwatch.watch(p for _, p, _ in watch)
         flagged = []
-        for name, p in self.named_parameters():
-            if not p.requires_grad:
+        steps_of = stepwatch.steps_of
+        for name, p, state in watch:
+            grad, steps = p.grad, steps_of(p)
+            if grad is None:
+                state[:] = steps, None, None, 0
                 continue
-            stepwatch.watch((p,))
-            grad = p.grad
+            before = state[1]
+            received = before is None or before() is not grad or grad._version != state[2]
+            count = state[3] + 1 if received and steps == state[0] else 0
             # (a weak reference: the watch must not keep a zeroed gradient alive)
-            now = (stepwatch.steps_of(p), None if grad is None else weakref.ref(grad),
-                   None if grad is None else grad._version)
-            before = seen.get(name)
-            count = 0
-            if before is not None and grad is not None:
-                received = before[1] is None or before[1]() is not grad or grad._version != before[2]
-                count = before[3] + 1 if received and now[0] == before[0] else 0
-            seen[name] = (*now, count)
+            state[:] = steps, weakref.ref(grad), grad._version, count
             if count >= self.unstepped_after:
                 flagged.append(name)
         if flagged:
             self._unstepped_reported = True
             warnings.warn(
-                f"{type(self).__name__}: parameters {flagged} received gradients in {self.unstepped_after} loss calls "
-                "in a row without changing: no optimizer steps them. Add them to an optimizer (for the cost critic: "
-                "the cost_qvalue_network_params / cost_critic_network parameters, next to the reward critic's)",
-                stacklevel=3)
-
-    @property
-    def harmonic_keys(self) -> dict:
-        """The keyword arguments that point :class:`~hcrl_torchrl.HarmonicGradientOptimizerWrapper` at this
-        loss's two objectives: ``HarmonicGradientOptimizerWrapper(actor_optim, **loss.harmonic_keys)``."""
-        return {"reward_key": list(self.reward_objective_keys), "cost_key": self.cost_objective_key}
-
-    @property
-    def actor_loss_keys(self) -> list[str]:
-        """The ``loss_*`` entries that train the actor (the reward objective and the penalty): a harmonic step
-        replaces their backward; every other ``loss_*`` entry is backpropagated as it is."""
-        return [*self.reward_objective_keys, self.penalty_key]
+                f"{type(self).__name__}: parameters {flagged} received gradients in {self.unstepped_after} "
+                "looks in a row without changing: no optimizer steps them. Add them to an optimizer (for the cost "
+                "critic: the cost_qvalue_network_params / cost_critic_network parameters, next to the reward "
+                "critic's)", stacklevel=3)
 
     def _init_lagrangian(self, multiplier, cost_limit) -> None:
         if not isinstance(multiplier, Multiplier):
