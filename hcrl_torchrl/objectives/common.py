@@ -94,6 +94,18 @@ class LagrangianMixin:
                 "critic: the cost_qvalue_network_params / cost_critic_network parameters, next to the reward "
                 "critic's)", stacklevel=3)
 
+    @property
+    def harmonic_keys(self) -> dict:
+        """The keyword arguments that point :class:`~hcrl_torchrl.HarmonicGradientOptimizerWrapper` at this
+        loss's two objectives: ``HarmonicGradientOptimizerWrapper(actor_optim, **loss.harmonic_keys)``."""
+        return {"reward_key": list(self.reward_objective_keys), "cost_key": self.cost_objective_key}
+
+    @property
+    def actor_loss_keys(self) -> list[str]:
+        """The ``loss_*`` entries that train the actor (the reward objective and the penalty): a harmonic step
+        replaces their backward; every other ``loss_*`` entry is backpropagated as it is."""
+        return [*self.reward_objective_keys, self.penalty_key]
+
     def _init_lagrangian(self, multiplier, cost_limit) -> None:
         if not isinstance(multiplier, Multiplier):
             if not (isinstance(multiplier, nn.Module) and hasattr(multiplier, "update") and hasattr(multiplier, "value")):
