@@ -23,6 +23,8 @@ from hcrl_torchrl import HarmonicGradientOptimizerWrapper, LagrangeMultiplier, L
 from hcrl_torchrl.fastpath import declining
 from hcrl_torchrl.modules import TanhNormalSampler, make_ppo_models, make_sac_models
 
+USES_TORCHRL_CONFIGS = True  # TorchRL's ConfigStore entries (tests/conftest.py)
+
 pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")
 
 OBS, ACT = 5, 3

@@ -26,6 +26,8 @@ from hcrl_torchrl import HarmonicGradientOptimizerWrapper, LagrangeMultiplier, L
 from hcrl_torchrl.modules import make_ppo_models, make_sac_models
 from hcrl_torchrl.trainers import HarmonicOptimizationStepper, make_harmonic_optimizer
 
+USES_TORCHRL_CONFIGS = True  # TorchRL's ConfigStore entries (tests/conftest.py)
+
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf" / "torchrl_trainer"
 
