@@ -77,6 +77,9 @@ def class_functions(cls: type) -> list:
     members = []
     for name in sorted(vars(cls)):
         value = vars(cls)[name]
+        inherited = next((vars(base)[name] for base in cls.__mro__[1:] if name in vars(base)), None)
+        if value is inherited:  # the base class's own function set on the class again: nothing changed
+            continue
         value = value.fget if isinstance(value, property) else getattr(value, "__func__", value)
         if inspect.isfunction(value):
             members.append(value)

@@ -33,3 +33,16 @@ def _config_store(request):
     repo = ConfigStore.instance().repo
     for (group, name), node in hidden.items():
         repo[group][name] = node
+
+
+def pytest_addoption(parser):
+    parser.addoption("--runslow", action="store_true", help="also run the tests marked slow (long fault runs)")
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--runslow"):
+        return
+    skip = pytest.mark.skip(reason="slow: run with --runslow")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)

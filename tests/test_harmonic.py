@@ -6,7 +6,7 @@ import cvxpy as cp
 import numpy as np
 import pytest
 import torch
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 import hcrl_torchrl.harmonic as harmonic_module
@@ -47,6 +47,7 @@ vectors = st.integers(2, 6).flatmap(
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(vectors, st.floats(0, 5), st.floats(0, 0.99))
+@example(([1e-07, 1e-07], [0.0, -1.0]), 0.0, 0.75)  # g_r below DEGENERATE_TOL of g_c: the degenerate branch
 def test_matches_socp_optimum(pair, lam, rho):
     g_r, g_c = (np.asarray(v, dtype=np.float64) for v in pair)
     g_hat = g_r + lam * g_c
@@ -55,6 +56,13 @@ def test_matches_socp_optimum(pair, lam, rho):
     scale = (np.linalg.norm(g_r) + np.linalg.norm(g_c)) * (1 + rho) * np.linalg.norm(g_hat) + 1e-12
     # feasible: inside the trust region around g_hat
     assert np.linalg.norm(h - g_hat) <= rho * np.linalg.norm(g_hat) * (1 + 1e-9) + 1e-12
+    alpha = float(stats.alpha)
+    d_norm = np.linalg.norm(alpha * g_r + (1 - alpha) * g_c)
+    if d_norm <= DEGENERATE_TOL * (np.linalg.norm(g_r) + np.linalg.norm(g_c)) and rho > 0:
+        # the documented degenerate branch (docs/harmonic_gradient.md section 5): the Lagrangian step itself, which
+        # can be short of the optimum when one gradient is below DEGENERATE_TOL of the other
+        np.testing.assert_allclose(h, g_hat, rtol=1e-12, atol=0.0)
+        return
     # optimal: its worst-case decrease equals the SOCP optimum
     assert worst_case(g_r, g_c, h) == pytest.approx(socp_value(g_r, g_c, lam, rho), abs=2e-6 * scale + 1e-7)
     # the diagnostics are the inner products of the returned h

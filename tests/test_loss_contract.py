@@ -297,12 +297,15 @@ def test_ppo_one_actor_forward_serves_both_surrogates(functional):
     assert len(calls) == 1 and torch.isfinite(out["objective_cost"])
     log_probs = []
     dist_class = ours.actor_network.module[-1].distribution_class
-    original = dist_class.log_prob
+    original, own = dist_class.log_prob, "log_prob" in vars(dist_class)
     dist_class.log_prob = lambda self, value: log_probs.append(1) or original(self, value)
     try:
         ours(data)
-    finally:
-        dist_class.log_prob = original
+    finally:  # the class as it was: an inherited log_prob is not left set on it
+        if own:
+            dist_class.log_prob = original
+        else:
+            del dist_class.log_prob
     assert len(log_probs) == 1  # and one log-probability of the actions: ClipPPOLoss's ratio is the cost one's
     assert "get_dist" not in vars(ours.actor_network)  # the shared forward leaves the actor as it was
 

@@ -307,3 +307,22 @@ def test_a_changed_upstream_clip_ppo_loss_makes_the_sharing_decline(monkeypatch)
     finally:
         monkeypatch.undo()
         ppo.CLIP_PPO_PIN.reset()
+
+
+def test_pins_see_a_patched_method_but_not_an_inherited_one_set_again(monkeypatch):
+    """A method replaced on TanhNormal changes the pinned digest; the base class's own function set on the class
+    again (what a patch-and-restore leaves behind) does not."""
+    from torch.distributions import TransformedDistribution
+
+    from hcrl_torchrl import modules
+
+    pin = modules.TANH_NORMAL_PIN
+    before = pin.digest()
+    monkeypatch.setattr(TanhNormal, "log_prob", TransformedDistribution.log_prob, raising=False)
+    assert pin.digest() == before
+
+    def log_prob(self, value):
+        return TransformedDistribution.log_prob(self, value)
+
+    monkeypatch.setattr(TanhNormal, "log_prob", log_prob, raising=False)
+    assert pin.digest() != before
