@@ -373,7 +373,7 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
 
     def _sample(self, tensordict: TensorDictBase, params) -> tuple[Tensor, Tensor]:
         """Reparametrised action and its log-probability under the actor with ``params``: for a TanhNormal actor
-        (:func:`~hcrl_torchrl.modules.tanh_normal_parts`) outside ``torch.compile``, its network under ``params``
+        (:func:`~hcrl_torchrl.modules.tanh_normal_decline_reason`; ``actor_fast_path`` says which) outside ``torch.compile``, its network under ``params``
         and :func:`~hcrl_torchrl.modules.tanh_normal_rsample` (TanhNormal's ``rsample_and_log_prob``
         arithmetic); else the actor's own distribution."""
         if self._actor_guard is not None and not torch.compiler.is_compiling() and self._actor_guard.changed():
