@@ -373,9 +373,10 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
 
     def _sample(self, tensordict: TensorDictBase, params) -> tuple[Tensor, Tensor]:
         """Reparametrised action and its log-probability under the actor with ``params``: for a TanhNormal actor
-        (:func:`~hcrl_torchrl.modules.tanh_normal_decline_reason`; ``actor_fast_path`` says which) outside ``torch.compile``, its network under ``params``
-        and :func:`~hcrl_torchrl.modules.tanh_normal_rsample` (TanhNormal's ``rsample_and_log_prob``
-        arithmetic); else the actor's own distribution."""
+        the shortcut recognises (:func:`~hcrl_torchrl.modules.tanh_normal_decline_reason`; ``actor_fast_path``
+        says which) outside ``torch.compile``, its network under ``params`` and
+        :func:`~hcrl_torchrl.modules.tanh_normal_rsample` (TanhNormal's ``rsample_and_log_prob`` arithmetic);
+        else the actor's own distribution's ``rsample_and_log_prob``."""
         if self._actor_guard is not None and not torch.compiler.is_compiling() and self._actor_guard.changed():
             self._decide_actor_path()
         if self._fast_actor is not None and not torch.compiler.is_compiling():
