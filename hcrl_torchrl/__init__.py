@@ -10,10 +10,28 @@ Top level: the harmonic solve (:mod:`.harmonic`) and its optimizer wrapper (:mod
 from .harmonic import HarmonicStats, adaptive_rho, harmonic_gradient, harmonic_weights
 from .constraints import CONSTRAINTS, ConstraintSpec, constraint_spec, register_constraint
 from .multipliers import ConstantMultiplier, IPOBarrier, LagrangeMultiplier, Multiplier, PIDLagrangeMultiplier
-from .objectives import LagrangianPPOLoss, LagrangianSACLoss, finished_episode_cost
 from .optim import HarmonicGradientOptimizerWrapper
 
 __version__ = "0.1.0"
+
+# the losses import torchrl and tensordict: loaded on first use, so that the maths core (harmonic, optim,
+# multipliers, constraints: torch only) can be imported without them (tests/test_harmonic.py checks)
+_LAZY = {"LagrangianPPOLoss": ".objectives", "LagrangianSACLoss": ".objectives",
+         "finished_episode_cost": ".objectives"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted({*globals(), *_LAZY})
 
 __all__ = [
     "CONSTRAINTS",

@@ -370,3 +370,19 @@ def test_gram_sum_across_chunk_boundaries(monkeypatch, dtype):
     mixed_c = [torch.randn(150, generator=gen), torch.randn(70, generator=gen, dtype=torch.float64)]
     a, b = torch.cat([g.double() for g in mixed_r]), torch.cat([g.double() for g in mixed_c])
     torch.testing.assert_close(gram_sum(mixed_r, mixed_c), torch.stack((a @ a, a @ b, b @ b)), rtol=1e-12, atol=0)
+
+
+def test_the_maths_core_imports_without_torchrl():
+    """harmonic, optim, multipliers and constraints import only torch: neither torchrl nor tensordict is loaded by
+    them or by the package's top level (the losses load on first use)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, hcrl_torchrl.harmonic, hcrl_torchrl.optim\n"
+            "from hcrl_torchrl import HarmonicGradientOptimizerWrapper, LagrangeMultiplier, constraint_spec\n"
+            "heavy = sorted({m.split('.')[0] for m in sys.modules} & {'torchrl', 'tensordict'})\n"
+            "assert not heavy, heavy\n"
+            "from hcrl_torchrl import LagrangianSACLoss\n"
+            "assert 'torchrl' in sys.modules and LagrangianSACLoss.__name__ == 'LagrangianSACLoss'\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
