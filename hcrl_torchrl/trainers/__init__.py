@@ -7,7 +7,7 @@ their ``_target_``; ``docs/torchrl_trainer.md`` lists them.
 
 from .components import make_harmonic_optimizer, qvalue_model, tanh_normal_actor, value_model
 from .hooks import MultiplierUpdateHook
-from .stepper import HarmonicOptimizationStepper, loss_key_roles
+from .stepper import HarmonicOptimizationStepper
 from .trainers import (LagrangianPPOTrainer, LagrangianSACTrainer, make_lagrangian_ppo_trainer,
                        make_lagrangian_sac_trainer)
 
@@ -16,7 +16,6 @@ __all__ = [
     "LagrangianPPOTrainer",
     "LagrangianSACTrainer",
     "MultiplierUpdateHook",
-    "loss_key_roles",
     "make_harmonic_optimizer",
     "make_lagrangian_ppo_trainer",
     "make_lagrangian_sac_trainer",

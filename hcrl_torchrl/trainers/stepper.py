@@ -11,26 +11,10 @@ from torchrl.trainers import DefaultOptimizationStepper
 from ..optim import HarmonicGradientOptimizerWrapper
 from ..validation import check_bool
 
-__all__ = ["HarmonicOptimizationStepper", "loss_key_roles"]
+__all__ = ["HarmonicOptimizationStepper"]
 
 # the wrapper's diagnostics that go into the logged loss TensorDict, as harmonic_<name>
 _STATS = ("cos", "alpha", "rho", "norm_ratio")
-
-
-def loss_key_roles(loss) -> tuple[list[str], str, str | None, dict[str, Any]]:
-    """(reward objective keys, cost objective key, penalty key, wrapper keywords) declared by a Lagrangian loss.
-
-    The losses name their entries: ``reward_objective_keys`` (g_r's losses), ``cost_objective_key`` (the unscaled
-    cost objective, g_c), ``penalty_key`` (lambda times the cost objective, a ``loss_*`` entry so that the sum of
-    every ``loss_*`` entry is the plain Lagrangian) and ``harmonic_keys`` (the wrapper's ``reward_key`` and
-    ``cost_key``).
-    """
-    missing = [name for name in ("reward_objective_keys", "cost_objective_key", "penalty_key", "harmonic_keys")
-               if not hasattr(loss, name)]
-    if missing:
-        raise TypeError(f"{type(loss).__name__} does not declare {missing}: HarmonicOptimizationStepper needs a loss "
-                        "that names its reward, cost and penalty entries (LagrangianSACLoss, LagrangianPPOLoss)")
-    return list(loss.reward_objective_keys), loss.cost_objective_key, loss.penalty_key, dict(loss.harmonic_keys)
 
 
 class HarmonicOptimizationStepper(DefaultOptimizationStepper):
@@ -70,10 +54,16 @@ class HarmonicOptimizationStepper(DefaultOptimizationStepper):
                 f"'optimizer: harmonic' config entry), got {type(optimizer).__name__}; with harmonic=False "
                 "(constraint=lag) any optimizer works"
             )
-        reward_keys, _, penalty_key, wrapper_keys = loss_key_roles(loss)
+        # the loss declares its roles (LagrangianMixin): the wrapper's keys and the actor's loss_* entries
+        try:
+            wrapper_keys, actor_keys = loss.harmonic_keys, loss.actor_loss_keys
+        except AttributeError:
+            raise TypeError(f"{type(loss).__name__} does not declare harmonic_keys / actor_loss_keys: "
+                            "HarmonicOptimizationStepper needs a loss that names its reward, cost and penalty "
+                            "entries (LagrangianSACLoss, LagrangianPPOLoss)") from None
         optimizer.reward_key = wrapper_keys["reward_key"]
         optimizer.cost_key = wrapper_keys["cost_key"]
-        self._skip = set(reward_keys) | ({penalty_key} if penalty_key is not None else set())
+        self._skip = set(actor_keys)
 
     def step(self, trainer, sub_batch: TensorDictBase) -> TensorDictBase:
         if not self.harmonic:
