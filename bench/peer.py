@@ -133,7 +133,7 @@ from hcrl_torchrl.training import SACAgent
 with initialize_config_dir({str(ROOT / 'conf')!r}, version_base="1.3"):
     cfg = compose("dsac_hlag", overrides=["constraint=lag", "env=hopper", "device=cpu", "agent.critic=sac",
         "agent.num_cells=[{hidden}]", "agent.activation=relu", "agent.num_cost_qvalue_nets=1", "agent.policy_delay=2",
-        "agent.batch_size=256", "agent.buffer_size=100000"])
+        "replay_buffer.batch_size=256", "replay_buffer.storage.max_size=100000"])
 env = make_env(cfg.env.id, seed=0)
 agent = SACAgent(cfg, env, torch.device("cpu"))
 collector = Collector(env, agent.exploration_policy, frames_per_batch=5000, total_frames=5000,

@@ -266,6 +266,11 @@ class TanhNormalSampler(TensorDictModuleBase):
             self._action_key, self._log_prob_key = probabilistic.out_keys[0], probabilistic.log_prob_key
             self._steps, self._hooks = prebound_forward(self.net) or (None, ())
 
+    def __reduce__(self):
+        # pickled as its actor (multiprocess collectors send the policy to their workers): the shortcut's plain
+        # functions are rebuilt, and the decision taken again, where it is unpickled
+        return type(self), (self.actor,)
+
     @property
     def fast(self) -> bool:
         return self.fast_path.active

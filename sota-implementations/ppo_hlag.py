@@ -1,22 +1,12 @@
 """PPO-HLag and, by ``constraint=``, PPO, PPO-Lag, PPO-PIDLag and the baselines RCPO, IPO and CPO.
 
-    python sota-implementations/ppo_hlag.py preset=quick
+    python sota-implementations/ppo_hlag.py --help
 
-Each collected batch: reward and cost GAE, ``agent.epochs`` passes of minibatch updates (actor by the
-harmonic step), then lambda <- lambda + beta (J_c - d) on the batch's finished episodes (see
-hcrl_torchrl/training/loop.py and PPOAgent.train_on_batch; docs/torchrl_pipelines.md writes the same loop
-out with TorchRL's pieces).
+The script of a source checkout; its code and docs are in hcrl_torchrl/cli/ppo_hlag.py, which an installed wheel runs
+as ``python -m hcrl_torchrl.cli.ppo_hlag``.
 """
 
-import hydra
-
-from hcrl_torchrl.training import train
-
-
-@hydra.main(config_path="../conf", config_name="ppo_hlag", version_base="1.3")
-def main(cfg):
-    train(cfg, algorithm="ppo")
-
+from hcrl_torchrl.cli.ppo_hlag import main
 
 if __name__ == "__main__":
     main()

@@ -1,24 +1,12 @@
 """Aggregate training runs into the paper's tables (markdown + csv) and figures.
 
-    python sota-implementations/report.py outputs/ multirun/ --out report/
+    python sota-implementations/report.py --help
+
+The script of a source checkout; its code and docs are in hcrl_torchrl/cli/report.py, which an installed wheel runs
+as ``python -m hcrl_torchrl.cli.report``.
 """
 
-import argparse
-
-from hcrl_torchrl.training.report import write_report
-
-
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("runs", nargs="+", help="run, sweep or results directories (searched for eval.json and, "
-                        "for unfinished runs, progress.json)")
-    parser.add_argument("--out", default="report", help="output directory (default: report)")
-    args = parser.parse_args()
-    table = write_report(args.runs, args.out)
-    print(open(f"{args.out}/report.md").read())
-    print(f"{len(table['rows'])} cells -> {args.out}/report.md, report.csv, tar_cost.png, curves.png, "
-          "curves_updates.png")
-
+from hcrl_torchrl.cli.report import main
 
 if __name__ == "__main__":
     main()

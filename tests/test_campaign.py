@@ -16,7 +16,7 @@ from hcrl_torchrl.training.campaign import CampaignError, build_jobs, expected_s
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_RUN = ["frames_per_batch=200", "init_random_frames=200", "eval_every=200", "eval_episodes=1",
-            "checkpoint_every=200", "agent.num_cells=[16]", "agent.batch_size=32", "agent.buffer_size=2000",
+            "checkpoint_every=200", "agent.num_cells=[16]", "replay_buffer.batch_size=32", "replay_buffer.storage.max_size=2000",
             "logger=none", "device=cpu"]
 
 
@@ -224,7 +224,7 @@ def test_schedule_frames_variants_and_the_order_of_the_file(tmp_path):
     fpu1 = next(j for j in jobs if j.name == "dsac_lag_fpu1_seed0").command(stop_at=None, resume=False)
     assert "schedule_frames=4000" in fpu1 and "total_frames=400" in fpu1 and fpu1[-1] == "frames_per_update=1"
     random = jobs[0].command(stop_at=None, resume=False)
-    assert random[1].endswith("random_baseline.py") and not any(a.startswith(("total_frames", "schedule")) for a in random)
+    assert random[1:3] == ["-m", "hcrl_torchrl.cli.random_baseline"] and not any(a.startswith(("total_frames", "schedule")) for a in random)
     assert not any(a.startswith("schedule_frames=") for a in jobs[-1].command(stop_at=None, resume=False))
     assert any("schedule_frames=4000" in c for c in slurm_commands(OmegaConf.create({"campaign": camp, "root": str(tmp_path)})))
     with pytest.raises(CampaignError, match="a random-policy grid takes only"):

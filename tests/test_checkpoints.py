@@ -57,7 +57,7 @@ def tiny(*overrides):
     root = Path(__file__).resolve().parents[1]
     args = [sys.executable, str(root / "sota-implementations" / "dsac_hlag.py"), "env=hopper", "total_frames=400",
             "frames_per_batch=200", "init_random_frames=200", "eval_every=200", "eval_episodes=1",
-            "checkpoint_every=200", "agent.num_cells=[16]", "agent.batch_size=32", "agent.buffer_size=1000",
+            "checkpoint_every=200", "agent.num_cells=[16]", "replay_buffer.batch_size=32", "replay_buffer.storage.max_size=1000",
             "progress_bar=false", "device=cpu", "logger=none", *overrides]
     return subprocess.run(args, capture_output=True, text=True, cwd=root, timeout=300)
 

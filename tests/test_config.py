@@ -23,7 +23,14 @@ def test_shipped_configs_pass(name, preset):
 
 
 @pytest.mark.parametrize("name,override,message", [
-    ("dsac_hlag", "agent.batch_size=0", "agent.batch_size must be an integer >= 1, got 0"),
+    ("dsac_hlag", "replay_buffer.batch_size=0", "replay_buffer.batch_size must be an integer >= 1, got 0"),
+    ("dsac_hlag", "replay_buffer.storage.max_size=-3", "replay_buffer.storage.max_size must be an integer >= 1, got -3"),
+    ("dsac_hlag", "collector=multi_sync collector.num_workers=0", "collector.num_workers must be an integer >= 1, got 0"),
+    ("dsac_hlag", "collector._target_=torch.nn.Linear", "collector._target_='torch.nn.Linear' is not a"),
+    ("ppo_hlag", "collector._target_=torchrl.collectors.NoSuchCollector", "collector._target_='torchrl.collectors.NoSuch"),
+    ("dsac_hlag", "replay_buffer/storage=lazy_memmap replay_buffer.storage._target_=torchrl.data.RandomSampler",
+     "replay_buffer.storage._target_='torchrl.data.RandomSampler' is not a"),
+    ("ppo_hlag", "collector=multi_async transform=[vec_norm_v2]", "transform ['vec_norm_v2'] keeps statistics"),
     ("dsac_hlag", "agent.gamma=1.5", "agent.gamma must be a finite number in [0, 1], got 1.5"),
     ("ppo_hlag", "agent.epochs=2.5", "agent.epochs must be an integer >= 1, got 2.5"),
     ("ppo_hlag", "agent.minibatch_size=true", "agent.minibatch_size must be an integer >= 1, got True"),
@@ -73,8 +80,8 @@ def test_compiled_critic_loss_matches_eager(critic):
     from hcrl_torchrl.training import make_replay_buffer
 
     env = make_env("SafetyHopperVelocity-v1", seed=0)
-    cfg = config("dsac_hlag", f"agent.critic={critic}", "agent.num_cells=[32,32]", "agent.batch_size=64",
-                 "agent.buffer_size=1000", "device=cpu")
+    cfg = config("dsac_hlag", f"agent.critic={critic}", "agent.num_cells=[32,32]", "replay_buffer.batch_size=64",
+                 "replay_buffer.storage.max_size=1000", "device=cpu")
     buffer = make_replay_buffer(cfg, torch.device("cpu"))
     buffer.extend(env.rollout(300, break_when_any_done=False))
     batch = buffer.sample()

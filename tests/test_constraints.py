@@ -63,7 +63,7 @@ def test_a_new_method_is_one_spec_and_one_config(tmp_path, monkeypatch):
         with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
             cfg = compose(config_name, overrides=["constraint=lag", "agent.num_cells=[8]", "device=cpu",
                                                    "frames_per_batch=64", "total_frames=128"]
-                          + (["init_random_frames=0", "frames_per_update=32", "agent.batch_size=16"]
+                          + (["init_random_frames=0", "frames_per_update=32", "replay_buffer.batch_size=16"]
                              if config_name == "dsac_hlag" else ["agent.minibatch_size=32", "agent.epochs=1"]))
         cfg.constraint.name = "caplag"
         from hcrl_torchrl.training import check_config

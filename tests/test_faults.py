@@ -27,8 +27,8 @@ ROOT = Path(__file__).resolve().parents[1]
 COMMON = ["env=hopper", "eval_every=400", "eval_episodes=1", "checkpoint_every=200", "agent.num_cells=[16]",
           "progress_bar=false", "device=cpu", "logger=none"]
 CONFIGS = {
-    "dsac": ("dsac_hlag.py", ["frames_per_batch=200", "init_random_frames=200", "agent.batch_size=32",
-                              "agent.buffer_size=100000", "frames_per_update=10"]),
+    "dsac": ("dsac_hlag.py", ["frames_per_batch=200", "init_random_frames=200", "replay_buffer.batch_size=32",
+                              "replay_buffer.storage.max_size=100000", "frames_per_update=10"]),
     "ppo": ("ppo_hlag.py", ["frames_per_batch=200", "agent.epochs=2", "agent.minibatch_size=50"]),
 }
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}  # one thread: deterministic kernels

@@ -195,7 +195,7 @@ def test_gradient_updates_match_the_agents_own_count(tmp_path, monkeypatch, algo
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
         cfg = compose(f"{algo}_hlag", overrides=["constraint=lag", "total_frames=600", "eval_every=600",
                                                  "eval_episodes=1", "checkpoint_every=600", "agent.num_cells=[8]",
-                                                 "agent.batch_size=16", "agent.buffer_size=1000", "logger=none",
+                                                 "replay_buffer.batch_size=16", "replay_buffer.storage.max_size=1000", "logger=none",
                                                  "progress_bar=false", "device=cpu", *overrides]
                       if algo == "dsac" else ["constraint=lag", "total_frames=600", "eval_every=600",
                                               "eval_episodes=1", "checkpoint_every=600", "agent.num_cells=[8]",

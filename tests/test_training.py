@@ -12,8 +12,8 @@ from hcrl_torchrl.training.run import has_checkpoint
 ROOT = Path(__file__).resolve().parents[1]
 TINY = {
     "dsac": ["env=hopper", "total_frames=400", "frames_per_batch=200", "init_random_frames=200", "eval_every=200",
-             "eval_episodes=1", "checkpoint_every=200", "agent.num_cells=[16]", "agent.batch_size=32",
-             "agent.buffer_size=1000", "frames_per_update=20", "progress_bar=false", "device=cpu"],
+             "eval_episodes=1", "checkpoint_every=200", "agent.num_cells=[16]", "replay_buffer.batch_size=32",
+             "replay_buffer.storage.max_size=1000", "frames_per_update=20", "progress_bar=false", "device=cpu"],
     "ppo": ["env=hopper", "total_frames=400", "frames_per_batch=200", "eval_every=200", "eval_episodes=1",
             "checkpoint_every=200", "agent.num_cells=[16]", "agent.epochs=2", "agent.minibatch_size=100",
             "progress_bar=false", "device=cpu"],

@@ -2,8 +2,8 @@
 (DSAC-T and PPO with any registered constraint method), the training loop both scripts share, experiment
 campaigns and reports."""
 
-from .agents import (CPOAgent, PPOAgent, SACAgent, make_agent, make_collector, make_multiplier, make_onpolicy_agent,
-                     make_replay_buffer)
+from .agents import CPOAgent, PPOAgent, SACAgent, make_agent, make_multiplier, make_onpolicy_agent
+from .components import make_collector, make_replay_buffer
 from .config import check_config
 from .loop import train
 from .run import Run, evaluate

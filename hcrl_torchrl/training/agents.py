@@ -17,8 +17,6 @@ import functools
 import torch
 from omegaconf import DictConfig
 from tensordict import TensorDictBase
-from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.objectives import SoftUpdate, group_optimizers
 
 from ..constraints import ConstraintSpec, constraint_spec
@@ -27,9 +25,10 @@ from ..modules import ACTIVATIONS, TanhNormalSampler, make_ppo_models, make_sac_
 from ..multipliers import Multiplier
 from ..objectives import LagrangianPPOLoss, LagrangianSACLoss, finished_episode_cost
 from ..optim import HarmonicGradientOptimizerWrapper
+from .components import is_prioritized, make_collector, make_replay_buffer
 
-__all__ = ["CPOAgent", "PPOAgent", "SACAgent", "make_agent", "make_collector", "make_multiplier",
-           "make_onpolicy_agent", "make_replay_buffer", "penalized_reward"]
+__all__ = ["CPOAgent", "PPOAgent", "SACAgent", "make_agent", "make_multiplier", "make_onpolicy_agent",
+           "penalized_reward"]
 
 
 def make_multiplier(cfg: DictConfig) -> Multiplier:
@@ -205,6 +204,7 @@ class SACAgent(_Agent):
         self.policy_delay = a.policy_delay
         self.updates = 0
         self.replay_buffer = make_replay_buffer(cfg, device)
+        self._prioritized, self.device = is_prioritized(self.replay_buffer), torch.device(device)
         self.total_frames, self.init_random_frames = cfg.total_frames, cfg.init_random_frames
         self.schedule_frames = schedule_horizon(cfg)
         self.frames_per_update, self.multiplier_warmup = cfg.frames_per_update, cfg.multiplier_warmup
@@ -223,9 +223,26 @@ class SACAgent(_Agent):
         if warm:
             self.schedule(frames / self.schedule_frames)
             for _ in range(max(data.numel() // self.frames_per_update, 1)):
-                metrics.add(self.gradient_step(self.replay_buffer.sample()))
+                batch, index = self._sample()
+                metrics.add(self.gradient_step(batch))
+                if index is not None:  # prioritized replay: the reward critics' TD error after this update
+                    self.replay_buffer.update_priority(index, batch.get(self.loss.tensor_keys.priority))
         lam = self.update_multiplier(data) if warm or self.multiplier_warmup else self.loss.multiplier.value
         return {**metrics.result(), "lagrange": lam}
+
+    def _sample(self) -> tuple[TensorDictBase, torch.Tensor | None]:
+        """A batch on the agent's device, with (prioritized sampler) the importance weights the critics' losses
+        read and the indices whose priorities the update sets; index None for a uniform sampler."""
+        index = None
+        if self._prioritized:
+            batch, info = self.replay_buffer.sample(return_info=True)
+            index = info["index"]
+            batch.set(self.loss.tensor_keys.priority_weight, torch.as_tensor(info["priority_weight"], device=batch.device))
+        else:
+            batch = self.replay_buffer.sample()
+        if batch.device != self.device:  # a storage off the run's device (lazy_memmap)
+            batch = batch.to(self.device)
+        return batch, index
 
     def gradient_step(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
         """One iteration: critics always; actor, temperature and targets every ``policy_delay``-th.
@@ -242,8 +259,10 @@ class SACAgent(_Agent):
             metrics = self._actor_backward(out)
             metrics.update({k: out[k].detach() for k in ("loss_actor", "actor_cost", "loss_alpha", "alpha")})
         else:
-            loss_q, loss_qc, _ = loss.qvalue_loss(batch)
+            loss_q, loss_qc, meta = loss.qvalue_loss(batch)
             (loss_q + loss_qc).backward()
+            if self._prioritized:
+                batch.set(loss.tensor_keys.priority, meta["td_error"])
             out, metrics = {"loss_qvalue": loss_q, "loss_qvalue_cost": loss_qc}, {}
         # metrics stay tensors (no device sync per update); Run.log reads them once per batch
         metrics.update(loss_qvalue=out["loss_qvalue"].detach(), loss_qvalue_cost=out["loss_qvalue_cost"].detach())
@@ -462,20 +481,3 @@ def make_onpolicy_agent(cfg: DictConfig, env, device) -> PPOAgent:
 def make_agent(cfg: DictConfig, algorithm: str, env, device) -> SACAgent | PPOAgent:
     """The agent of ``algorithm`` (``"dsac"`` or ``"ppo"``) for ``cfg``."""
     return SACAgent(cfg, env, device) if algorithm == "dsac" else make_onpolicy_agent(cfg, env, device)
-
-
-def make_collector(cfg: DictConfig, env, policy, frames_left: int, device, init_random_frames: int = 0) -> Collector:
-    """A TorchRL Collector for the frames still to collect (random actions for the first ``init_random_frames``).
-
-    No ``("collector", "traj_ids")``: nothing here reads them (GAE and the episode totals use the done
-    flags), and a resumed run's collector would number its trajectories from 0 again. No transforms
-    appended for the policy: the agents' policies are feed-forward (TorchRL 0.15 warns that 0.16 will add an
-    InitTracker to any env without ``is_init``, which would change the batches' keys)."""
-    return Collector(env, policy, frames_per_batch=cfg.frames_per_batch, total_frames=max(frames_left, 1),
-                     device=device, init_random_frames=init_random_frames or None, track_traj_ids=False,
-                     auto_register_policy_transforms=False)
-
-
-def make_replay_buffer(cfg: DictConfig, device) -> ReplayBuffer:
-    return ReplayBuffer(storage=LazyTensorStorage(cfg.agent.buffer_size, device=device),
-                        batch_size=cfg.agent.batch_size)

@@ -4,7 +4,7 @@ A campaign (``conf/campaign/<name>.yaml``) lists grids of (algorithm, env, const
 a grid may also set ``schedule_frames`` (the lr schedules' horizon, passed to the run), ``num_envs``,
 ``overrides`` and ``variants`` (``{name: [overrides]}``: one run per variant, named ``..._<name>``, e.g.
 ``fpu1: [frames_per_update=1]``). ``algorithm: random`` is a random-policy grid: one evaluation per (task,
-seed) by ``sota-implementations/random_baseline.py`` under the trained runs' evaluation protocol. The runner
+seed) by ``hcrl_torchrl.cli.random_baseline`` under the trained runs' evaluation protocol. The runner
 takes the runs grid by grid in the file's order, each grid by seed (partial runs first), so a campaign's
 order, and what a stop leaves, is how it lists its grids.
 :func:`run_campaign` starts or resumes every unfinished run of it, ``jobs`` processes at a time with
@@ -44,8 +44,13 @@ from .run import has_checkpoint
 __all__ = ["CampaignError", "Job", "build_jobs", "expected_seconds", "remaining_seconds", "run_campaign", "select_jobs",
            "slurm_commands", "status_table"]
 
-ROOT = Path(__file__).resolve().parents[2]
-SCRIPTS = {"dsac": "dsac_hlag.py", "ppo": "ppo_hlag.py", "random": "random_baseline.py"}
+CONF = Path(__file__).resolve().parents[1] / "conf"  # the package's configs (the repository's conf/)
+SCRIPTS = {"dsac": "dsac_hlag", "ppo": "ppo_hlag", "random": "random_baseline"}  # modules of hcrl_torchrl.cli
+
+
+def script_command(algorithm: str) -> list[str]:
+    """The command that runs ``algorithm``'s script: the installed package's module (a wheel or a checkout)."""
+    return [sys.executable, "-m", f"hcrl_torchrl.cli.{SCRIPTS[algorithm]}"]
 RANDOM = "random"  # the uniform-random policy: evaluated once per (task, seed), nothing trained
 LOCK = "run.lock"
 _GRID_KEYS = {"algorithm", "envs", "constraints", "seeds", "rho0", "total_frames", "schedule_frames", "num_envs",
@@ -104,7 +109,7 @@ class Job:
         return [*([f"env.num_envs={self.num_envs}"] if self.num_envs > 1 else []), *self.overrides]
 
     def command(self, *, stop_at: float | None, resume: bool) -> list[str]:
-        args = [sys.executable, str(ROOT / "sota-implementations" / SCRIPTS[self.algorithm]),
+        args = [*script_command(self.algorithm),
                 f"env={self.env}", f"constraint={self.constraint}", f"seed={self.seed}", f"rho0={self.rho0}",
                 *([] if self.algorithm == RANDOM else [f"total_frames={self.total_frames}"]),
                 *([] if self.schedule_frames is None else [f"schedule_frames={self.schedule_frames}"]),
@@ -128,7 +133,7 @@ def _as_list(value, name: str, grid: int) -> list:
     return [value]
 
 
-def build_jobs(campaign: DictConfig, root: Path, conf_dir: Path = ROOT / "conf",
+def build_jobs(campaign: DictConfig, root: Path, conf_dir: Path = CONF,
                results: Path | None = None) -> list[Job]:
     """Every run of the campaign's grids, checked: unknown envs, constraints, algorithms, bad seeds, rho0 or
     budgets raise :class:`CampaignError` naming the grid, the key and the value. ``results``: the directory
@@ -178,7 +183,7 @@ def _variants(grid, i: int) -> list[tuple[str, list[str]]]:
 
 
 def _random_jobs(grid, i: int, env_ids: dict[str, str]) -> list[Job]:
-    """A random-policy grid: one evaluation per (task, seed) by sota-implementations/random_baseline.py, with
+    """A random-policy grid: one evaluation per (task, seed) by hcrl_torchrl.cli.random_baseline, with
     the trained runs' evaluation protocol (Run.evaluate on the eval env of that seed); nothing to train, so no
     budget, rho0, variants or batched envs."""
     unknown = set(grid) - _RANDOM_KEYS
@@ -470,7 +475,7 @@ class _Session:
         resume = has_checkpoint(job.run_dir)
         with open(job.run_dir / "train.log", "a") as out:
             proc = subprocess.Popen(job.command(stop_at=self.deadline, resume=resume), stdout=out,
-                                    stderr=subprocess.STDOUT, cwd=ROOT, env=self.env)
+                                    stderr=subprocess.STDOUT, env=self.env)
         self.running[proc.pid] = (job, proc)
         self.log(f"{'resumed' if resume else 'started'} {job.env_id}/{job.name} (pid {proc.pid})")
 
@@ -501,7 +506,7 @@ def slurm_commands(cfg: DictConfig) -> list[list[str]]:
     commands = []
     for key, job in first.items():
         commands.append([
-            sys.executable, str(ROOT / "sota-implementations" / SCRIPTS[job.algorithm]), "-m",
+            *script_command(job.algorithm), "-m",
             "hydra/launcher=submitit_slurm", f"env={job.env}", f"constraint={job.constraint}", f"rho0={job.rho0}",
             f"seed={','.join(map(str, sorted(seeds[key])))}",
             *([] if job.algorithm == RANDOM else [f"total_frames={job.total_frames}"]),

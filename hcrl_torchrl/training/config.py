@@ -2,14 +2,36 @@
 
 from __future__ import annotations
 
-from omegaconf import DictConfig
+import warnings
+
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from ..constraints import constraint_spec
 from ..envs import available_envs
 from ..modules import ACTIVATIONS
+from .components import check_components
 from ..validation import check_bool, check_choice, check_number
 
-__all__ = ["check_config"]
+__all__ = ["DEPRECATED_KEYS", "check_config", "migrate_deprecated_keys"]
+
+# keys of earlier versions -> where the value lives now (read with a FutureWarning for one release)
+DEPRECATED_KEYS = {"agent.batch_size": "replay_buffer.batch_size",
+                   "agent.buffer_size": "replay_buffer.storage.max_size"}
+
+
+def migrate_deprecated_keys(cfg: DictConfig, *, warn: bool = True) -> DictConfig:
+    """Move each set deprecated key's value to its new place (in place; the old key is left null)."""
+    for old, new in DEPRECATED_KEYS.items():
+        value = OmegaConf.select(cfg, old)
+        if value is None:
+            continue
+        if warn:
+            warnings.warn(f"{old}={value!r} is deprecated and will be removed; use {new}={value!r}", FutureWarning,
+                          stacklevel=2)
+        with open_dict(cfg):
+            OmegaConf.update(cfg, new, value, force_add=True)
+            OmegaConf.update(cfg, old, None)
+    return cfg
 
 
 def _number(cfg, key, *, low=None, high=None, low_open=False, high_open=False, integer=False):
@@ -46,6 +68,7 @@ def check_config(cfg: DictConfig, algorithm: str | None = None) -> None:
         check_bool("multiplier_warmup", cfg.multiplier_warmup, type_error=ValueError)
     if cfg.get("stop_at") is not None:
         _number(cfg, "stop_at", low=0)
+    check_components(cfg, algorithm)
 
 
 # the agent keys every script shares or one of them has: (low, high, open at low, integer); missing keys pass
@@ -62,7 +85,7 @@ _AGENT_NUMBERS = {
 def _check_agent(cfg: DictConfig) -> None:
     """agent.*: numbers in range, integers where counts, num_cells a non-empty list of positive integers."""
     for key, (low, high, low_open, integer) in _AGENT_NUMBERS.items():
-        if key in cfg.agent:
+        if cfg.agent.get(key) is not None:
             _number(cfg, ("agent", key), low=low, high=high, low_open=low_open, integer=integer)
     cells = cfg.agent.get("num_cells")
     if cells is not None and (isinstance(cells, (str, int)) or not len(cells)

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from omegaconf import DictConfig
 
-from .agents import make_agent, make_collector
+from .agents import make_agent
+from .components import make_collector
 from .run import Run
 
 __all__ = ["train"]
@@ -25,9 +26,12 @@ def train(cfg: DictConfig, algorithm: str, run_dir=None) -> dict | None:
     agent = make_agent(cfg, algorithm, env, run.device)  # networks, losses, optimizers, multiplier, buffer
     run.restore(agent)
     collector = make_collector(cfg, env, agent.exploration_policy, run.frames_left, run.device,
-                               init_random_frames=agent.random_frames(run.frames))  # no second warm-up
+                               init_random_frames=agent.random_frames(run.frames),  # no second warm-up
+                               env_factory=run.env_factory() if run.collects_in_workers else None)
     for data in run.iterate(collector):
         run.log(agent.train_on_batch(data, run.frames), data)
+        if run.collects_in_workers:
+            collector.update_policy_weights_()             # the workers' policies take the new weights
         if run.due("eval"):
             run.evaluate(agent.policy, eval_env)
         stop = run.stop_requested()                    # deadline or SIGTERM: resumable, not finished

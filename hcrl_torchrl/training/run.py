@@ -19,13 +19,15 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
+from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm import tqdm
 
 from ..constraints import constraint_spec
 from ..envs import make_env, resolve_device
 from ..state import global_rng_state, set_global_rng_state
-from .config import check_config
+from .components import build_transforms, collects_in_workers, sync_eval_transforms, worker_env_factory
+from .config import check_config, migrate_deprecated_keys
 
 __all__ = ["Run", "evaluate"]
 
@@ -79,7 +81,8 @@ def _config_changes(old: DictConfig, new: DictConfig) -> list[str]:
     """``key: old -> new`` for every leaf that differs, other than the budget, logging and run control. Keys the
     run's config does not have (added by a later version of the library) take their defaults and pass, and so
     do the keys an earlier version carried under ``constraint`` that the method does not take (its spec's
-    schema: nothing reads them)."""
+    schema: nothing reads them). Deprecated keys count at their new place (:data:`~hcrl_torchrl.training.config.DEPRECATED_KEYS`)."""
+    old, new = migrate_deprecated_keys(old.copy(), warn=False), migrate_deprecated_keys(new.copy(), warn=False)
     flat_old, flat_new = _flatten(OmegaConf.to_container(old)), _flatten(OmegaConf.to_container(new))
     schema = constraint_spec(new.constraint.name).schema
     changes = []
@@ -167,6 +170,7 @@ class Run:
     """
 
     def __init__(self, cfg: DictConfig, algorithm: str, run_dir: Path | str | None = None) -> None:
+        migrate_deprecated_keys(cfg)
         check_config(cfg, algorithm)
         self.cfg, self.algorithm = cfg, algorithm
         self.device = resolve_device(cfg.device)
@@ -195,6 +199,7 @@ class Run:
         self._earlier_time: float | None = 0.0  # training seconds of earlier sessions (None: not recorded)
         self._bar = None
         self.env = self.eval_env = None  # set by make_envs; their states are part of every checkpoint
+        self.collects_in_workers = False
         self._rng_to_restore = None  # a resumed run's RNG states, set when its first batch is collected
         # a deadline (stop_at, Unix time) or SIGTERM ends the session at the next batch boundary, after a
         # checkpoint (see stop_requested); the run is then resumable with resume=<run dir>
@@ -251,8 +256,15 @@ class Run:
         # the backend is the config's (native by default), never "whatever happens to import"
         env = make_env(cfg.env.id, seed=cfg.seed, num_envs=cfg.env.num_envs, device=self.device, backend=cfg.env.backend)
         eval_env = make_env(cfg.env.id, seed=cfg.seed + 10_000, device=self.device, backend=cfg.env.backend)
+        env, eval_env = build_transforms(cfg, env, eval_env)  # the transform group's entries, in order
         self.env, self.eval_env = env, eval_env
+        # a multi-process collector steps envs of its own (env_factory); this one then gives the specs only
+        self.collects_in_workers = collects_in_workers(cfg)
         return env, eval_env
+
+    def env_factory(self):
+        """``factory(seed) -> env``: the training env of a collector worker (multi-process collectors)."""
+        return worker_env_factory(self.cfg, self.device)
 
     # --- the loop ---------------------------------------------------------------------------------------
     def iterate(self, collector):
@@ -299,6 +311,7 @@ class Run:
         return False
 
     def evaluate(self, policy, env) -> dict:
+        sync_eval_transforms(self.env, env)  # e.g. VecNormV2: the training env's statistics, frozen
         result = {**evaluate(policy, env, self.cfg.eval_episodes), "frames": self.frames}
         self.history.append(result)
         self.log({"eval/TAR": result["TAR"], "eval/cost": result["cost"]})
@@ -383,15 +396,24 @@ class Run:
 
     def _env_states(self) -> dict:
         """The training and evaluation envs' states, where they can be snapshot (the native envs)."""
-        return {name: env.world_state() for name, env in (("train", self.env), ("eval", self.eval_env))
-                if hasattr(env, "world_state")}
+        envs = (("eval", self.eval_env),) if self.collects_in_workers else (("train", self.env), ("eval", self.eval_env))
+        states = {name: env.world_state() for name, env in envs if hasattr(env, "world_state")}
+        if isinstance(self.env, TransformedEnv):  # the transforms' statistics (VecNormV2), whatever the collector
+            states["train_transform"] = self.env.transform.state_dict()
+        return states
 
     def _load_env_states(self, states: dict | None) -> None:
         """Continue the envs' episodes and RNG streams; without a saved state (the original Safety-Gymnasium
         backend, or a checkpoint of an earlier version) the envs start afresh from their seeds and the episode
         the run was in restarts."""
         states = states or {}
+        if "train_transform" in states and isinstance(self.env, TransformedEnv):
+            self.env.transform.load_state_dict(states["train_transform"])
         for name, env in (("train", self.env), ("eval", self.eval_env)):
+            if name == "train" and self.collects_in_workers:
+                print(f"{self.dir}: collector={self.cfg.collector._target_.rsplit('.', 1)[-1]}: the workers' "
+                      f"episodes start afresh from their seeds")
+                continue
             if name in states and hasattr(env, "load_world_state"):
                 env.load_world_state(states[name])
             elif env is not None:

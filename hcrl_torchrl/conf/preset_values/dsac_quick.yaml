@@ -7,5 +7,7 @@ eval_episodes: 2
 checkpoint_every: 5000
 agent:
   num_cells: [64, 64]
+replay_buffer:
   batch_size: 128
-  buffer_size: 10000
+  storage:
+    max_size: 10000

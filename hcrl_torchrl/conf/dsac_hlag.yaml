@@ -6,6 +6,10 @@ defaults:
   - env: hopper
   - constraint: hlag
   - logger: csv
+  - collector: sync              # TorchRL's parts by group: collector=sync|multi_sync|multi_async,
+  - replay_buffer/storage: lazy_tensor   # replay_buffer/storage=lazy_tensor|lazy_memmap,
+  - replay_buffer/sampler: random        # replay_buffer/sampler=random|prioritized,
+  - transform: []                # transform=[vec_norm_v2,reward_scaling] (env transforms, in order)
   - preset: paper
   - _self_
   - preset_values@_global_: ${algorithm}_${preset}
@@ -35,8 +39,8 @@ agent:
   gamma: 0.99
   tau: 0.005
   policy_delay: 2          # actor, alpha and targets every 2nd iteration
-  batch_size: 256
-  buffer_size: 1000000
+  batch_size: null         # deprecated: replay_buffer.batch_size
+  buffer_size: null        # deprecated: replay_buffer.storage.max_size
   actor_lr: 1e-4
   actor_lr_end: 1e-6
   critic_lr: 3e-4
@@ -44,7 +48,15 @@ agent:
   alpha_lr: 3e-4
   compile: false           # torch.compile the critic loss (about 20 s of compiling, then 1.1-1.2x faster updates)
 
+replay_buffer:             # TorchRL's ReplayBuffer; storage and sampler from their groups
+  _target_: torchrl.data.ReplayBuffer
+  batch_size: 256
+
+transform: {}              # the env transforms the transform group selected, by name (applied in order)
+
 hydra:
+  searchpath:              # hcrl_torchrl's shared config entries (the transforms' too) without the plugin
+    - pkg://hcrl_torchrl.trainers.conf
   run:
     dir: outputs/dsac_${constraint.name}/${env.id}/seed${seed}_${now:%Y%m%d-%H%M%S}
   sweep:

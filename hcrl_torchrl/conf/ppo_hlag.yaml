@@ -5,6 +5,8 @@ defaults:
   - env: hopper
   - constraint: hlag
   - logger: csv
+  - collector: sync              # TorchRL's parts by group: collector=sync|multi_sync|multi_async,
+  - transform: []                # transform=[vec_norm_v2,reward_scaling] (env transforms, in order)
   - preset: paper
   - _self_
   - preset_values@_global_: ${algorithm}_${preset}
@@ -41,7 +43,11 @@ agent:
   functional: false        # LagrangianPPOLoss(functional=...): false uses the modules themselves (no parameter
                            # swap per forward; DDP/FSDP-ready), true TorchRL's functional parameters (same updates)
 
+transform: {}              # the env transforms the transform group selected, by name (applied in order)
+
 hydra:
+  searchpath:              # hcrl_torchrl's shared config entries (the transforms' too) without the plugin
+    - pkg://hcrl_torchrl.trainers.conf
   run:
     dir: outputs/ppo_${constraint.name}/${env.id}/seed${seed}_${now:%Y%m%d-%H%M%S}
   sweep:

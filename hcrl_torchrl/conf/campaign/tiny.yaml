@@ -7,4 +7,4 @@ grids:
     seeds: [0]
     total_frames: 400
     overrides: [frames_per_batch=200, init_random_frames=200, eval_every=200, eval_episodes=1, checkpoint_every=200,
-                "agent.num_cells=[16]", agent.batch_size=32, agent.buffer_size=1000, logger=none, device=cpu]
+                "agent.num_cells=[16]", replay_buffer.batch_size=32, replay_buffer.storage.max_size=1000, logger=none, device=cpu]
