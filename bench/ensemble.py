@@ -56,7 +56,7 @@ def step_row(repeats: int) -> dict:
         agents = {}
         for paths in ("ours", "torchrl"):
             torch.manual_seed(0)
-            agent = SACAgent(config("dsac_hlag", "lag", *overrides), env, torch.device("cpu"))
+            agent = SACAgent.from_cfg(config("dsac_hlag", "lag", *overrides), env, torch.device("cpu"))
             if paths == "torchrl":
                 agent.loss.deactivate_vmap, agent.loss._fast_actor = False, None
             for batch in batches[:4]:

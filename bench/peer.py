@@ -80,30 +80,14 @@ def run_omnisafe(python: Path, args) -> dict:
 
 
 def run_ours(args, compiled: bool = False) -> dict:
-    """Our ppo_hlag.py's loop (hcrl_torchrl.training.train) with the train_on_batch calls timed (``compiled``:
+    """Our ppo_hlag.py's loop (hcrl_torchrl.training.train), its phases timed by a PhaseTimer hook (``compiled``:
     with agent.compile=true; the first batch's update, which compiles, is also reported on its own)."""
     code = f"""
 import json, time, tempfile, torch
 torch.set_num_threads(1)
 from hydra import compose, initialize_config_dir
-from hcrl_torchrl.training import agents, loop, train
-from hcrl_torchrl.training.run import Run
-times = {{"update": 0.0, "eval": 0.0, "loop_start": None, "first_update": None}}
-inner = agents.PPOAgent.train_on_batch
-def timed(self, data, frames):
-    start = time.perf_counter(); out = inner(self, data, frames); seconds = time.perf_counter() - start
-    times["update"] += seconds
-    times["first_update"] = seconds if times["first_update"] is None else times["first_update"]
-    return out
-agents.PPOAgent.train_on_batch = timed
-make = loop.make_collector
-def collector(*a, **k):
-    c = make(*a, **k); times["loop_start"] = time.perf_counter(); return c
-loop.make_collector = collector
-finish = Run.finish
-def timed_finish(self, *a):
-    times["loop_end"] = time.perf_counter(); return finish(self, *a)
-Run.finish = timed_finish
+from hcrl_torchrl.training import PhaseTimer, train
+timer = PhaseTimer()  # the loop's phases, timed through its hooks
 with initialize_config_dir({str(ROOT / 'conf')!r}, version_base="1.3"):
     cfg = compose("ppo_hlag", overrides=["constraint=lag", "env=hopper", "device=cpu", "logger=none",
         "progress_bar=false", "total_frames={args.steps}", "frames_per_batch={args.batch}", "agent.epochs={args.epochs}",
@@ -111,11 +95,10 @@ with initialize_config_dir({str(ROOT / 'conf')!r}, version_base="1.3"):
         "agent.activation={args.activation}", "eval_every=1000000000", "eval_episodes=1",
         "checkpoint_every=1000000000", "agent.compile={str(compiled).lower()}"])
 with tempfile.TemporaryDirectory() as run_dir:
-    train(cfg, "ppo", run_dir=run_dir)
-loop_s = times["loop_end"] - times["loop_start"]
+    train(cfg, "ppo", run_dir=run_dir, hooks=[timer])
 minibatches = {args.epochs} * -(-{args.batch} // {args.minibatch}) * ({args.steps} // {args.batch})
-print(json.dumps({{"collect_s": loop_s - times["update"], "update_s": times["update"], "env_steps": {args.steps},
-                  "updates": minibatches, "first_update_s": times["first_update"]}}))
+print(json.dumps({{"collect_s": timer.seconds["collect"], "update_s": timer.seconds["update"],
+                  "env_steps": {args.steps}, "updates": minibatches, "first_update_s": timer.first_update}}))
 """
     return _run_json([sys.executable, "-c", code], "our PPO-Lag run" + (" (compiled)" if compiled else ""))
 
@@ -135,7 +118,7 @@ with initialize_config_dir({str(ROOT / 'conf')!r}, version_base="1.3"):
         "agent.num_cells=[{hidden}]", "agent.activation=relu", "agent.num_cost_qvalue_nets=1", "agent.policy_delay=2",
         "replay_buffer.batch_size=256", "replay_buffer.storage.max_size=100000"])
 env = make_env(cfg.env.id, seed=0)
-agent = SACAgent(cfg, env, torch.device("cpu"))
+agent = SACAgent.from_cfg(cfg, env, torch.device("cpu"))
 collector = Collector(env, agent.exploration_policy, frames_per_batch=5000, total_frames=5000,
                       init_random_frames=5000, track_traj_ids=False)
 for data in collector:

@@ -50,7 +50,7 @@ def main():
     agents = {}
     for constraint in ("lag", "hlag"):
         torch.manual_seed(0)
-        agents[constraint] = PPOAgent(config("ppo_hlag", constraint), env, torch.device("cpu"))
+        agents[constraint] = PPOAgent.from_cfg(config("ppo_hlag", constraint), env, torch.device("cpu"))
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
         data = env.rollout(512, agents["lag"].policy, break_when_any_done=False)  # [4, 512]: 2,048 frames
     for agent in agents.values():

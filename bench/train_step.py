@@ -58,7 +58,7 @@ def bench_dsac(repeats: int, variants: dict | None = None) -> tuple[dict, dict]:
     for name, (constraint, overrides, *adam) in variants.items():
         torch.manual_seed(0)
         with _adam_factory(*adam):
-            agents[name] = SACAgent(config("dsac_hlag", constraint, *overrides), env, torch.device("cpu"))
+            agents[name] = SACAgent.from_cfg(config("dsac_hlag", constraint, *overrides), env, torch.device("cpu"))
         start = time.perf_counter()
         for batch in batches[:4]:  # actor and critic-only turns, twice
             agents[name].gradient_step(batch)
@@ -154,7 +154,7 @@ def bench_ppo(repeats: int, variants: dict | None = None) -> dict:
         adam, overrides = (rest[0] if rest else None), (rest[1] if len(rest) > 1 else ())
         torch.manual_seed(0)
         with _adam_factory(adam):
-            agents[name] = PPOAgent(config("ppo_hlag", constraint, "agent.epochs=1", *overrides), env,
+            agents[name] = PPOAgent.from_cfg(config("ppo_hlag", constraint, "agent.epochs=1", *overrides), env,
                                     torch.device("cpu"))
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):  # on-policy data with log-probs
         data = env.rollout(512, next(iter(agents.values())).policy, break_when_any_done=False)  # [4, 512]: 2,048 frames

@@ -130,7 +130,7 @@ def test_learning_rate_schedules_still_reach_the_optimizer_after_a_checkpoint_lo
     from hcrl_torchrl.training import SACAgent, make_onpolicy_agent
 
     env = make_env("SafetyHopperVelocity-v1", seed=0)
-    for name, build in (("dsac_hlag", SACAgent), ("ppo_hlag", make_onpolicy_agent)):
+    for name, build in (("dsac_hlag", SACAgent.from_cfg), ("ppo_hlag", make_onpolicy_agent)):
         with initialize_config_dir(str(Path(__file__).resolve().parents[1] / "conf"), version_base="1.3"):
             cfg = compose(name, overrides=["agent.num_cells=[8]", "device=cpu"])
         agent = build(cfg, env, "cpu")

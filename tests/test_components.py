@@ -159,7 +159,7 @@ def test_the_agent_feeds_td_errors_to_a_prioritized_buffer_and_weights_its_criti
     cfg = config("dsac_hlag", "replay_buffer/sampler=prioritized", "replay_buffer.storage.max_size=300",
                  "replay_buffer.batch_size=16", "init_random_frames=0", "frames_per_update=25")
     env = make_env("SafetyHopperVelocity-v1", seed=0)
-    agent = SACAgent(cfg, env, "cpu")
+    agent = SACAgent.from_cfg(cfg, env, "cpu")
     data = env.rollout(100, break_when_any_done=False)
     agent.train_on_batch(data, 100)
     priority = agent.replay_buffer.sampler._priority[:100]

@@ -124,7 +124,7 @@ def test_compiled_ppo_update_matches_eager(constraint):
                      "agent.epochs=2", "device=cpu", f"agent.compile={str(compiled).lower()}")
         torch._dynamo.reset()  # this agent's own graphs (the cache would serve the other rule's)
         torch.manual_seed(0)
-        agent = PPOAgent(cfg, env, torch.device("cpu"))
+        agent = PPOAgent.from_cfg(cfg, env, torch.device("cpu"))
         if not compiled:
             with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
                 data = env.rollout(64, agent.exploration_policy, break_when_any_done=False)  # 128 frames
@@ -143,7 +143,7 @@ def test_compiled_ppo_update_matches_eager(constraint):
         for rule in ("lag", "hlag"):
             cfg = config("ppo_hlag", f"constraint={rule}", "agent.num_cells=[32,32]", "agent.minibatch_size=32",
                          "agent.epochs=1", "device=cpu", "agent.compile=true")
-            PPOAgent(cfg, env, torch.device("cpu")).update(data.clone())  # HLag's backward runs more than once
+            PPOAgent.from_cfg(cfg, env, torch.device("cpu")).update(data.clone())  # HLag's backward runs more than once
 
 
 def _critic_loss_and_grads(cfg, env, batch, compiled: bool):
@@ -153,7 +153,7 @@ def _critic_loss_and_grads(cfg, env, batch, compiled: bool):
 
     torch.manual_seed(0)
     cfg.agent.compile = compiled
-    loss = SACAgent(cfg, env, torch.device("cpu")).loss
+    loss = SACAgent.from_cfg(cfg, env, torch.device("cpu")).loss
     params = [p for p in loss.parameters() if p.requires_grad]
     torch.manual_seed(1)
     loss_q, loss_qc, _ = loss.qvalue_loss(batch.clone())
@@ -170,7 +170,7 @@ def test_ppo_entropy_bonus_follows_its_coefficient(coeff):
     from hcrl_torchrl.envs import make_env
     from hcrl_torchrl.training import PPOAgent
 
-    agent = PPOAgent(config("ppo_hlag", f"agent.entropy_coeff={coeff}", "agent.num_cells=[16]", "device=cpu"),
+    agent = PPOAgent.from_cfg(config("ppo_hlag", f"agent.entropy_coeff={coeff}", "agent.num_cells=[16]", "device=cpu"),
                      make_env("SafetyHopperVelocity-v1", seed=0), torch.device("cpu"))
     assert agent.loss.entropy_bonus == (coeff > 0)
     assert agent.reward_keys == (["loss_objective", "loss_entropy"] if coeff > 0 else ["loss_objective"])

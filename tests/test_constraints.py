@@ -59,7 +59,7 @@ def test_a_new_method_is_one_spec_and_one_config(tmp_path, monkeypatch):
         "caplag", "-CapLag", _lagrange, lambda r, c, lam: r + lam.clamp(max=1.0) * c, schema=_DUAL_ASCENT,
         lr_schedule=True))
     env = make_env("SafetyHopperVelocity-v1", seed=0)
-    for config_name, build in (("dsac_hlag", SACAgent), ("ppo_hlag", make_onpolicy_agent)):
+    for config_name, build in (("dsac_hlag", SACAgent.from_cfg), ("ppo_hlag", make_onpolicy_agent)):
         with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
             cfg = compose(config_name, overrides=["constraint=lag", "agent.num_cells=[8]", "device=cpu",
                                                    "frames_per_batch=64", "total_frames=128"]

@@ -46,8 +46,6 @@ agent:
 transform: {}              # the env transforms the transform group selected, by name (applied in order)
 
 hydra:
-  searchpath:              # hcrl_torchrl's shared config entries (the transforms' too) without the plugin
-    - pkg://hcrl_torchrl.trainers.conf
   run:
     dir: outputs/ppo_${constraint.name}/${env.id}/seed${seed}_${now:%Y%m%d-%H%M%S}
   sweep:

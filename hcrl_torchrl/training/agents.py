@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import contextlib
 import functools
+from dataclasses import dataclass
 
 import torch
 from omegaconf import DictConfig
 from tensordict import TensorDictBase
+from torchrl.data import ReplayBuffer
 from torchrl.objectives import SoftUpdate, group_optimizers
 
 from ..constraints import ConstraintSpec, constraint_spec
@@ -27,7 +29,7 @@ from ..objectives import LagrangianPPOLoss, LagrangianSACLoss, finished_episode_
 from ..optim import HarmonicGradientOptimizerWrapper
 from .components import is_prioritized, make_collector, make_replay_buffer
 
-__all__ = ["CPOAgent", "PPOAgent", "SACAgent", "make_agent", "make_multiplier", "make_onpolicy_agent",
+__all__ = ["ActorRule", "CPOAgent", "PPOAgent", "PPOSettings", "SACAgent", "SACSettings", "make_agent", "make_multiplier", "make_onpolicy_agent",
            "penalized_reward"]
 
 
@@ -90,15 +92,15 @@ class _Agent:
     loss: torch.nn.Module  # a Lagrangian loss: its reward_objective_keys / cost_objective_key name g_r, g_c
     reward_keys: list[str]  # the losses summed into the reward objective (g_r)
 
-    def _init_actor_update(self, cfg: DictConfig, actor_params: list, lr: float) -> None:
-        self.spec: ConstraintSpec = constraint_spec(cfg.constraint.name)
-        self._multiplier_lr = (cfg.constraint.get("lr"), cfg.constraint.get("lr_end"))  # read when spec.lr_schedule
-        self.actor_optim = _adam(actor_params, lr)
+    def _init_actor_update(self, rule: "ActorRule", actor_optim: torch.optim.Optimizer) -> None:
+        self.rule, self.spec = rule, constraint_spec(rule.constraint)
+        self._multiplier_lr = rule.multiplier_lr  # read when spec.lr_schedule
+        self.actor_optim = actor_optim
         self.harmonic = None
         if self.spec.harmonic:
             self.harmonic = HarmonicGradientOptimizerWrapper(
-                self.actor_optim, reward_key=self.reward_keys, cost_key=self.loss.cost_objective_key, rho0=cfg.rho0,
-                adaptive_rho=cfg.constraint.adaptive_rho)
+                self.actor_optim, reward_key=self.reward_keys, cost_key=self.loss.cost_objective_key, rho0=rule.rho0,
+                adaptive_rho=rule.adaptive_rho)
 
     def _group(self, *optimizers) -> None:
         """One optimizer over every param group (the groups are shared: the schedules set their lr)."""
@@ -163,6 +165,66 @@ def schedule_horizon(cfg: DictConfig) -> int:
     return int(cfg.total_frames if horizon is None else horizon)
 
 
+@dataclass(frozen=True)
+class ActorRule:
+    """How the actor steps: the constraint method by name (:func:`~hcrl_torchrl.constraints.constraint_spec`),
+    the harmonic trust region (``hlag``) and the multiplier's step-size schedule (methods with ``lr_schedule``)."""
+
+    constraint: str = "hlag"
+    rho0: float = 0.9
+    adaptive_rho: bool = False
+    multiplier_lr: tuple[float | None, float | None] = (None, None)  # (start, end)
+
+    @classmethod
+    def from_cfg(cls, cfg: DictConfig) -> "ActorRule":
+        c = cfg.constraint
+        return cls(c.name, float(cfg.rho0), bool(c.get("adaptive_rho", False)), (c.get("lr"), c.get("lr_end")))
+
+
+@dataclass(frozen=True)
+class SACSettings:
+    """A DSAC-T run's schedule: learning rates (start, end) decaying linearly over ``schedule_frames`` env steps,
+    one iteration per ``frames_per_update`` env steps after ``init_random_frames`` random ones, the actor,
+    temperature and targets every ``policy_delay``-th iteration."""
+
+    actor_lr: tuple[float, float] = (1e-4, 1e-6)
+    critic_lr: tuple[float, float] = (3e-4, 1e-6)
+    alpha_lr: float = 3e-4
+    tau: float = 0.005
+    policy_delay: int = 2
+    frames_per_update: int = 20
+    init_random_frames: int = 10_000
+    multiplier_warmup: bool = False
+    schedule_frames: int = 1_000_000
+    compile: bool = False
+
+    @classmethod
+    def from_cfg(cls, cfg: DictConfig) -> "SACSettings":
+        a = cfg.agent
+        return cls((a.actor_lr, a.actor_lr_end), (a.critic_lr, a.critic_lr_end), a.alpha_lr, a.tau, a.policy_delay,
+                   cfg.frames_per_update, cfg.init_random_frames, cfg.multiplier_warmup, schedule_horizon(cfg),
+                   bool(a.get("compile", False)))
+
+
+@dataclass(frozen=True)
+class PPOSettings:
+    """A PPO run's schedule: learning rates (start, end) decaying linearly over ``schedule_frames`` env steps,
+    ``epochs`` passes of ``minibatch_size`` minibatches over each batch."""
+
+    actor_lr: tuple[float, float] = (1e-4, 1e-6)
+    critic_lr: tuple[float, float] = (3e-4, 1e-6)
+    epochs: int = 10
+    minibatch_size: int = 64
+    schedule_frames: int = 10_000_000
+    compile: bool = False
+
+    @classmethod
+    def from_cfg(cls, cfg: DictConfig) -> "PPOSettings":
+        a = cfg.agent
+        return cls((a.actor_lr, a.actor_lr_end), (a.critic_lr, a.critic_lr_end), a.epochs, a.minibatch_size,
+                   schedule_horizon(cfg), bool(a.get("compile", False)))
+
+
 def _grouped_state(states: list[dict]) -> dict:
     """The state dict of ``group_optimizers(*optims)`` from the optimizers' own state dicts."""
     grouped: dict = {"state": {}, "param_groups": []}
@@ -178,36 +240,45 @@ def _grouped_state(states: list[dict]) -> dict:
 class SACAgent(_Agent):
     """DSAC-T (or SAC) with a Lagrangian cost critic: DSAC, DSAC-Lag, DSAC-PIDLag, DSAC-HLag by ``constraint``."""
 
-    def __init__(self, cfg: DictConfig, env, device) -> None:
+    def __init__(self, loss: LagrangianSACLoss, replay_buffer: ReplayBuffer, settings: SACSettings = SACSettings(),
+                 rule: ActorRule = ActorRule(), device="cpu") -> None:
+        """The agent of a loss module (networks, critics, multiplier: e.g. from :func:`make_sac_models`) and a
+        TorchRL replay buffer (a prioritized sampler gets the critics' TD errors); Adam optimizers are made for the
+        actor, the critics and the temperature. ``SACAgent.from_cfg`` builds all of it from the script's config."""
+        self.loss, self.settings = loss, settings
+        self.policy = self.loss.actor_network
+        self.exploration_policy = TanhNormalSampler(self.policy)  # the collector's: same outputs, less overhead
+        self.target_updater = SoftUpdate(self.loss, tau=settings.tau)
+        self.reward_keys = list(self.loss.reward_objective_keys)
+        self._init_actor_update(rule, _adam(_params(self.loss.actor_network_params), settings.actor_lr[0]))
+        self.critic_optim = _adam(
+            _params(self.loss.qvalue_network_params) + _params(self.loss.cost_qvalue_network_params),
+            settings.critic_lr[0])
+        self.alpha_optim = _adam([self.loss.log_alpha], settings.alpha_lr)
+        self._group(self.actor_optim, self.critic_optim, self.alpha_optim)
+        self._schedules = [(self.actor_optim, settings.actor_lr), (self.critic_optim, settings.critic_lr),
+                           (self.alpha_optim, (settings.alpha_lr, settings.alpha_lr))]
+        if settings.compile:
+            self.loss.compile_critic_loss()  # the critics' losses, most of a DSAC-T update
+        self.policy_delay = settings.policy_delay
+        self.updates = 0
+        self.replay_buffer = replay_buffer
+        self._prioritized, self.device = is_prioritized(self.replay_buffer), torch.device(device)
+        self.init_random_frames, self.schedule_frames = settings.init_random_frames, settings.schedule_frames
+        self.frames_per_update, self.multiplier_warmup = settings.frames_per_update, settings.multiplier_warmup
+
+    @classmethod
+    def from_cfg(cls, cfg: DictConfig, env, device) -> "SACAgent":
+        """The agent of the DSAC script's config (``agent.*``, ``constraint``, ``replay_buffer``) for ``env``."""
         a = cfg.agent
         obs_dim, act_dim = _dims(env)
         actor, critic, cost_critic = make_sac_models(obs_dim, act_dim, num_cells=list(a.num_cells),
                                                      activation=_activation(a),
                                                      distributional=a.critic == "dsac-t")
-        self.loss = LagrangianSACLoss(actor, critic, cost_critic, multiplier=make_multiplier(cfg),
-                                      cost_limit=cfg.cost_limit, critic=a.critic, gamma=a.gamma,
-                                      num_cost_qvalue_nets=a.get("num_cost_qvalue_nets")).to(device)
-        self.policy = self.loss.actor_network
-        self.exploration_policy = TanhNormalSampler(self.policy)  # the collector's: same outputs, less overhead
-        self.target_updater = SoftUpdate(self.loss, tau=a.tau)
-        self.reward_keys = list(self.loss.reward_objective_keys)
-        self._init_actor_update(cfg, _params(self.loss.actor_network_params), a.actor_lr)
-        self.critic_optim = _adam(
-            _params(self.loss.qvalue_network_params) + _params(self.loss.cost_qvalue_network_params), a.critic_lr)
-        self.alpha_optim = _adam([self.loss.log_alpha], a.alpha_lr)
-        self._group(self.actor_optim, self.critic_optim, self.alpha_optim)
-        self._schedules = [(self.actor_optim, (a.actor_lr, a.actor_lr_end)),
-                           (self.critic_optim, (a.critic_lr, a.critic_lr_end)),
-                           (self.alpha_optim, (a.alpha_lr, a.alpha_lr))]
-        if a.get("compile", False):
-            self.loss.compile_critic_loss()  # the critics' losses, most of a DSAC-T update
-        self.policy_delay = a.policy_delay
-        self.updates = 0
-        self.replay_buffer = make_replay_buffer(cfg, device)
-        self._prioritized, self.device = is_prioritized(self.replay_buffer), torch.device(device)
-        self.total_frames, self.init_random_frames = cfg.total_frames, cfg.init_random_frames
-        self.schedule_frames = schedule_horizon(cfg)
-        self.frames_per_update, self.multiplier_warmup = cfg.frames_per_update, cfg.multiplier_warmup
+        loss = LagrangianSACLoss(actor, critic, cost_critic, multiplier=make_multiplier(cfg),
+                                 cost_limit=cfg.cost_limit, critic=a.critic, gamma=a.gamma,
+                                 num_cost_qvalue_nets=a.get("num_cost_qvalue_nets")).to(device)
+        return cls(loss, make_replay_buffer(cfg, device), SACSettings.from_cfg(cfg), ActorRule.from_cfg(cfg), device)
 
     def random_frames(self, frames: int) -> int:
         """Random-action frames still to collect after ``frames`` (the warm-up; none once it is done)."""
@@ -283,39 +354,53 @@ class SACAgent(_Agent):
 class PPOAgent(_Agent):
     """Clipped PPO with a cost critic: PPO, PPO-Lag, PPO-PIDLag, PPO-HLag by ``constraint``."""
 
-    def __init__(self, cfg: DictConfig, env, device) -> None:
-        a = cfg.agent
-        obs_dim, act_dim = _dims(env)
-        actor, critic, cost_critic = make_ppo_models(obs_dim, act_dim, num_cells=list(a.num_cells),
-                                                     activation=_activation(a))
-        self.loss = LagrangianPPOLoss(actor, critic, cost_critic, multiplier=make_multiplier(cfg),
-                                      cost_limit=cfg.cost_limit, clip_epsilon=a.clip_epsilon,
-                                      entropy_coeff=a.entropy_coeff, cost_gamma=a.gamma, cost_lmbda=a.lmbda,
-                                      # no bonus at coefficient 0: its Monte-Carlo entropy estimate (a TanhNormal
-                                      # has no closed form) would be computed and differentiated for nothing
-                                      entropy_bonus=a.entropy_coeff > 0, normalize_advantage=True,
-                                      functional=a.get("functional", False)).to(device)
-        self.loss.make_value_estimator(gamma=a.gamma, lmbda=a.lmbda)
-        if constraint_spec(cfg.constraint.name).penalized_reward:  # RCPO: the critic and advantage see r - lambda c
+    def __init__(self, loss: LagrangianPPOLoss, settings: PPOSettings = PPOSettings(), rule: ActorRule = ActorRule(),
+                 device="cpu") -> None:
+        """The agent of a loss module (actor, critics, multiplier, value estimator: e.g. from
+        :func:`make_ppo_models`); Adam optimizers are made for the actor and the critics. RCPO's rule makes the
+        critic and the advantage read the penalised reward. ``PPOAgent.from_cfg`` builds it from the config."""
+        self.loss, self.settings = loss, settings
+        if constraint_spec(rule.constraint).penalized_reward:  # RCPO: the critic and advantage see r - lambda c
             self.loss.set_keys(reward=PENALIZED_REWARD)
         self.policy = self.loss.actor_network
         self.exploration_policy = TanhNormalSampler(self.policy)  # the collector's: same outputs, less overhead
         # the entropy bonus is part of the reward objective (as the entropy term is for SAC)
         self.reward_keys = list(self.loss.reward_objective_keys)
-        self._init_actor_update(cfg, self.loss.network_parameters("actor_network"), a.actor_lr)
+        self._init_actor_update(rule, _adam(self.loss.network_parameters("actor_network"), settings.actor_lr[0]))
         self.critic_optim = _adam(self.loss.network_parameters("critic_network")
-                                  + self.loss.network_parameters("cost_critic_network"), a.critic_lr)
+                                  + self.loss.network_parameters("cost_critic_network"), settings.critic_lr[0])
         self._group(self.actor_optim, self.critic_optim)
-        self._schedules = [(self.actor_optim, (a.actor_lr, a.actor_lr_end)),
-                           (self.critic_optim, (a.critic_lr, a.critic_lr_end))]
-        self.epochs, self.minibatch = a.epochs, a.minibatch_size
-        # agent.compile: the loss forward as torch.compile'd graphs (their backward computes every input's gradient
+        self._schedules = [(self.actor_optim, settings.actor_lr), (self.critic_optim, settings.critic_lr)]
+        self.epochs, self.minibatch = settings.epochs, settings.minibatch_size
+        # compile: the loss forward as torch.compile'd graphs (their backward computes every input's gradient
         # at each call, so the minibatch update in _fit makes as few backward calls as the actor rule allows, with
         # AOTAutograd's donated buffers off there: a harmonic step runs the compiled backward more than once)
-        self.compiled = bool(a.get("compile", False))
+        self.compiled = settings.compile
         self._loss_forward = torch.compile(self.loss) if self.compiled else self.loss
-        self.total_frames, self.schedule_frames = cfg.total_frames, schedule_horizon(cfg)
+        self.schedule_frames = settings.schedule_frames
         self.replay_buffer = None  # on-policy: nothing is kept between batches
+
+    @staticmethod
+    def loss_from_cfg(cfg: DictConfig, env, device) -> LagrangianPPOLoss:
+        """The PPO script's loss module (``agent.*``, ``constraint``, ``cost_limit``) for ``env``."""
+        a = cfg.agent
+        obs_dim, act_dim = _dims(env)
+        actor, critic, cost_critic = make_ppo_models(obs_dim, act_dim, num_cells=list(a.num_cells),
+                                                     activation=_activation(a))
+        loss = LagrangianPPOLoss(actor, critic, cost_critic, multiplier=make_multiplier(cfg),
+                                 cost_limit=cfg.cost_limit, clip_epsilon=a.clip_epsilon,
+                                 entropy_coeff=a.entropy_coeff, cost_gamma=a.gamma, cost_lmbda=a.lmbda,
+                                 # no bonus at coefficient 0: its Monte-Carlo entropy estimate (a TanhNormal
+                                 # has no closed form) would be computed and differentiated for nothing
+                                 entropy_bonus=a.entropy_coeff > 0, normalize_advantage=True,
+                                 functional=a.get("functional", False)).to(device)
+        loss.make_value_estimator(gamma=a.gamma, lmbda=a.lmbda)
+        return loss
+
+    @classmethod
+    def from_cfg(cls, cfg: DictConfig, env, device) -> "PPOAgent":
+        """The agent of the PPO script's config for ``env``."""
+        return cls(cls.loss_from_cfg(cfg, env, device), PPOSettings.from_cfg(cfg), ActorRule.from_cfg(cfg), device)
 
     def random_frames(self, frames: int) -> int:
         return 0
@@ -384,12 +469,18 @@ class CPOAgent(PPOAgent):
     """CPO (Achiam et al. 2017): the PPO agent's critics and GAE, with the actor moved by the CPO trust-region
     step (conjugate gradient on the Fisher matrix, the dual case analysis, a backtracking line search)."""
 
-    def __init__(self, cfg: DictConfig, env, device) -> None:
-        super().__init__(cfg, env, device)
-        c = cfg.constraint
-        self.target_kl, self.cg_iterations, self.damping = c.target_kl, c.cg_iterations, c.cg_damping
-        self.cost_limit = cfg.cost_limit
+    def __init__(self, loss: LagrangianPPOLoss, settings: PPOSettings = PPOSettings(), *, target_kl: float = 0.01,
+                 cg_iterations: int = 10, cg_damping: float = 0.1, cost_limit: float = 0.0, device="cpu") -> None:
+        super().__init__(loss, settings, ActorRule("cpo"), device)
+        self.target_kl, self.cg_iterations, self.damping = target_kl, cg_iterations, cg_damping
+        self.cost_limit = cost_limit
         self.episode_cost = 0.0  # J_c: mean cost of the episodes that ended in the last batch
+
+    @classmethod
+    def from_cfg(cls, cfg: DictConfig, env, device) -> "CPOAgent":
+        c = cfg.constraint
+        return cls(cls.loss_from_cfg(cfg, env, device), PPOSettings.from_cfg(cfg), target_kl=c.target_kl,
+                   cg_iterations=c.cg_iterations, cg_damping=c.cg_damping, cost_limit=cfg.cost_limit, device=device)
 
     def state_dict(self) -> dict:
         return {**super().state_dict(), "episode_cost": self.episode_cost}
@@ -475,9 +566,9 @@ def _set_flat(params: list, vector: torch.Tensor) -> None:
 
 def make_onpolicy_agent(cfg: DictConfig, env, device) -> PPOAgent:
     """CPOAgent for a trust-region method (cpo), PPOAgent for the others."""
-    return (CPOAgent if constraint_spec(cfg.constraint.name).trust_region else PPOAgent)(cfg, env, device)
+    return (CPOAgent if constraint_spec(cfg.constraint.name).trust_region else PPOAgent).from_cfg(cfg, env, device)
 
 
 def make_agent(cfg: DictConfig, algorithm: str, env, device) -> SACAgent | PPOAgent:
     """The agent of ``algorithm`` (``"dsac"`` or ``"ppo"``) for ``cfg``."""
-    return SACAgent(cfg, env, device) if algorithm == "dsac" else make_onpolicy_agent(cfg, env, device)
+    return SACAgent.from_cfg(cfg, env, device) if algorithm == "dsac" else make_onpolicy_agent(cfg, env, device)

@@ -1,4 +1,3 @@
-# @package transform.episode_cost
 # The running episode cost the multiplier hook reads: RewardSum over the cost (after cost_to_reward).
 _target_: torchrl.envs.RewardSum
 in_keys: [cost]

@@ -1,4 +1,3 @@
-# @package transform.episode_totals
 # episode_reward and episode_cost (hcrl_torchrl.envs.episode_totals: one RewardSum over reward and cost).
 _target_: hcrl_torchrl.envs.episode_totals
 reward_key: reward
