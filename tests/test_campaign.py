@@ -269,3 +269,27 @@ def test_the_all_tasks_campaign_parses_in_its_order():
     assert all(j.seed == 0 for j in jobs[32:60]) and all(j.seed == 1 for j in jobs[60:])
     assert {j.env for j in jobs[32:52]} == envs == {j.env for j in jobs[60:]}
     assert all(j.schedule_frames == {"dsac": 1_000_000, "ppo": 10_000_000}[j.algorithm] for j in jobs[20:])
+
+
+@pytest.mark.slow  # builds a wheel (pip fetches setuptools for the isolated build) and runs two tiny runs from it
+def test_a_campaign_runs_from_an_installed_wheel_outside_the_clone(tmp_path):
+    """``pip wheel`` of the project, its files installed (not editable) in a directory of their own, and the
+    campaign run as ``python -m hcrl_torchrl.cli.campaign`` from a directory outside the clone: the package's
+    configs and script modules are what the runs use."""
+    dist, site, work = tmp_path / "dist", tmp_path / "site", tmp_path / "work"
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(dist), str(ROOT)], check=True,
+                   capture_output=True, timeout=600)
+    (wheel,) = dist.glob("hcrl_torchrl-*.whl")
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(site), str(wheel)],
+                   check=True, capture_output=True, timeout=300)
+    work.mkdir()
+    env = {**os.environ, "PYTHONPATH": str(site), "OMP_NUM_THREADS": "1"}
+    where = subprocess.run([sys.executable, "-c", "import hcrl_torchrl; print(hcrl_torchrl.__file__)"], env=env,
+                           cwd=work, capture_output=True, text=True, check=True).stdout
+    assert where.startswith(str(site)), where
+    proc = subprocess.run([sys.executable, "-m", "hcrl_torchrl.cli.campaign", "campaign=tiny", "hours=0.2",
+                           "jobs=1", "poll_s=0.5", "min_start_s=0"], env=env, cwd=work, capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    done = sorted(p.parent.name for p in (work / "docs" / "results" / "tiny").glob("*/*/eval.json"))
+    assert done == ["dsac_hlag_rho0.9_seed0", "dsac_lag_seed0"], proc.stdout

@@ -197,12 +197,17 @@ def test_help_lists_the_torchrl_groups():
     assert "transform:" in out and "vec_norm_v2" in out and "reward_scaling" in out
 
 
-def test_a_bad_group_value_fails_before_any_file_is_written(tmp_path):
+@pytest.mark.parametrize("override,message", [
+    ("collector=fast", "Could not find 'collector/fast'"),
+    ("collector.num_workrs=2", "Could not override 'collector.num_workrs'"),
+])
+def test_a_bad_group_value_or_key_fails_before_any_file_is_written(tmp_path, override, message):
     run_dir = tmp_path / "run"
-    proc = subprocess.run([sys.executable, str(ROOT / "sota-implementations" / "dsac_hlag.py"), "collector=fast",
+    proc = subprocess.run([sys.executable, str(ROOT / "sota-implementations" / "dsac_hlag.py"), override,
                            f"hydra.run.dir={run_dir}"], capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert proc.returncode != 0 and "Could not find 'collector/fast'" in proc.stderr
-    assert "Available options" in proc.stderr and "multi_sync" in proc.stderr
+    assert proc.returncode != 0 and message in proc.stderr, proc.stderr[-2000:]
+    if override.startswith("collector="):
+        assert "Available options" in proc.stderr and "multi_sync" in proc.stderr
     assert not run_dir.exists()
 
 

@@ -241,3 +241,46 @@ def test_random_baseline_is_the_trained_runs_evaluation_of_a_random_policy(tmp_p
     assert results[0]["TAR"] == results[1]["TAR"] != results[2]["TAR"]
     out = write_report([tmp_path], tmp_path / "report")
     assert [r["method"] for r in out["rows"]] == ["Random (uniform)"] and out["rows"][0]["seeds"] == 3
+
+
+def _write_trace(run_dir: Path, frames, stats: dict, lagrange) -> None:
+    harmonic = run_dir / "logs" / "scalars" / "harmonic"
+    harmonic.mkdir(parents=True)
+    for key, values in stats.items():
+        (harmonic / f"{key}.csv").write_text("".join(f"{f},{v}\n" for f, v in zip(frames, values)))
+    (run_dir / "logs" / "scalars" / "lagrange.csv").write_text("".join(f"{f},{v}\n" for f, v in zip(frames, lagrange)))
+
+
+def test_the_harmonic_step_is_reconstructed_from_the_logged_statistics(tmp_path):
+    """Statistics of real solves (hcrl_torchrl.harmonic on random gradients, the cost binding and not): the
+    reconstruction finds ||g_c|| / ||g_r|| and the effective multiplier w_c / w_r of each solve."""
+    import torch
+
+    from hcrl_torchrl.harmonic import gram, harmonic_weights
+    from hcrl_torchrl.training.mechanism import harmonic_trace, reconstruct, summarise
+
+    gen = torch.Generator().manual_seed(0)
+    stats, truth, lams = {k: [] for k in ("alpha", "cos", "rho", "norm_ratio", "dot_r", "dot_c")}, [], []
+    # a* = 0 (cost binding) three times, a* = 1 once, then interior a* (both decrease equally)
+    for scale, lam, mix in ((0.02, 0.1, -0.01), (0.5, 0.3, -0.25), (3.0, 2.0, -1.5), (0.05, 0.1, -0.025),
+                            (1.0, 1.0, 0.0), (1.0, 0.5, 0.2)):
+        g_r = torch.randn(50, generator=gen, dtype=torch.float64)
+        g_c = scale * torch.randn(50, generator=gen, dtype=torch.float64) + mix * g_r
+        s = harmonic_weights(gram(g_r, g_c), lam, 0.9, adaptive=True)
+        for key in stats:
+            stats[key].append(float(getattr(s, key)))
+        truth.append((float(g_c.norm() / g_r.norm()), float(s.w_c / s.w_r)))
+        lams.append(lam)
+    run_dir = tmp_path / "run"
+    _write_trace(run_dir, [1000 * (i + 1) for i in range(len(lams))], stats, lams)
+    assert 0 < stats["alpha"][-1] < 1 and stats["alpha"][0] == 0 and stats["alpha"][2] == 1
+    trace = harmonic_trace(run_dir)
+    rec = reconstruct(trace)
+    for i, (ratio, lambda_eff) in enumerate(truth):
+        assert rec["grad_ratio"][i] == pytest.approx(ratio, rel=0.01), i
+        assert rec["lambda_eff"][i] == pytest.approx(lambda_eff, rel=0.01), i
+        assert rec["fit_error"][i] < 0.01
+    summary = summarise(trace)
+    assert summary["batches"] == 6 and summary["alpha0_share"] == pytest.approx(3 / 6)
+    assert summary["alpha1_share"] == pytest.approx(1 / 6)
+    assert harmonic_trace(tmp_path / "nothing") is None

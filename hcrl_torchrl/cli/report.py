@@ -4,6 +4,7 @@
 """
 
 import argparse
+from pathlib import Path
 
 from hcrl_torchrl.training.report import write_report
 
@@ -17,7 +18,7 @@ def main():
     table = write_report(args.runs, args.out)
     print(open(f"{args.out}/report.md").read())
     print(f"{len(table['rows'])} cells -> {args.out}/report.md, report.csv, tar_cost.png, curves.png, "
-          "curves_updates.png")
+          "curves_updates.png" + (", harmonic.png" if (Path(args.out) / "harmonic.png").exists() else ""))
 
 
 if __name__ == "__main__":

@@ -323,11 +323,17 @@ def status_table(jobs: list[Job]) -> str:
     return "\n".join(["| task | run | state | frames |", "|---|---|---|---|", *rows, "", summary])
 
 
+# each run's small files, copied to the committed results: its progress, evaluation and config, and the logged
+# harmonic statistics and multiplier (what hcrl_torchrl.training.mechanism reads; ~100 lines each)
+SMALL_FILES = ("progress.json", "eval.json", "config.yaml", "logs/scalars/lagrange.csv",
+               *(f"logs/scalars/harmonic/{k}.csv" for k in ("alpha", "cos", "rho", "norm_ratio", "dot_r", "dot_c")))
+
+
 def sync_results(jobs: list[Job], root: Path, results: Path) -> int:
-    """Copy each run's small files (progress.json, eval.json, config.yaml) under ``results``; returns the count."""
+    """Copy each run's :data:`SMALL_FILES` under ``results``; returns the count."""
     copied = 0
     for job in jobs:
-        for name in ("progress.json", "eval.json", "config.yaml"):
+        for name in SMALL_FILES:
             src = job.run_dir / name
             if src.exists():
                 dst = Path(results) / job.run_dir.relative_to(root) / name

@@ -1,0 +1,95 @@
+"""What the harmonic step reduced to in a run, from the statistics the wrapper logs (issue 26, item 5).
+
+Per logged batch the runs record the means of the wrapper's ``alpha`` (a*), ``cos`` (cos(g_r, g_c)), ``rho``,
+``norm_ratio`` (||h|| / ||g_hat||), ``dot_r`` (<g_r, h>) and ``dot_c`` (<g_c, h>), and the multiplier
+``lagrange``. The step is h = g_hat + R d / ||d||, d = a* g_r + (1 - a*) g_c, R = rho ||g_hat||, g_hat = g_r +
+lambda g_c; as a weighted sum, h = w_r g_r + w_c g_c with w_r = 1 + R a* / ||d|| and w_c = lambda + R (1 - a*) /
+||d||, so the harmonic actor moves as a Lagrangian one would with the multiplier ``lambda_eff = w_c / w_r``.
+The gradients' norm ratio x = ||g_c|| / ||g_r|| is not logged; it is the x for which these formulas give the
+logged dot_c / dot_r (found on a log grid), and the logged norm_ratio checks the fit (``fit_error``: batch means
+of non-linear statistics, so a few per cent is expected).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["STATS", "harmonic_trace", "reconstruct", "summarise"]
+
+STATS = ("alpha", "cos", "rho", "norm_ratio", "dot_r", "dot_c")
+_GRID = np.logspace(-4, 4, 4001)
+
+
+def _scalars(path: Path) -> dict[int, float]:
+    with open(path) as f:
+        return {int(float(row[0])): float(row[1]) for row in csv.reader(f) if row}
+
+
+def harmonic_trace(run_dir) -> dict[str, np.ndarray] | None:
+    """The run's logged harmonic statistics and multiplier at the frames all of them were logged (arrays keyed
+    ``frames``, :data:`STATS` and ``lagrange``), or None for a run without them (not HLag, or no logs)."""
+    scalars = Path(run_dir) / "logs" / "scalars"
+    files = {k: scalars / "harmonic" / f"{k}.csv" for k in STATS} | {"lagrange": scalars / "lagrange.csv"}
+    if not all(p.exists() for p in files.values()):
+        return None
+    series = {k: _scalars(p) for k, p in files.items()}
+    frames = sorted(set.intersection(*(set(s) for s in series.values())))
+    if not frames:
+        return None
+    return {"frames": np.array(frames), **{k: np.array([s[f] for f in frames]) for k, s in series.items()}}
+
+
+def _model(x: np.ndarray, alpha: float, cos: float, rho: float, lam: float) -> dict[str, np.ndarray]:
+    """With ||g_r|| = 1 and ||g_c|| = x: dot_r, dot_c, norm_ratio, w_r, w_c of the step."""
+    g_hat = np.sqrt(np.maximum(1 + 2 * lam * x * cos + lam ** 2 * x ** 2, 0.0))
+    d = np.sqrt(np.maximum(alpha ** 2 + 2 * alpha * (1 - alpha) * x * cos + (1 - alpha) ** 2 * x ** 2, 1e-300))
+    r = rho * g_hat
+    w_r, w_c = 1 + r * alpha / d, lam + r * (1 - alpha) / d
+    dot_r = w_r + w_c * x * cos  # <g_r, h> with h = w_r g_r + w_c g_c
+    dot_c = w_r * x * cos + w_c * x ** 2
+    norm = np.sqrt(np.maximum(w_r ** 2 + 2 * w_r * w_c * x * cos + w_c ** 2 * x ** 2, 0.0))
+    return {"dot_r": dot_r, "dot_c": dot_c, "norm_ratio": norm / np.maximum(g_hat, 1e-300), "w_r": w_r, "w_c": w_c}
+
+
+def reconstruct(trace: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Per logged batch: ``grad_ratio`` (||g_c|| / ||g_r||), ``lambda_eff`` (w_c / w_r), ``push`` (R (1 - a*) /
+    ||d|| / lambda_eff: the share of the cost weight that the trust region adds) and ``fit_error`` (relative
+    error of the reconstructed norm_ratio against the logged one)."""
+    out = {k: np.full(len(trace["frames"]), math.nan) for k in ("grad_ratio", "lambda_eff", "push", "fit_error")}
+    for i in range(len(trace["frames"])):
+        alpha, cos, rho, lam = (float(trace[k][i]) for k in ("alpha", "cos", "rho", "lagrange"))
+        dot_r, dot_c = float(trace["dot_r"][i]), float(trace["dot_c"][i])
+        if not all(map(math.isfinite, (alpha, cos, rho, lam, dot_r, dot_c))) or dot_r == 0:
+            continue
+        model = _model(_GRID, alpha, cos, rho, lam)
+        # the ratio dot_c / dot_r is free of the gradients' common scale: match it
+        with np.errstate(divide="ignore", invalid="ignore"):
+            mismatch = np.abs(model["dot_c"] / model["dot_r"] - dot_c / dot_r)
+        j = int(np.nanargmin(mismatch))
+        out["grad_ratio"][i] = _GRID[j]
+        out["lambda_eff"][i] = model["w_c"][j] / model["w_r"][j]
+        out["push"][i] = (model["w_c"][j] - lam) / model["w_c"][j] if model["w_c"][j] > 0 else math.nan
+        logged = float(trace["norm_ratio"][i])
+        out["fit_error"][i] = abs(model["norm_ratio"][j] - logged) / logged if logged > 0 else math.nan
+    return out
+
+
+def summarise(trace: dict[str, np.ndarray]) -> dict[str, float]:
+    """The run's step in a few numbers: the share of logged batches at a* = 0 (the cost binding), at a* = 1 (the
+    reward binding) and in between; medians (and ranges) of cos, rho, the norm ratio and the multiplier; and the
+    median effective multiplier against the logged one."""
+    rec = reconstruct(trace)
+    alpha = trace["alpha"]
+    n = len(alpha)
+    med = lambda v: float(np.nanmedian(v)) if np.isfinite(v).any() else math.nan  # noqa: E731
+    return {
+        "batches": n, "alpha0_share": float(np.mean(alpha <= 1e-6)), "alpha1_share": float(np.mean(alpha >= 1 - 1e-6)),
+        "cos_median": med(trace["cos"]), "cos_min": float(np.min(trace["cos"])), "cos_max": float(np.max(trace["cos"])),
+        "rho_median": med(trace["rho"]), "grad_ratio_median": med(rec["grad_ratio"]),
+        "lagrange_median": med(trace["lagrange"]), "lambda_eff_median": med(rec["lambda_eff"]),
+        "push_median": med(rec["push"]), "fit_error_median": med(rec["fit_error"]),
+    }
