@@ -40,3 +40,10 @@ def test_markdown_python_blocks_run(path, tmp_path, monkeypatch, capsys):
 
 def test_every_page_with_code_is_checked():
     assert {p.name for p in DOCS if python_blocks(p)} >= {"README.md", "objectives.md", "torchrl_pipelines.md"}
+
+
+def test_every_python_block_asserts_its_outcome():
+    """A block that only runs cannot catch a doc that drifted from the code: each states its outcome."""
+    silent = [f"{p.name}[block {i}]" for p in DOCS for i, b in enumerate(python_blocks(p))
+              if not re.search(r"^\s*assert |pytest\.raises", b, flags=re.M)]
+    assert not silent, silent
