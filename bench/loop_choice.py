@@ -17,7 +17,6 @@ Last line: a JSON object of the headline figures.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import subprocess

@@ -18,6 +18,8 @@ from pathlib import Path
 import torch
 from torchrl.data.replay_buffers import Sampler, Storage
 
+from .validation import check_number
+
 __all__ = ["TensorPrioritizedSampler", "prioritized_sampler", "torchrl_segment_trees_load"]
 
 
@@ -28,12 +30,6 @@ def torchrl_segment_trees_load() -> bool:
     return prioritized.SumSegmentTreeFp32 is not None and prioritized.MinSegmentTreeFp32 is not None
 
 
-def _check(name: str, value, low: float, *, low_open: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or value < low or (low_open and value == low):
-        raise ValueError(f"{name} must be a number {'>' if low_open else '>='} {low}, got {value!r}")
-    return float(value)
-
-
 class TensorPrioritizedSampler(Sampler):
     """Sample stored transition i with probability p_i / sum_j p_j, p_i = (|priority_i| + eps) ** alpha; a new
     transition gets the largest priority seen so far. The sample info holds ``priority_weight``
@@ -42,10 +38,10 @@ class TensorPrioritizedSampler(Sampler):
 
     def __init__(self, max_capacity: int, alpha: float, beta: float, eps: float = 1e-8,
                  dtype: torch.dtype = torch.float64) -> None:
-        if isinstance(max_capacity, bool) or not isinstance(max_capacity, int) or max_capacity < 1:
-            raise ValueError(f"max_capacity must be an integer >= 1, got {max_capacity!r}")
-        self.alpha, self.beta = _check("alpha", alpha, 0.0), _check("beta", beta, 0.0)
-        self.eps = _check("eps", eps, 0.0, low_open=True)
+        check_number("max_capacity", max_capacity, low=1, integer=True, type_error=ValueError)
+        self.alpha = check_number("alpha", alpha, low=0.0, type_error=ValueError)
+        self.beta = check_number("beta", beta, low=0.0, type_error=ValueError)
+        self.eps = check_number("eps", eps, low=0.0, low_open=True, type_error=ValueError)
         self.max_capacity = max_capacity
         self._priority = torch.zeros(max_capacity, dtype=dtype)
         self._max_priority = 1.0

@@ -133,8 +133,8 @@ def test_tensor_prioritized_sampler_round_trips_a_checkpoint(tmp_path):
 
 @pytest.mark.parametrize("kwargs,message", [
     (dict(max_capacity=0, alpha=0.5, beta=0.5), "max_capacity must be an integer >= 1, got 0"),
-    (dict(max_capacity=4, alpha=-1, beta=0.5), "alpha must be a number >= 0.0, got -1"),
-    (dict(max_capacity=4, alpha=0.5, beta=0.5, eps=0), "eps must be a number > 0.0, got 0"),
+    (dict(max_capacity=4, alpha=-1, beta=0.5), "alpha must be a finite number >= 0, got -1"),
+    (dict(max_capacity=4, alpha=0.5, beta=0.5, eps=0), "eps must be a finite number > 0, got 0"),
 ])
 def test_tensor_prioritized_sampler_refuses_bad_arguments(kwargs, message):
     with pytest.raises(ValueError, match=message):
@@ -226,3 +226,23 @@ def test_dsac_script_trains_with_multi_sync_workers_memmap_storage_and_prioritiz
     assert saved.collector._target_ == "torchrl.collectors.MultiSyncCollector"
     assert saved.replay_buffer.storage._target_ == "torchrl.data.LazyMemmapStorage"
     assert list(saved.transform) == ["reward_scaling"]
+
+
+def test_the_sampler_pickled_for_a_worker_takes_the_same_decision_and_draws_the_same_actions():
+    """Multiprocess collectors pickle the policy: TanhNormalSampler travels as its actor and decides again
+    where it lands; the copy's draws equal the original's (and the public path's) for the same seed."""
+    import pickle
+
+    env = make_env("SafetyHopperVelocity-v1", seed=0)
+    sampler = _policy(env)
+    copy = pickle.loads(pickle.dumps(sampler))
+    assert sampler.fast_path.active  # the shortcut is what travels and is compared
+    assert copy.fast_path.active == sampler.fast_path.active and copy.fast_path.reason == sampler.fast_path.reason
+    obs = TensorDict(observation=torch.randn(5, env.observation_spec["observation"].shape[-1]), batch_size=[5])
+    outs = []
+    for module in (sampler, copy, sampler.actor):
+        torch.manual_seed(3)
+        outs.append(module(obs.clone()))
+    for out in outs[1:]:
+        assert torch.equal(out["action"], outs[0]["action"])
+        assert torch.equal(out["action_log_prob"], outs[0]["action_log_prob"])

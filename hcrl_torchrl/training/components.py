@@ -18,10 +18,11 @@ from torchrl.data.replay_buffers import Sampler, Storage
 from torchrl.envs import Transform, TransformedEnv
 
 from ..replay import TensorPrioritizedSampler
+from ..validation import check_number
 
-__all__ = ["DEFAULT_COLLECTOR", "build_transforms", "check_components", "make_collector", "make_replay_buffer",
-           "collects_in_workers", "is_prioritized", "sync_eval_transforms", "worker_env_factory",
-           "worker_seed"]
+__all__ = ["DEFAULT_COLLECTOR", "build_transforms", "check_components", "collects_in_workers", "eval_transforms",
+           "is_prioritized", "make_collector", "make_replay_buffer", "make_training_env", "sync_eval_transforms",
+           "training_transforms", "worker_env_factory", "worker_seed"]
 
 DEFAULT_COLLECTOR = {"_target_": "torchrl.collectors.Collector"}
 _REPLAY_BUFFER = {"_target_": "torchrl.data.ReplayBuffer", "batch_size": 256,
@@ -81,18 +82,23 @@ def collects_in_workers(cfg: DictConfig) -> bool:
     return issubclass(_collector_class(cfg), _MultiCollector)
 
 
+def make_training_env(cfg: DictConfig, seed: int, device):
+    """The run's training env: ``make_env`` of ``cfg.env`` with the ``transform`` entries that apply to training
+    (the in-process collector's, or one collector worker's)."""
+    from ..envs import make_env
+
+    env = make_env(cfg.env.id, seed=seed, num_envs=cfg.env.num_envs, device=device, backend=cfg.env.backend)
+    return training_transforms(cfg, env)
+
+
 def worker_env_factory(cfg: DictConfig, device):
-    """``factory(seed) -> env``: a collector worker's training env, with the ``transform`` entries that apply to
-    it (a top-level function of picklable arguments: it is sent to the worker processes)."""
+    """``factory(seed) -> env``: a collector worker's training env (:func:`make_training_env`; a top-level
+    function of picklable arguments: it is sent to the worker processes)."""
     return functools.partial(_worker_env, OmegaConf.to_container(cfg, resolve=True), str(device))
 
 
 def _worker_env(cfg: dict, device: str, seed: int):
-    from ..envs import make_env
-
-    cfg = OmegaConf.create(cfg)
-    env = make_env(cfg.env.id, seed=seed, num_envs=cfg.env.num_envs, device=device, backend=cfg.env.backend)
-    return build_transforms(cfg, env, None)[0]
+    return make_training_env(OmegaConf.create(cfg), seed, device)
 
 
 def check_components(cfg: DictConfig, algorithm: str | None) -> None:
@@ -101,9 +107,7 @@ def check_components(cfg: DictConfig, algorithm: str | None) -> None:
     cls = _collector_class(cfg)
     node = _node(cfg, "collector", DEFAULT_COLLECTOR)
     if issubclass(cls, _MultiCollector):
-        workers = node.get("num_workers")
-        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-            raise ValueError(f"collector.num_workers must be an integer >= 1, got {workers!r}")
+        check_number("collector.num_workers", node.get("num_workers"), low=1, integer=True, type_error=ValueError)
         stateful = [name for name, t in _transform_nodes(cfg) if hasattr(_class(name, t, Transform), "freeze")]
         if stateful:
             raise ValueError(f"transform {stateful} keeps statistics in the env, which a {cls.__name__}'s workers "
@@ -115,12 +119,9 @@ def check_components(cfg: DictConfig, algorithm: str | None) -> None:
         _class("replay_buffer", rb, ReplayBuffer)
         _class("replay_buffer.storage", rb["storage"], Storage)
         _class("replay_buffer.sampler", rb["sampler"], Sampler)
-        size = rb["storage"].get("max_size")
-        if isinstance(size, bool) or not isinstance(size, int) or size < 1:
-            raise ValueError(f"replay_buffer.storage.max_size must be an integer >= 1, got {size!r}")
-        batch = rb.get("batch_size")
-        if isinstance(batch, bool) or not isinstance(batch, int) or batch < 1:
-            raise ValueError(f"replay_buffer.batch_size must be an integer >= 1, got {batch!r}")
+        check_number("replay_buffer.storage.max_size", rb["storage"].get("max_size"), low=1, integer=True,
+                     type_error=ValueError)
+        check_number("replay_buffer.batch_size", rb.get("batch_size"), low=1, integer=True, type_error=ValueError)
 
 
 def _transform_nodes(cfg: DictConfig) -> list[tuple[str, dict]]:
@@ -140,30 +141,38 @@ def _reward_only(transform: Transform, reward_keys=("reward",)) -> bool:
     return bool(keys) and all((k[-1] if isinstance(k, tuple) else k) in reward_keys for k in keys)
 
 
-def build_transforms(cfg: DictConfig, env, eval_env):
-    """The ``transform`` entries appended, in order, to the training env, and those that change what the policy
-    sees also to the evaluation env (a stateful one, e.g. VecNormV2, as a frozen copy: see
-    :func:`sync_eval_transforms`). Returns the two envs (unchanged when no transform is chosen)."""
-    nodes = _transform_nodes(cfg)
-    if not nodes:
-        return env, eval_env
-    train_t, eval_t = [], []
-    for name, node in nodes:
-        transform = _build(f"transform.{name}", node, Transform)
-        train_t.append(transform)
-        if not _reward_only(transform):
-            copy = _build(f"transform.{name}", node, Transform)
-            if hasattr(copy, "freeze"):
-                copy.freeze()
-            eval_t.append(copy)
+def _append(env, transforms: list[Transform]):
+    if not transforms:
+        return env
     env = TransformedEnv(env)
-    for t in train_t:
+    for t in transforms:
         env.append_transform(t)
-    if eval_t and eval_env is not None:
-        eval_env = TransformedEnv(eval_env)
-        for t in eval_t:
-            eval_env.append_transform(t)
-    return env, eval_env
+    return env
+
+
+def training_transforms(cfg: DictConfig, env):
+    """``env`` with the ``transform`` entries appended in order (``env`` itself when none is chosen)."""
+    return _append(env, [_build(f"transform.{name}", node, Transform) for name, node in _transform_nodes(cfg)])
+
+
+def eval_transforms(cfg: DictConfig, env, eval_env):
+    """``eval_env`` with the entries that change what the policy sees (not reward-only ones, see
+    :func:`_reward_only`), a stateful one (VecNormV2) as a frozen copy that :func:`sync_eval_transforms` feeds
+    with the training env's statistics."""
+    kept = []
+    for name, node in _transform_nodes(cfg):
+        transform = _build(f"transform.{name}", node, Transform)
+        if not _reward_only(transform):
+            if hasattr(transform, "freeze"):
+                transform.freeze()
+            kept.append(transform)
+    return _append(eval_env, kept)
+
+
+def build_transforms(cfg: DictConfig, env, eval_env):
+    """(training env, evaluation env) with their transforms (:func:`training_transforms`,
+    :func:`eval_transforms`)."""
+    return training_transforms(cfg, env), eval_transforms(cfg, env, eval_env)
 
 
 def sync_eval_transforms(env, eval_env) -> None:

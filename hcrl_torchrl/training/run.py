@@ -26,7 +26,8 @@ from tqdm import tqdm
 from ..constraints import constraint_spec
 from ..envs import make_env, resolve_device
 from ..state import global_rng_state, set_global_rng_state
-from .components import build_transforms, collects_in_workers, sync_eval_transforms, worker_env_factory
+from .components import (collects_in_workers, eval_transforms, make_training_env, sync_eval_transforms,
+                         worker_env_factory)
 from .config import check_config, migrate_deprecated_keys
 
 __all__ = ["Run", "evaluate"]
@@ -254,9 +255,9 @@ class Run:
         """(training env, evaluation env), the latter seeded apart from the former."""
         cfg = self.cfg
         # the backend is the config's (native by default), never "whatever happens to import"
-        env = make_env(cfg.env.id, seed=cfg.seed, num_envs=cfg.env.num_envs, device=self.device, backend=cfg.env.backend)
+        env = make_training_env(cfg, cfg.seed, self.device)  # the transform group's entries, in order
         eval_env = make_env(cfg.env.id, seed=cfg.seed + 10_000, device=self.device, backend=cfg.env.backend)
-        env, eval_env = build_transforms(cfg, env, eval_env)  # the transform group's entries, in order
+        eval_env = eval_transforms(cfg, env, eval_env)  # those that change what the policy sees, frozen
         self.env, self.eval_env = env, eval_env
         # a multi-process collector steps envs of its own (env_factory); this one then gives the specs only
         self.collects_in_workers = collects_in_workers(cfg)
