@@ -378,7 +378,8 @@ def test_the_maths_core_imports_without_torchrl():
     import subprocess
     import sys
 
-    code = ("import sys, hcrl_torchrl.harmonic, hcrl_torchrl.optim\n"
+    code = ("import sys, hcrl_torchrl.harmonic, hcrl_torchrl.backward, hcrl_torchrl.optim\n"
+            "from hcrl_torchrl.backward import harmonic_backward\n"
             "from hcrl_torchrl import HarmonicGradientOptimizerWrapper, LagrangeMultiplier, constraint_spec\n"
             "heavy = sorted({m.split('.')[0] for m in sys.modules} & {'torchrl', 'tensordict'})\n"
             "assert not heavy, heavy\n"

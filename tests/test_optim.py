@@ -321,7 +321,7 @@ def test_falls_back_to_sequential_backward():
     td["loss_actor"] = NoVmap.apply(td["loss_actor"]) / 2  # same value and gradient
     with pytest.warns(UserWarning, match="batched backward failed"):
         opt.step(td)
-    assert opt._batched_ok is False
+    assert opt.gradients.batched is False
     for p, p_ref in zip(model.trunk.parameters(), ref.trunk.parameters()):
         torch.testing.assert_close(p.grad, grads[p_ref], rtol=1e-5, atol=1e-6)
 
@@ -442,7 +442,7 @@ def test_last_stats_cleared_when_nothing_is_shared():
 def test_combination_with_device_scalar_weights_equals_host_weights(have_grad, monkeypatch):
     """The write of h = w_r g_r + w_c g_c into .grad: the accelerator path (0-d tensor weights, no host read,
     forced here on CPU tensors) gives what the CPU path (Python-float weights) gives, setting or adding."""
-    from hcrl_torchrl import optim as optim_module
+    from hcrl_torchrl import backward as optim_module
 
     gen = torch.Generator().manual_seed(3)
     shapes = [(5, 3), (5,), (2, 5)]
@@ -479,7 +479,7 @@ def test_combination_with_device_scalar_weights_equals_host_weights(have_grad, m
 def test_combination_is_written_into_owned_gradient_buffers_only():
     """``.grad = h`` reuses g_r's buffer when it is this step's own (contiguous, not a view); a view (a batched
     backward's row, an expanded gradient) is left as it was and h gets a buffer of its own."""
-    from hcrl_torchrl import optim as optim_module
+    from hcrl_torchrl import backward as optim_module
 
     owned = torch.tensor([1.0, 2.0])
     batched = torch.tensor([[1.0, 2.0], [3.0, 4.0]])
@@ -544,3 +544,86 @@ def test_a_harmonic_gradient_discarded_before_any_step_warns():
         opt.backward(model.losses(x))
         opt.step()
     assert not [w for w in caught if "discarded" in str(w.message)]
+
+
+# --- the step as a function, and the wrapper as its optimizer facade --------------------------------------
+@pytest.mark.parametrize("mode", ["sequential", "batched"])
+def test_harmonic_backward_is_the_wrappers_step_bit_for_bit(mode):
+    """``harmonic_backward`` on the three tensors writes the .grad the wrapper writes from the loss mapping, and
+    returns the same statistics; both equal the hand-made harmonic step."""
+    from hcrl_torchrl.backward import ObjectiveGradients, harmonic_backward
+
+    model, x = make(21)
+    twin = copy.deepcopy(model)
+    grads = expected_grads(copy.deepcopy(model), x)
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1), backward=mode)
+    assert opt.backward(model.losses(x))
+    td = twin.losses(x)
+    step = harmonic_backward(td["loss_actor"], td["loss_actor_cost"], td["lagrange"], list(twin.parameters()),
+                             rho0=0.9, adaptive=True, gradients=ObjectiveGradients(mode))
+    assert step.written and step.stats.keys() == opt.last_stats.keys()
+    for name, value in step.stats.items():
+        assert torch.equal(value, opt.last_stats[name]), name
+    for (name, p), q in zip(model.named_parameters(), twin.parameters()):
+        assert (p.grad is None) == (q.grad is None) and (p.grad is None or torch.equal(p.grad, q.grad)), name
+    for p_ref, p in zip(grads, [*model.trunk.parameters(), *model.reward_head.parameters(),
+                                *model.cost_head.parameters()]):
+        torch.testing.assert_close(p.grad, grads[p_ref], rtol=1e-5, atol=1e-6)
+    assert model.unused.weight.grad is None
+
+
+def test_harmonic_backward_policies_and_input_errors():
+    """The non-finite policies are objects: skip counts and writes nothing, raise names the input; bad inputs
+    are refused before any gradient is computed."""
+    from hcrl_torchrl.backward import SkipNonFinite, harmonic_backward
+
+    model, x = make(22)
+    params = list(model.parameters())
+    td = model.losses(x)
+    skip = SkipNonFinite()
+    step = harmonic_backward(td["loss_actor"] * float("nan"), td["loss_actor_cost"], 0.5, params, nonfinite=skip)
+    assert not step.written and skip.skipped == 1 and all(p.grad is None for p in params)
+    td = model.losses(x)
+    with pytest.raises(FloatingPointError, match=r"non-finite value of the cost loss \(inf\)"):
+        harmonic_backward(td["loss_actor"], td["loss_actor_cost"] * float("inf"), 0.5, params)
+    td = model.losses(x)
+    with pytest.raises(ValueError, match="the multiplier must be >= 0, got -0.5"):
+        harmonic_backward(td["loss_actor"], td["loss_actor_cost"], -0.5, params)
+    with pytest.raises(ValueError, match=r"the reward loss must be a scalar tensor, got \(16, 1\)"):
+        harmonic_backward(model.reward_head(model.trunk(x)), td["loss_actor_cost"], 0.5, params)
+    with pytest.raises(ValueError, match=r"rho0 must be in \[0, 1\), got 1.5"):
+        harmonic_backward(td["loss_actor"], td["loss_actor_cost"], 0.5, params, rho0=1.5)
+    with pytest.raises(ValueError, match="nonfinite must be one of"):
+        harmonic_backward(td["loss_actor"], td["loss_actor_cost"], 0.5, params, nonfinite="ignore")
+    assert all(p.grad is None for p in params)
+
+
+def test_the_facade_is_the_inner_optimizer_live_after_a_load_and_for_hooks():
+    """param_groups, state and defaults are read from the inner optimizer, also after the inner optimizer's own
+    load_state_dict replaced its lists; a scheduler on the wrapper then schedules the inner one; step hooks
+    registered on the wrapper run around the inner step; a pickled wrapper steps like the original."""
+    import pickle
+
+    model, x = make(23)
+    inner = torch.optim.Adam(model.parameters(), lr=1e-2)
+    opt = HarmonicGradientOptimizerWrapper(inner)
+    opt.step(model.losses(x))
+    saved = inner.state_dict()
+    inner.load_state_dict(saved)  # builds new param_groups on the inner optimizer
+    assert opt.param_groups is inner.param_groups and opt.state is inner.state and opt.defaults is inner.defaults
+    sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=0.5)
+    calls = []
+    pre = opt.register_step_pre_hook(lambda o, args, kwargs: calls.append(("pre", o)))
+    post = opt.register_step_post_hook(lambda o, args, kwargs: calls.append(("post", o)))
+    opt.zero_grad()
+    opt.step(model.losses(x))
+    sched.step()
+    assert inner.param_groups[0]["lr"] == pytest.approx(5e-3)
+    assert calls == [("pre", inner), ("post", inner)]
+    pre.remove(), post.remove()
+    clone = pickle.loads(pickle.dumps((model, opt)))
+    for m, o in ((model, opt), clone):
+        o.zero_grad()
+        o.step(m.losses(x))
+    for p, q in zip(model.parameters(), clone[0].parameters()):
+        assert torch.equal(p, q)
