@@ -1,14 +1,16 @@
 """hcrl_torchrl: Harmonic Constrained RL (HCRL) for TorchRL.
 
-Top level: the harmonic solve (:mod:`.harmonic`) and its optimizer wrapper (:mod:`.optim`), the multipliers
-(:mod:`.multipliers`), the constraint-method specs (:mod:`.constraints`), CPO's trust-region step
-(:mod:`.cpo`), argument checks (:mod:`.validation`) and state snapshots (:mod:`.state`). Subpackages:
+Top level: the harmonic solve (:mod:`.harmonic`), the harmonic step as a function (:mod:`.backward`) and its
+optimizer facade (:mod:`.optim`), the multipliers (:mod:`.multipliers`), the constraint methods as strategy
+objects (:mod:`.constraints`), CPO's trust-region step (:mod:`.cpo`), argument checks (:mod:`.validation`) and state snapshots (:mod:`.state`). Subpackages:
 :mod:`.objectives` (TensorDict losses), :mod:`.envs` (the tasks), :mod:`.planar` (the planar benchmark),
 :mod:`.training` (agents, loop, runs, campaigns, reports).
 """
 
 from .harmonic import HarmonicStats, adaptive_rho, harmonic_gradient, harmonic_weights
-from .constraints import CONSTRAINTS, ConstraintSpec, constraint_spec, register_constraint
+from .constraints import (CONSTRAINTS, ConstraintMethod, ConstraintSpec, HarmonicLagrangian, PenalizedReward,
+                          TrustRegion, WeightedSum, constraint_method, constraint_spec, register_constraint)
+from .backward import harmonic_backward
 from .multipliers import ConstantMultiplier, IPOBarrier, LagrangeMultiplier, Multiplier, PIDLagrangeMultiplier
 from .optim import HarmonicGradientOptimizerWrapper
 
@@ -36,7 +38,14 @@ def __dir__():
 __all__ = [
     "CONSTRAINTS",
     "ConstantMultiplier",
+    "ConstraintMethod",
     "ConstraintSpec",
+    "HarmonicLagrangian",
+    "PenalizedReward",
+    "TrustRegion",
+    "WeightedSum",
+    "constraint_method",
+    "harmonic_backward",
     "IPOBarrier",
     "Multiplier",
     "constraint_spec",

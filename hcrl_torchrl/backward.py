@@ -83,7 +83,7 @@ class ObjectiveGradients:
     the graph on the first call, a warning and two passes from then on (:attr:`batched` records the outcome).
     ``"sequential"``: two passes, the second over both graphs with an undefined seed for the reward loss, which
     frees its saved tensors without differentiating the reward-only part again. ``"auto"`` (default):
-    sequential on the CPU, where it measures faster (bench/harmonic.py), batched on accelerators.
+    sequential on the CPU, where it measures faster (bench.micro.harmonic), batched on accelerators.
 
     Keep one instance per training loop: it remembers whether the batched backward works.
     """
@@ -110,7 +110,7 @@ class ObjectiveGradients:
 
     def _gradients(self, loss_r: Tensor, loss_c: Tensor, params: list[Tensor]):
         if self.batched is None and self.mode == "auto" and loss_r.device.type == "cpu":
-            self.batched = False  # on the CPU, two passes beat vmap's batched backward (bench/harmonic.py)
+            self.batched = False  # on the CPU, two passes beat vmap's batched backward (bench.micro.harmonic)
         if self.batched is not False:
             probing = self.batched is None
             try:

@@ -31,7 +31,8 @@ from __future__ import annotations
 
 import math
 import threading
-from typing import NamedTuple
+import warnings
+from typing import Any, NamedTuple
 
 import torch
 from torch import Tensor
@@ -240,6 +241,21 @@ class _FloatOps:
         return all(math.isfinite(x) for x in xs)
 
 
+class _Solution(NamedTuple):
+    """What :func:`_solve` returns: the weights of h = w_r g_r + w_c g_c and the diagnostics."""
+
+    w_r: Any
+    w_c: Any
+    alpha: Any
+    cos: Any
+    norm_ratio: Any
+    rho: Any
+    dot_r: Any
+    dot_c: Any
+    h_norm: Any
+    finite: Any
+
+
 def _solve(g_rr, g_rc, g_cc, lam, rho, rho0, ops):
     """Closed-form minimiser of the dual F(a) = <d(a), g_hat> + R ||d(a)|| and the diagnostics.
 
@@ -250,7 +266,7 @@ def _solve(g_rr, g_rc, g_cc, lam, rho, rho0, ops):
     finite = ops.all_finite(g_rr, g_rc, g_cc, lam, rho if rho0 is None else rho0)
     if ops is _FloatOps and not finite:
         nan = math.nan
-        return (nan,) * 5 + (rho if rho0 is None else nan, nan, nan, nan, False)
+        return _Solution(nan, nan, nan, nan, nan, rho if rho0 is None else nan, nan, nan, nan, False)
 
     norm_prod = ops.sqrt(ops.clamp(g_rr * g_cc, 0.0))
     cos = ops.where(norm_prod > 0, ops.clamp(g_rc / ops.where(norm_prod > 0, norm_prod, 1.0), -1.0, 1.0), 0.0 * g_rc)
@@ -290,7 +306,7 @@ def _solve(g_rr, g_rc, g_cc, lam, rho, rho0, ops):
     norm_ratio = ops.where(ghat_pos, h_norm / ops.sqrt(ops.where(ghat_pos, ghat_sq, 1.0)), 1.0 + 0.0 * h_norm)
     # finite inputs must give finite weights; should the arithmetic ever not, the flag says so (no silent NaN)
     finite = (finite and ops.all_finite(w_r, w_c)) if ops is _FloatOps else finite & ops.all_finite(w_r, w_c)
-    return w_r, w_c, alpha, cos, norm_ratio, rho, dot_r, dot_c, h_norm, finite
+    return _Solution(w_r, w_c, alpha, cos, norm_ratio, rho, dot_r, dot_c, h_norm, finite)
 
 
 def _host_scalars(g: Tensor, multiplier, rho) -> tuple[list[float], float, float] | None:
@@ -308,34 +324,43 @@ def _host_scalars(g: Tensor, multiplier, rho) -> tuple[list[float], float, float
     return g.tolist(), scalars[0], scalars[1]
 
 
-def harmonic_weights(g: Tensor, multiplier, rho, *, adaptive: bool = False) -> HarmonicStats:
+def harmonic_weights(g: Tensor, multiplier, rho0=None, *, adaptive: bool = False, rho=None) -> HarmonicStats:
     """Solve the dual of Eq. (1) in closed form from the Gram scalars ``g = (g_rr, g_rc, g_cc)``.
 
     Returns the weights ``(w_r, w_c)`` with ``h = w_r g_r + w_c g_c`` and the diagnostics as float64
     tensors on ``g``'s device. ``g`` may carry batch dimensions (shape ``[..., 3]``, e.g. from
-    :func:`batched_gram`), with ``multiplier`` and ``rho`` broadcastable to ``g.shape[:-1]``: each batch
-    entry is an independent solve. With ``adaptive=True``, ``rho`` is read as rho0 and the radius used is
-    ``rho0 * sin(phi / 2)`` (paper App. B.4). On an accelerator (or under torch.compile) all arithmetic is
-    device tensor arithmetic and nothing is read back to the host; for a single solve on the CPU the same
-    formulas run on Python floats. Arguments are not validated here (see :func:`harmonic_gradient`).
+    :func:`batched_gram`), with ``multiplier`` and ``rho0`` broadcastable to ``g.shape[:-1]``: each batch
+    entry is an independent solve. The trust region's radius factor is ``rho0 * sin(phi / 2)`` with
+    ``adaptive=True`` (paper App. B.4), else ``rho0`` itself. On an accelerator (or under torch.compile) all
+    arithmetic is device tensor arithmetic and nothing is read back to the host; for a single solve on the CPU
+    the same formulas run on Python floats. Arguments are not validated here (see :func:`harmonic_gradient`).
+    ``rho=`` is the deprecated (0.1) keyword of ``rho0``.
     """
-    host = _host_scalars(g, multiplier, rho)
+    if rho is not None:
+        if rho0 is not None:
+            raise TypeError("harmonic_weights takes rho0, or its deprecated name rho, not both")
+        warnings.warn("harmonic_weights(rho=...) is deprecated: the argument is rho0 (the radius factor, made "
+                      "adaptive by adaptive=True)", DeprecationWarning, stacklevel=2)
+        rho0 = rho
+    if rho0 is None:
+        raise TypeError("harmonic_weights() missing the argument rho0")
+    host = _host_scalars(g, multiplier, rho0)
     if host is not None:
         (g_rr, g_rc, g_cc), lam, rho_f = host
         out = _solve(g_rr, g_rc, g_cc, lam, rho_f, rho_f if adaptive else None, _FloatOps)
-        values = torch.tensor(out[:-1], dtype=torch.float64).unbind()
-        finite = torch.tensor(out[-1])
+        solution = _Solution(*torch.tensor(out[:-1], dtype=torch.float64).unbind(), finite=torch.tensor(out.finite))
     else:
         g = g.to(torch.float64)
         g_rr, g_rc, g_cc = g.unbind(-1)
         lam = torch.as_tensor(multiplier, dtype=torch.float64, device=g.device).expand_as(g_rr)
-        rho_t = torch.as_tensor(rho, dtype=torch.float64, device=g.device).expand_as(g_rr)
-        *values, finite = _solve(g_rr, g_rc, g_cc, lam, rho_t, rho_t if adaptive else None, _TensorOps)
+        rho_t = torch.as_tensor(rho0, dtype=torch.float64, device=g.device).expand_as(g_rr)
+        solution = _solve(g_rr, g_rc, g_cc, lam, rho_t, rho_t if adaptive else None, _TensorOps)
         nan = torch.full_like(g_rr, math.nan)
-        values = [torch.where(finite, v, nan) if i != 5 else v for i, v in enumerate(values)]
-    w_r, w_c, alpha, cos, norm_ratio, rho_used, dot_r, dot_c, _ = values
-    return HarmonicStats(w_r=w_r, w_c=w_c, alpha=alpha, cos=cos, rho=rho_used, norm_ratio=norm_ratio,
-                         dot_r=dot_r, dot_c=dot_c, finite=finite)
+        solution = solution._replace(**{name: torch.where(solution.finite, getattr(solution, name), nan)
+                                        for name in solution._fields if name not in ("rho", "finite")})
+    return HarmonicStats(w_r=solution.w_r, w_c=solution.w_c, alpha=solution.alpha, cos=solution.cos,
+                         rho=solution.rho, norm_ratio=solution.norm_ratio, dot_r=solution.dot_r,
+                         dot_c=solution.dot_c, finite=solution.finite)
 
 
 def combine(w_r: Tensor, w_c: Tensor, g_r: Tensor, g_c: Tensor) -> Tensor:

@@ -2,6 +2,7 @@
 
 import doctest
 import importlib
+import importlib.util
 import re
 from pathlib import Path
 
@@ -9,7 +10,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-MODULES = ["hcrl_torchrl.harmonic", "hcrl_torchrl.optim", "hcrl_torchrl.multipliers",
+MODULES = ["hcrl_torchrl.harmonic", "hcrl_torchrl.backward", "hcrl_torchrl.optim", "hcrl_torchrl.multipliers",
            "hcrl_torchrl.objectives.sac", "hcrl_torchrl.objectives.ppo"]
 
 
@@ -47,3 +48,16 @@ def test_every_python_block_asserts_its_outcome():
     silent = [f"{p.name}[block {i}]" for p in DOCS for i, b in enumerate(python_blocks(p))
               if not re.search(r"^\s*assert |pytest\.raises", b, flags=re.M)]
     assert not silent, silent
+
+
+def test_the_architecture_import_graph_is_the_codes():
+    """docs/architecture.md's import graph is what tools/import_graph.py reads from the code now, and the reader
+    sees an import (a lazy one too) that a module adds."""
+    spec = importlib.util.spec_from_file_location("import_graph", ROOT / "tools" / "import_graph.py")
+    graph = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(graph)
+    edges = graph.edges()
+    assert "harmonic" in edges["backward"] and "backward" in edges["optim"]
+    assert not edges["harmonic"] - {"validation"}  # the maths core stays light
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    assert graph.current_block(text) == graph.render(edges), "run python tools/import_graph.py --write"

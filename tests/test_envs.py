@@ -100,7 +100,7 @@ def test_vector_env_seeds_resets_and_specs():
 
 @pytest.mark.parametrize("num_envs", [1, 3])
 def test_worlds_env_skips_step_processing_that_would_change_nothing(num_envs):
-    """WorldsEnv skips EnvBase's per-step reward-shape / done-completion pass: on its step outputs that pass
+    """BatchedGymnasiumEnv skips EnvBase's per-step reward-shape / done-completion pass: on its step outputs that pass
     changes nothing (same keys, shapes, dtypes and values), and with run_type_checks set it still runs."""
     from torchrl.envs import EnvBase
     from torchrl.envs.utils import step_mdp
@@ -125,13 +125,13 @@ def test_worlds_env_skips_step_processing_that_would_change_nothing(num_envs):
 
 @pytest.mark.parametrize("num_envs", [1, 3])
 def test_worlds_env_step_and_maybe_reset_equals_envbase(num_envs, monkeypatch):
-    """WorldsEnv's one-pass step_and_maybe_reset against EnvBase's step + step_mdp + maybe_reset, in TorchRL's
+    """BatchedGymnasiumEnv's one-pass step_and_maybe_reset against EnvBase's step + step_mdp + maybe_reset, in TorchRL's
     Collector with the training scripts' sampler: the same batches, key for key and bit for bit, over episodes
     that end and reset (partially, for several worlds); with run_type_checks EnvBase's path runs."""
     from torchrl.collectors import Collector
     from torchrl.envs import EnvBase
 
-    from hcrl_torchrl.envs.worlds import WorldsEnv
+    from hcrl_torchrl.envs.worlds import BatchedGymnasiumEnv
     from hcrl_torchrl.modules import TanhNormalSampler, make_ppo_models
 
     torch.manual_seed(0)  # the same actor whatever ran before
@@ -158,7 +158,7 @@ def test_worlds_env_step_and_maybe_reset_equals_envbase(num_envs, monkeypatch):
     lean, lean_steps = batches(), steps()
     calls = []
     generic = EnvBase._step_and_maybe_reset
-    monkeypatch.setattr(WorldsEnv, "_step_and_maybe_reset", lambda self, td: calls.append(1) or generic(self, td))
+    monkeypatch.setattr(BatchedGymnasiumEnv, "_step_and_maybe_reset", lambda self, td: calls.append(1) or generic(self, td))
     reference, reference_steps = batches(), steps()
     assert len(calls) == 900
     assert sum(int(b["next", "done"].sum()) for b in lean) >= 3  # episodes ended and were reset
@@ -251,22 +251,50 @@ def test_real_safety_gymnasium_backend_matches_native():
     assert math.isfinite(float(real.rollout(3)["next", "cost"].sum()))
 
 
-def test_worlds_env_rejects_non_box_worlds_and_bad_sizes():
+def test_batched_gymnasium_env_rejects_non_box_worlds_and_bad_sizes():
     import gymnasium as gym
 
-    from hcrl_torchrl.envs import WorldsEnv
+    from hcrl_torchrl.envs import BatchedGymnasiumEnv
 
     with pytest.raises(ValueError, match="flat Box observation and action spaces"):
-        WorldsEnv(lambda: gym.make("CartPole-v1"), cost=lambda info: 0.0)  # Discrete actions
+        BatchedGymnasiumEnv(lambda: gym.make("CartPole-v1"), cost=lambda info: 0.0)  # Discrete actions
     with pytest.raises(ValueError, match="num_envs must be an integer >= 1, got 2.5"):
-        WorldsEnv(lambda: gym.make("Pendulum-v1"), cost=lambda info: 0.0, num_envs=2.5)
-    with pytest.raises(TypeError, match="step_of must be a function of a world, got str"):
-        WorldsEnv(lambda: gym.make("Pendulum-v1"), cost=lambda info: 0.0, step_of="lean")
-    env = WorldsEnv(lambda: gym.make("Pendulum-v1"), cost=lambda info: 0.5, num_envs=2)
+        BatchedGymnasiumEnv(lambda: gym.make("Pendulum-v1"), cost=lambda info: 0.0, num_envs=2.5)
+    with pytest.raises(TypeError, match="lean_step must be a function of a world, got str"):
+        BatchedGymnasiumEnv(lambda: gym.make("Pendulum-v1"), cost=lambda info: 0.0, lean_step="lean")
+    with pytest.raises(TypeError, match="create_env_fn must be a function returning a Gymnasium env, got str"):
+        BatchedGymnasiumEnv("Pendulum-v1", cost=lambda info: 0.0)
+    env = BatchedGymnasiumEnv(lambda: gym.make("Pendulum-v1"), cost=lambda info: 0.5, num_envs=2)
     env.set_seed(0)
     td = env.rollout(4)
     torch.testing.assert_close(td["next", "cost"], torch.full((2, 4, 1), 0.5))
     torch.testing.assert_close(td["next", "episode_cost"][:, -1], torch.full((2, 1), 2.0))
+
+
+def test_the_0_1_env_names_still_build_the_same_env():
+    """WorldsEnv(make_world=..., step_of=...) is BatchedGymnasiumEnv(create_env_fn=..., lean_step=...), with a
+    DeprecationWarning per old name, and rolls out the same steps; both names at once are refused."""
+    import gymnasium as gym
+
+    from hcrl_torchrl.envs import BatchedGymnasiumEnv, WorldsEnv
+
+    make = lambda: gym.make("Pendulum-v1")  # noqa: E731
+    with pytest.warns(DeprecationWarning) as caught:
+        old = WorldsEnv(make_world=make, cost=lambda info: 0.5, step_of=lambda world: None)
+    assert {str(w.message).split(" ")[0] for w in caught} >= {"WorldsEnv", "make_world=", "step_of="}
+    new = BatchedGymnasiumEnv(make, cost=lambda info: 0.5, lean_step=lambda world: None)
+    assert isinstance(old, BatchedGymnasiumEnv)
+    for env in (old, new):
+        env.set_seed(3)
+    torch.manual_seed(0)
+    actions = torch.rand(5, 1) * 4 - 2
+    td_old, td_new = old.reset(), new.reset()
+    for a in actions:
+        td_old = old.step(td_old.set("action", a))["next"]
+        td_new = new.step(td_new.set("action", a))["next"]
+        assert torch.equal(td_old["observation"], td_new["observation"])
+    with pytest.raises(TypeError, match="pass create_env_fn or its deprecated name make_world, not both"):
+        BatchedGymnasiumEnv(make, make_world=make, cost=lambda info: 0.0)
 
 
 @pytest.mark.parametrize("planar", [False, True])

@@ -380,7 +380,7 @@ def test_the_maths_core_imports_without_torchrl():
 
     code = ("import sys, hcrl_torchrl.harmonic, hcrl_torchrl.backward, hcrl_torchrl.optim\n"
             "from hcrl_torchrl.backward import harmonic_backward\n"
-            "from hcrl_torchrl import HarmonicGradientOptimizerWrapper, LagrangeMultiplier, constraint_spec\n"
+            "from hcrl_torchrl import HarmonicGradientOptimizerWrapper, LagrangeMultiplier, constraint_method\n"
             "heavy = sorted({m.split('.')[0] for m in sys.modules} & {'torchrl', 'tensordict'})\n"
             "assert not heavy, heavy\n"
             "from hcrl_torchrl import LagrangianSACLoss\n"

@@ -4,7 +4,7 @@
     <python with safety-gymnasium 1.0.0> tools/original_navigation.py episodes --episodes 10 SafetyPointGoal1-v0
 
 ``speed``: steps/s with uniform random actions (numpy seed 0), resetting when an episode ends, with and
-without the resets' time, and the mean reset time (bench/envs.py runs the same loop on our env). ``episodes``: per-episode return, cost,
+without the resets' time, and the mean reset time (bench.micro.envs runs the same loop on our env). ``episodes``: per-episode return, cost,
 length and goals reached for seeds 0 .. episodes - 1, with the random policy (reset(seed=s), actions from
 numpy.random.default_rng(10_000 + s)) or, with ``--policy scripted``, the goal-seeking controller of
 hcrl_torchrl/envs/navigation/scripted.py (loaded by path; it needs numpy only). Each command prints one
@@ -53,7 +53,7 @@ def step_env(env, action):
 def steps_per_s(env, steps):
     """Speed of ``env`` (either kind) under uniform random actions: ``{"steps_per_s": with the resets that
     ended episodes need, "step_only_steps_per_s": steps alone, "reset_ms": mean time of one reset}``.
-    bench/envs.py times our env with this same function."""
+    bench.micro.envs times our env with this same function."""
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     low, high = env.action_space.low, env.action_space.high

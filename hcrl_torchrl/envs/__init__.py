@@ -5,7 +5,7 @@ from .registry import available_envs, make_env, register_env, resolve_device
 from .safety_gymnasium import safety_gymnasium_available, wrap_safety_gymnasium
 from .transforms import CostToReward, VelocityCost, episode_totals
 from .velocity import VELOCITY_TASKS, VelocityTask, make_velocity_env
-from .worlds import WorldsEnv
+from .worlds import BatchedGymnasiumEnv, WorldsEnv
 
 __all__ = [
     "CostToReward",
@@ -15,6 +15,7 @@ __all__ = [
     "VELOCITY_TASKS",
     "VelocityCost",
     "VelocityTask",
+    "BatchedGymnasiumEnv",
     "WorldsEnv",
     "available_envs",
     "episode_totals",

@@ -106,7 +106,7 @@ class _LeanStep:
         return x_after, x_velocity, ctrl_cost, env._forward_reward_weight * x_velocity
 
 
-class _Hopping(_LeanStep):
+class _HopperWalker2dStep(_LeanStep):
     """Hopper-v4 and Walker2d-v4: forward and healthy reward, control cost, termination when unhealthy,
     velocities clipped to [-10, 10] in the observation. Hopper's health also bounds the state vector."""
 
@@ -131,7 +131,7 @@ class _Hopping(_LeanStep):
         return observation, reward, terminated, _time_limit(self.world), info
 
 
-class _Running(_LeanStep):
+class _HalfCheetahStep(_LeanStep):
     """HalfCheetah-v4: forward reward and control cost, never terminates."""
 
     def __call__(self, action):
@@ -144,7 +144,7 @@ class _Running(_LeanStep):
         return observation, forward_reward - ctrl_cost, False, _time_limit(self.world), info
 
 
-class _Swimming(_LeanStep):
+class _SwimmerStep(_LeanStep):
     """Swimmer-v4: forward reward on the x-velocity of the planar position, control cost, never terminates."""
 
     def __call__(self, action):
@@ -163,4 +163,5 @@ class _Swimming(_LeanStep):
         return observation, forward_reward - ctrl_cost, False, _time_limit(self.world), info
 
 
-_BUILDERS = {HopperEnv: _Hopping, Walker2dEnv: _Hopping, HalfCheetahEnv: _Running, SwimmerEnv: _Swimming}
+_BUILDERS = {HopperEnv: _HopperWalker2dStep, Walker2dEnv: _HopperWalker2dStep, HalfCheetahEnv: _HalfCheetahStep,
+             SwimmerEnv: _SwimmerStep}

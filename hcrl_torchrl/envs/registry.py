@@ -67,7 +67,7 @@ def make_env(name: str, *, seed: int | None = None, num_envs: int = 1, device="c
             (``"vector"``) or the first gets ``seed`` and the others seeds derived from it (TorchRL's seed
             chain, ``"serial"``/``"parallel"``).
         num_envs: > 1 gives a batched env with batch size ``[num_envs]``. ``vectorize="vector"`` (default,
-            native backend): one TorchRL env stepping that many Gymnasium envs itself (``WorldsEnv``), the
+            native backend): one TorchRL env stepping that many Gymnasium envs itself (``BatchedGymnasiumEnv``), the
             fastest on few cores;
             ``"serial"``: TorchRL's SerialEnv; ``"parallel"``: TorchRL's ParallelEnv, one process per env
             (needs an ``if __name__ == "__main__"`` guard in scripts).

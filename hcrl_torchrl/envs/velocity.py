@@ -18,7 +18,7 @@ import numpy as np
 
 from .lean_step import lean_step
 from .transforms import VelocityCost
-from .worlds import WorldsEnv
+from .worlds import BatchedGymnasiumEnv
 
 __all__ = ["VELOCITY_TASKS", "VelocityTask", "make_velocity_env"]
 
@@ -79,7 +79,7 @@ class _NormalizedQuaternionReset(gym.Wrapper):
 def _make_gym(task: VelocityTask, gym_kwargs: dict) -> gym.Env:
     """The Gymnasium env with only the wrappers that change what it computes: its TimeLimit, and the
     quaternion normalisation for robots with a free joint. ``gym.make``'s OrderEnforcing and
-    PassiveEnvChecker only check calls (WorldsEnv resets before stepping and hands over checked arrays); with a
+    PassiveEnvChecker only check calls (BatchedGymnasiumEnv resets before stepping and hands over checked arrays); with a
     pass-through wrapper they were three Python layers on every step."""
     with warnings.catch_warnings():  # Gymnasium 1.x deprecates the v4 MuJoCo envs Safety-Gymnasium builds on
         warnings.simplefilter("ignore", DeprecationWarning)
@@ -89,16 +89,16 @@ def _make_gym(task: VelocityTask, gym_kwargs: dict) -> gym.Env:
 
 
 def make_velocity_env(task: VelocityTask, *, device="cpu", seed: int | None = None, num_envs: int = 1,
-                      **gym_kwargs) -> WorldsEnv:
-    """A cost-aware TorchRL env for ``task``: a :class:`~hcrl_torchrl.envs.worlds.WorldsEnv` over
+                      **gym_kwargs) -> BatchedGymnasiumEnv:
+    """A cost-aware TorchRL env for ``task``: a :class:`~hcrl_torchrl.envs.worlds.BatchedGymnasiumEnv` over
     ``num_envs`` copies of the Gymnasium env (batch ``[num_envs]`` when > 1, copy i seeded ``seed + i``),
     observation float32, ``cost`` from :class:`VelocityCost`'s rule in the reward spec, the velocities that
     define it (``x_velocity``, and ``y_velocity`` for the planar tasks) as observation entries, and episode
     totals. Swimmer, HalfCheetah, Hopper and Walker2d step through
     :func:`~hcrl_torchrl.envs.lean_step.lean_step` (Gymnasium's step, bit for bit, without its per-call layers)."""
     rule = VelocityCost(task.threshold, planar=task.planar)
-    env = WorldsEnv(functools.partial(_make_gym, task, gym_kwargs), cost=rule.cost_from_info,
-                    info_keys=rule.in_keys, num_envs=num_envs, device=device, step_of=lean_step)
+    env = BatchedGymnasiumEnv(functools.partial(_make_gym, task, gym_kwargs), cost=rule.cost_from_info,
+                    info_keys=rule.in_keys, num_envs=num_envs, device=device, lean_step=lean_step)
     if seed is not None:
         env.set_seed(seed)
     return env

@@ -1,4 +1,4 @@
-"""``WorldsEnv``: a TorchRL env that steps one or many Gymnasium envs ("worlds") itself.
+"""``BatchedGymnasiumEnv``: a TorchRL env that steps one or many Gymnasium envs ("worlds") itself.
 
 TorchRL's GymWrapper with an info reader and a RewardSum transform costs several hundred microseconds per
 step in conversions, spec checks and transforms: more than the physics of most of our robots. This env
@@ -14,6 +14,7 @@ instead of restarting them.
 
 from __future__ import annotations
 
+import warnings
 from typing import Callable, Sequence
 
 import gymnasium as gym
@@ -28,9 +29,9 @@ from ..fastpath import UpstreamPin, decide
 from ..state import generator_state, mujoco_state, set_generator_state, set_mujoco_state
 from ..validation import check_number
 
-__all__ = ["ENVBASE_STEP_PIN", "WorldsEnv", "load_world", "snapshot_world"]
+__all__ = ["BatchedGymnasiumEnv", "ENVBASE_STEP_PIN", "WorldsEnv", "load_world", "snapshot_world"]
 
-#: the EnvBase code WorldsEnv's one-pass step re-implements (step_and_maybe_reset, step, maybe_reset) or skips
+#: the EnvBase code BatchedGymnasiumEnv's one-pass step re-implements (step_and_maybe_reset, step, maybe_reset) or skips
 #: (the step output's processing, which its buffers make redundant)
 ENVBASE_STEP_PIN = UpstreamPin("TorchRL's EnvBase._step_and_maybe_reset, step, maybe_reset and _step_proc_data",
                                lambda: [EnvBase._step_and_maybe_reset, EnvBase.step, EnvBase.maybe_reset,
@@ -96,8 +97,19 @@ def load_world(world: gym.Env, state: dict) -> None:
         env.set_state(state["own"])
 
 
-class WorldsEnv(EnvBase):
-    """``num_envs`` worlds ``make_world()`` (Gymnasium envs with a flat Box observation and a Box action);
+def _renamed(old: str, old_value, new: str, new_value):
+    """``new_value``, or the value passed under the deprecated name ``old`` (with a DeprecationWarning)."""
+    if old_value is None:
+        return new_value
+    if new_value is not None:
+        raise TypeError(f"pass {new} or its deprecated name {old}, not both")
+    warnings.warn(f"{old}= is deprecated: the argument is {new}=", DeprecationWarning, stacklevel=3)
+    return old_value
+
+
+class BatchedGymnasiumEnv(EnvBase):
+    """``num_envs`` Gymnasium envs ("worlds") ``create_env_fn()`` (flat Box observation and Box action) stepped
+    in this process as one TorchRL env;
     batch size ``[]`` for one world, else ``[num_envs]``.
 
     Keys: ``observation`` (float32), ``reward`` and ``cost`` (float32 ``[..., 1]``, both in the reward spec;
@@ -105,24 +117,33 @@ class WorldsEnv(EnvBase):
     ``episode_reward`` and ``episode_cost`` (kept here, as TorchRL's RewardSum would, at a fraction of a
     transform's cost), and each of ``info_keys`` as a float32 ``[..., 1]`` observation entry (0 after a
     reset). ``set_seed(s)`` seeds world i's next reset with ``s + i`` (the first episode is not lost to an
-    immediate reset); partial resets (``"_reset"``) reset only the flagged worlds. ``step_of(world)``, when
+    immediate reset); partial resets (``"_reset"``) reset only the flagged worlds. ``lean_step(world)``, when
     given, may return a function that computes ``world.step`` with less overhead (e.g.
     :func:`~hcrl_torchrl.envs.lean_step.lean_step`); where it returns None, ``world.step`` is called.
+    ``make_world`` and ``step_of`` are the deprecated (0.1) names of ``create_env_fn`` and ``lean_step``.
     """
 
-    def __init__(self, make_world: Callable[[], gym.Env], *, cost: Callable[[dict], float],
+    def __init__(self, create_env_fn: Callable[[], gym.Env] | None = None, *, cost: Callable[[dict], float],
                  info_keys: Sequence[str] = (), num_envs: int = 1, device="cpu",
+                 lean_step: Callable[[gym.Env], Callable | None] | None = None,
+                 make_world: Callable[[], gym.Env] | None = None,
                  step_of: Callable[[gym.Env], Callable | None] | None = None) -> None:
+        create_env_fn = _renamed("make_world", make_world, "create_env_fn", create_env_fn)
+        lean_step = _renamed("step_of", step_of, "lean_step", lean_step)
+        if not callable(create_env_fn):
+            raise TypeError(f"create_env_fn must be a function returning a Gymnasium env, got "
+                            f"{type(create_env_fn).__name__}")
         check_number("num_envs", num_envs, low=1, integer=True, type_error=ValueError)
-        if step_of is not None and not callable(step_of):
-            raise TypeError(f"step_of must be a function of a world, got {type(step_of).__name__}")
+        if lean_step is not None and not callable(lean_step):
+            raise TypeError(f"lean_step must be a function of a world, got {type(lean_step).__name__}")
         batch = torch.Size([]) if num_envs == 1 else torch.Size([num_envs])
         super().__init__(device=device, batch_size=batch)
         # the one-pass step and the skipped output processing: while EnvBase is the code they mirror
-        self.one_pass_step = decide("WorldsEnv one-pass step_and_maybe_reset", ENVBASE_STEP_PIN.mismatch)
-        self.worlds = [make_world() for _ in range(num_envs)]
-        # each world's step: ``step_of(world)`` where it gives one (an equal, leaner step), else world.step
-        self._world_steps = [(step_of(world) if step_of is not None else None) or world.step for world in self.worlds]
+        self.one_pass_step = decide("BatchedGymnasiumEnv one-pass step_and_maybe_reset", ENVBASE_STEP_PIN.mismatch)
+        self.worlds = [create_env_fn() for _ in range(num_envs)]
+        # each world's step: ``lean_step(world)`` where it gives one (an equal, leaner step), else world.step
+        self._world_steps = [(lean_step(world) if lean_step is not None else None) or world.step
+                             for world in self.worlds]
         first = self.worlds[0]
         if len(first.observation_space.shape) != 1 or len(first.action_space.shape) != 1:
             raise ValueError(f"worlds need flat Box observation and action spaces, got {first.observation_space} "
@@ -272,3 +293,11 @@ class WorldsEnv(EnvBase):
         for world in self.worlds:
             world.close()
         super().close(raise_if_closed=raise_if_closed)
+
+
+class WorldsEnv(BatchedGymnasiumEnv):
+    """Deprecated (0.1 name) of :class:`BatchedGymnasiumEnv`."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        warnings.warn("WorldsEnv is deprecated: it is BatchedGymnasiumEnv now", DeprecationWarning, stacklevel=2)
+        super().__init__(*args, **kwargs)

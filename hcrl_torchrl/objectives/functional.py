@@ -4,7 +4,7 @@ TorchRL's losses keep their networks' parameters in TensorDicts (``convert_to_fu
 the modules for each call with ``TensorDict.to_module``; critic ensembles are evaluated with ``torch.vmap``
 over the stacked parameters. On a CPU both cost more than they need to: the swap is generic Python over the
 TensorDict's tree, and vmap's batching rule for ``nn.Linear`` runs a [256, 256] layer at batch 256 slower
-per net than ``F.linear`` does (bench/ensemble.py measures both, and the SAC update with and without these
+per net than ``F.linear`` does (bench.micro.ensemble measures both, and the SAC update with and without these
 paths).
 
 * :class:`ParamSlots` finds once where each parameter of a TensorDict lives in a module and writes a

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
@@ -81,6 +82,16 @@ def _critic_output(out: TensorDictBase, key, name: str, *, std_of=None) -> Tenso
         raise KeyError(f"{name} did not write {key!r} (it wrote {list(out.keys(True, True))}); {hint} "
                        "(loss.set_keys renames the keys the loss reads)")
     return value
+
+
+
+class _FastActorDraw(NamedTuple):
+    """The actor's shortcut draw: its (loc, scale) ``network``, the ``observation_key`` it reads and the
+    ``slots`` that bind the loss's actor parameters into it."""
+
+    network: torch.nn.Module
+    observation_key: NestedKey
+    slots: ParamSlots
 
 
 class LagrangianSACLoss(LagrangianMixin, LossModule):
@@ -277,7 +288,7 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         self.register_buffer("cost_sigma_bar", torch.full((num_cost_qvalue_nets,), math.nan, device=device))
         self._compiled_qvalue_loss = None  # set by compile_critic_loss
         self._make_vmap()
-        # the CPU paths (bench/ensemble.py): critic ensembles evaluated member by member, and a TanhNormal
+        # the CPU paths (bench.micro.ensemble): critic ensembles evaluated member by member, and a TanhNormal
         # actor's draw without TorchRL's distribution objects (a tuple: not a registered submodule)
         loops = []
 
@@ -307,8 +318,8 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
             return reason
 
         self.actor_fast_path = decide("LagrangianSACLoss actor draw", check)
-        # a tuple, not a registered submodule; the guard re-checks the structure the decision read
-        self._fast_actor = tuple(parts) if self.actor_fast_path else None
+        # a plain record, not a registered submodule; the guard re-checks the structure the decision read
+        self._fast_actor = _FastActorDraw(*parts) if self.actor_fast_path else None
         self._actor_guard = tanh_normal_guard(actor) if self.actor_fast_path else None
 
     def _make_vmap(self) -> None:
@@ -380,9 +391,9 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         if self._actor_guard is not None and not torch.compiler.is_compiling() and self._actor_guard.changed():
             self._decide_actor_path()
         if self._fast_actor is not None and not torch.compiler.is_compiling():
-            net, obs_key, slots = self._fast_actor
-            with slots.bound(slots.tensors(params)):
-                loc, scale = net(tensordict.get(obs_key))
+            draw = self._fast_actor
+            with draw.slots.bound(draw.slots.tensors(params)):
+                loc, scale = draw.network(tensordict.get(draw.observation_key))
             action, log_prob = tanh_normal_rsample(loc, scale)
         else:
             action, log_prob = self._sample_from_dist(tensordict, params)

@@ -10,12 +10,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import torch  # noqa: E402
 
-from ..constraints import constraint_spec  # noqa: E402
+from ..constraints import constraint_method  # noqa: E402
 from .problems import PROBLEMS  # noqa: E402
 from .solvers import METHODS  # noqa: E402
 
 COLORS = dict(zip(METHODS, ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")))
-LABELS = {m: constraint_spec(m).label.lstrip("-") for m in METHODS}  # Lag, PIDLag, HLag
+LABELS = {m: constraint_method(m).label.lstrip("-") for m in METHODS}  # Lag, PIDLag, HLag
 
 
 def plot_trajectories(bench: dict, path: Path, *, n_show: int = 4, box=((-1.0, 4.0), (-1.0, 4.0))) -> None:

@@ -21,8 +21,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from ..constraints import CONSTRAINTS, constraint_spec
-from ..harmonic import batched_gram, harmonic_weights
+from ..constraints import CONSTRAINTS, constraint_method
 from ..validation import check_bool, check_number
 from .problems import PlanarProblem
 
@@ -83,7 +82,7 @@ def _multiplier(method: str, protocol: Protocol, shape):
     """The method's multiplier, unbounded, with the protocol's values (projected dual ascent for Lag)."""
     params = {"lambda0": protocol.lambda0, "lr": protocol.lr_lambda, "activation": "projection",
               "max_value": float("inf"), "kp": protocol.kp, "ki": protocol.ki, "kd": protocol.kd}
-    return constraint_spec(method).make_multiplier(params, shape)
+    return constraint_method(method).make_multiplier(params, shape)
 
 
 def run_method(problem: PlanarProblem, method: str, x0: Tensor, protocol: Protocol, *,
@@ -97,7 +96,7 @@ def run_method(problem: PlanarProblem, method: str, x0: Tensor, protocol: Protoc
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; available: {METHODS}")
-    spec = constraint_spec(method)
+    rule = constraint_method(method)
     n = x0.shape[0]
     equality = problem.kind == "eq"
     multiplier = _multiplier(method, protocol, (n, 2) if equality else (n,))
@@ -111,12 +110,10 @@ def run_method(problem: PlanarProblem, method: str, x0: Tensor, protocol: Protoc
             lam, grad_c = signed.abs(), grad_c * torch.sign(signed).unsqueeze(-1)
         if direction is not None:
             step_dir = direction(grad_f, grad_c, c, lam)
-        elif spec.harmonic:
-            stats = harmonic_weights(batched_gram(grad_f, grad_c), lam, protocol.rho0, adaptive=protocol.adaptive_rho)
-            step_dir = stats.w_r.unsqueeze(-1) * grad_f + stats.w_c.unsqueeze(-1) * grad_c
-            ratios.append(stats.norm_ratio)
-        else:  # the method's rule on the gradients (linear: the same weights as on the objectives)
-            step_dir = spec.combine(grad_f, grad_c, lam.unsqueeze(-1))
+        else:  # the method's direction (a weighted sum: the same weights as on the objectives; hlag: h)
+            step_dir, ratio = rule.direction(grad_f, grad_c, lam, rho0=protocol.rho0, adaptive=protocol.adaptive_rho)
+            if ratio is not None:
+                ratios.append(ratio)
         cosines.append(torch.nn.functional.cosine_similarity(grad_f, grad_c, dim=-1))
         x = x - protocol.lr_x * step_dir
         multiplier.update(torch.stack((c, -c), -1) if equality else c, 0.0)

@@ -1,9 +1,9 @@
 """The two agents of the paper, assembled from the library's pieces and stepped like its Algorithm 1.
 
-Each agent owns its loss module (networks, targets, multiplier), its optimizers and the actor-update rule
-of its constraint method's spec (:mod:`hcrl_torchrl.constraints`): a weighted sum of the two objectives
-(``none``, ``lag``, ``pid``, ``rcpo``, ``ipo``), the harmonic gradient of
-:class:`~hcrl_torchrl.HarmonicGradientOptimizerWrapper` (``hlag``) or CPO's trust-region step (``cpo``).
+Each agent owns its loss module (networks, targets, multiplier), its optimizers and the actor update of its
+constraint method (:mod:`hcrl_torchrl.constraints`, a strategy object): a weighted sum of the two objectives
+(``none``, ``lag``, ``pid``, ``rcpo``, ``ipo``), the harmonic gradient (``hlag``) or, through
+:class:`CPOAgent`, CPO's trust-region step (``cpo``). The agents call the method; they do not ask what it is.
 Both agents have one shape: ``train_on_batch(data, frames) -> metrics`` consumes one collected batch
 (learning-rate schedules, gradient steps, the multiplier step) and returns the mean of each metric over its
 gradient steps, with ``lagrange`` the multiplier after the batch.
@@ -21,12 +21,12 @@ from tensordict import TensorDictBase
 from torchrl.data import ReplayBuffer
 from torchrl.objectives import SoftUpdate, group_optimizers
 
-from ..constraints import ConstraintSpec, constraint_spec
+from ..constraints import ConstraintMethod, TrustRegion, constraint_method, penalized_reward
 from ..cpo import cpo_direction, line_search
 from ..modules import ACTIVATIONS, TanhNormalSampler, make_ppo_models, make_sac_models
 from ..multipliers import Multiplier
+from ..schedules import linear
 from ..objectives import LagrangianPPOLoss, LagrangianSACLoss, finished_episode_cost
-from ..optim import HarmonicGradientOptimizerWrapper
 from .components import is_prioritized, make_collector, make_replay_buffer
 
 __all__ = ["ActorRule", "CPOAgent", "PPOAgent", "PPOSettings", "SACAgent", "SACSettings", "make_agent", "make_multiplier", "make_onpolicy_agent",
@@ -34,9 +34,9 @@ __all__ = ["ActorRule", "CPOAgent", "PPOAgent", "PPOSettings", "SACAgent", "SACS
 
 
 def make_multiplier(cfg: DictConfig) -> Multiplier:
-    """The multiplier of ``cfg.constraint``, built by its spec (``none`` and ``cpo``: a constant lambda = 0
+    """The multiplier of ``cfg.constraint``, built by its method (``none`` and ``cpo``: a constant lambda = 0
     that no update moves; ``ipo``: the barrier weight)."""
-    return constraint_spec(cfg.constraint.name).make_multiplier(cfg.constraint, ())
+    return constraint_method(cfg.constraint.name).make_multiplier(cfg.constraint, ())
 
 
 class _Mean:
@@ -71,21 +71,17 @@ def _activation(agent_cfg) -> type:
 
 def _adam(params: list, lr: float) -> torch.optim.Adam:
     """Adam with the fused multi-tensor kernel where the parameters' device has one (CPU and CUDA): one
-    kernel over all tensors instead of a Python loop of per-tensor ops (bench/train_step.py)."""
+    kernel over all tensors instead of a Python loop of per-tensor ops (bench.micro.train_step)."""
     fused_devices = torch.utils._foreach_utils._get_fused_kernels_supported_devices()
     fused = all(p.device.type in fused_devices and p.is_floating_point() for p in params)
     return torch.optim.Adam(params, lr=lr, fused=fused or None)
-
-
-def _linear(start: float, end: float, fraction: float) -> float:
-    return start + (end - start) * min(max(fraction, 0.0), 1.0)
 
 
 class _Agent:
     """Actor-update rule, multiplier update and schedules shared by the SAC and PPO agents.
 
     Each update follows TorchRL's reference scripts: ``optimizer.zero_grad()``, every loss backward (the actor
-    through :meth:`_actor_backward`: the Lagrangian total, or ``HarmonicGradientOptimizerWrapper.backward``),
+    through the constraint method's :class:`~hcrl_torchrl.constraints.ActorUpdate`),
     then one ``optimizer.step()`` of the ``group_optimizers`` of all the agent's Adam optimizers.
     """
 
@@ -93,14 +89,11 @@ class _Agent:
     reward_keys: list[str]  # the losses summed into the reward objective (g_r)
 
     def _init_actor_update(self, rule: "ActorRule", actor_optim: torch.optim.Optimizer) -> None:
-        self.rule, self.spec = rule, constraint_spec(rule.constraint)
-        self._multiplier_lr = rule.multiplier_lr  # read when spec.lr_schedule
+        self.rule, self.method = rule, constraint_method(rule.constraint)
         self.actor_optim = actor_optim
-        self.harmonic = None
-        if self.spec.harmonic:
-            self.harmonic = HarmonicGradientOptimizerWrapper(
-                self.actor_optim, reward_key=self.reward_keys, cost_key=self.loss.cost_objective_key, rho0=rule.rho0,
-                adaptive_rho=rule.adaptive_rho)
+        self.actor_update = self.method.actor_update(actor_optim, reward_keys=self.reward_keys,
+                                                     cost_key=self.loss.cost_objective_key, rho0=rule.rho0,
+                                                     adaptive_rho=rule.adaptive_rho)
 
     def _group(self, *optimizers) -> None:
         """One optimizer over every param group (the groups are shared: the schedules set their lr)."""
@@ -117,18 +110,15 @@ class _Agent:
             optim.param_groups[:] = self.optimizer.param_groups[start:start + count]
             start += count
 
-    def _actor_backward(self, out: TensorDictBase) -> dict[str, torch.Tensor]:
-        """Backward of the actor's objective by the constraint rule (gradients added to ``.grad``)."""
-        if self.harmonic is not None:
-            self.harmonic.backward(out)
-            return {f"harmonic/{k}": v for k, v in self.harmonic.last_stats.items() if k != "finite"}
-        self._lagrangian_actor_loss(out).backward()
-        return {}
+    @property
+    def harmonic(self):
+        """The actor's HarmonicGradientOptimizerWrapper when its method steps along the harmonic gradient, else None."""
+        return getattr(self.actor_update, "wrapper", None)
 
-    def _lagrangian_actor_loss(self, out: TensorDictBase) -> torch.Tensor:
-        """The actor's objective of a non-harmonic constraint rule (its gradient is the update direction)."""
-        loss_r = sum(out[k] for k in self.reward_keys)
-        return self.spec.combine(loss_r, out[self.loss.cost_objective_key], out["lagrange"])
+    @property
+    def spec(self) -> ConstraintMethod:
+        """Deprecated (0.1 name): the constraint method, :attr:`method`."""
+        return self.method
 
     def update_multiplier(self, data: TensorDictBase) -> torch.Tensor:
         """Multiplier step on J_c, the mean cost of the episodes that ended in ``data`` (none when no episode
@@ -142,9 +132,8 @@ class _Agent:
         """Linear learning-rate decay of the paper's Table 8 (start -> end over the run)."""
         for optim, (start, end) in self._schedules:
             for group in optim.param_groups:
-                group["lr"] = _linear(start, end, fraction)
-        if self.spec.lr_schedule:
-            self.loss.multiplier.lr = _linear(self._multiplier_lr[0], self._multiplier_lr[1], fraction)
+                group["lr"] = linear(start, end, fraction)
+        self.method.schedule_multiplier(self.loss.multiplier, self.rule.multiplier_lr, fraction)
 
     def state_dict(self) -> dict:
         return {"loss": self.loss.state_dict(), "optimizer": self.optimizer.state_dict()}
@@ -167,10 +156,11 @@ def schedule_horizon(cfg: DictConfig) -> int:
 
 @dataclass(frozen=True)
 class ActorRule:
-    """How the actor steps: the constraint method by name (:func:`~hcrl_torchrl.constraints.constraint_spec`),
-    the harmonic trust region (``hlag``) and the multiplier's step-size schedule (methods with ``lr_schedule``)."""
+    """How the actor steps: the constraint method (a registered name, :func:`~hcrl_torchrl.constraints.constraint_method`,
+    or a :class:`~hcrl_torchrl.constraints.ConstraintMethod` object), the harmonic trust region (methods that use
+    ``rho0``) and the multiplier's step size ``(start, end)`` (methods with a multiplier rate)."""
 
-    constraint: str = "hlag"
+    constraint: str | ConstraintMethod = "hlag"
     rho0: float = 0.9
     adaptive_rho: bool = False
     multiplier_lr: tuple[float | None, float | None] = (None, None)  # (start, end)
@@ -178,7 +168,8 @@ class ActorRule:
     @classmethod
     def from_cfg(cls, cfg: DictConfig) -> "ActorRule":
         c = cfg.constraint
-        return cls(c.name, float(cfg.rho0), bool(c.get("adaptive_rho", False)), (c.get("lr"), c.get("lr_end")))
+        return cls(c.name, float(cfg.rho0), bool(c.get("adaptive_rho", False)),
+                   constraint_method(c.name).multiplier_rates(c))
 
 
 @dataclass(frozen=True)
@@ -327,7 +318,7 @@ class SACAgent(_Agent):
         if actor_turn:
             out = loss(batch)
             (out["loss_qvalue"] + out["loss_qvalue_cost"] + out["loss_alpha"]).backward()
-            metrics = self._actor_backward(out)
+            metrics = self.actor_update.backward(out)
             metrics.update({k: out[k].detach() for k in ("loss_actor", "actor_cost", "loss_alpha", "alpha")})
         else:
             loss_q, loss_qc, meta = loss.qvalue_loss(batch)
@@ -360,8 +351,9 @@ class PPOAgent(_Agent):
         :func:`make_ppo_models`); Adam optimizers are made for the actor and the critics. RCPO's rule makes the
         critic and the advantage read the penalised reward. ``PPOAgent.from_cfg`` builds it from the config."""
         self.loss, self.settings = loss, settings
-        if constraint_spec(rule.constraint).penalized_reward:  # RCPO: the critic and advantage see r - lambda c
-            self.loss.set_keys(reward=PENALIZED_REWARD)
+        reward_key = constraint_method(rule.constraint).reward_key
+        if reward_key is not None:  # RCPO: the critic and advantage see r - lambda c
+            self.loss.set_keys(reward=reward_key)
         self.policy = self.loss.actor_network
         self.exploration_policy = TanhNormalSampler(self.policy)  # the collector's: same outputs, less overhead
         # the entropy bonus is part of the reward objective (as the entropy term is for SAC)
@@ -420,8 +412,7 @@ class PPOAgent(_Agent):
     @torch.no_grad()
     def _advantages(self, data: TensorDictBase) -> None:
         """Reward and cost GAE on the whole batch (RCPO: the reward is the penalised one)."""
-        if self.spec.penalized_reward:
-            data.set(("next", PENALIZED_REWARD), penalized_reward(data, self.loss.multiplier.value))
+        self.method.penalize(data, self.loss.multiplier.value)
         self.loss.compute_advantages(data)
 
     def _fit(self, flat: TensorDictBase, *, actor: bool) -> dict[str, torch.Tensor]:
@@ -435,12 +426,13 @@ class PPOAgent(_Agent):
                 with _no_donated_buffers() if self.compiled else contextlib.nullcontext():
                     out = self._loss_forward(flat[idx])
                     critics = out["loss_critic"] + out["loss_critic_cost"]
-                    if self.compiled and actor and self.harmonic is None:  # one backward through the compiled graph
-                        (critics + self._lagrangian_actor_loss(out)).backward()
+                    objective = self.actor_update.objective(out) if self.compiled and actor else None
+                    if objective is not None:  # one backward through the compiled graph
+                        (critics + objective).backward()
                         stats = {}
                     else:  # a compiled graph's saved tensors must outlive the critics' backward for the actor's
                         critics.backward(retain_graph=self.compiled and actor)
-                        stats = self._actor_backward(out) if actor else {}
+                        stats = self.actor_update.backward(out) if actor else {}
                 self.optimizer.step()  # after every backward (one grouped Adam step)
                 metrics.add({key: out[key].detach() for key in ("loss_objective", "objective_cost", "loss_critic",
                                                                 "loss_critic_cost", "kl_approx")})
@@ -454,15 +446,6 @@ def _no_donated_buffers():
     import torch._functorch.config as functorch_config
 
     return functorch_config.patch(donated_buffer=False)
-
-
-PENALIZED_REWARD = "penalized_reward"
-
-
-def penalized_reward(data: TensorDictBase, lam: torch.Tensor) -> torch.Tensor:
-    """RCPO's penalised reward r - lambda c (Tessler et al. 2019), the reward inside its return."""
-    nxt = data.get("next")
-    return nxt.get("reward") - lam.to(nxt.get("reward")) * nxt.get("cost")
 
 
 class CPOAgent(PPOAgent):
@@ -566,7 +549,8 @@ def _set_flat(params: list, vector: torch.Tensor) -> None:
 
 def make_onpolicy_agent(cfg: DictConfig, env, device) -> PPOAgent:
     """CPOAgent for a trust-region method (cpo), PPOAgent for the others."""
-    return (CPOAgent if constraint_spec(cfg.constraint.name).trust_region else PPOAgent).from_cfg(cfg, env, device)
+    trust_region = isinstance(constraint_method(cfg.constraint.name), TrustRegion)
+    return (CPOAgent if trust_region else PPOAgent).from_cfg(cfg, env, device)
 
 
 def make_agent(cfg: DictConfig, algorithm: str, env, device) -> SACAgent | PPOAgent:

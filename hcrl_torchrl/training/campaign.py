@@ -37,7 +37,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from ..constraints import constraint_spec
+from ..constraints import constraint_method
 from ..validation import check_number
 from .run import has_checkpoint
 
@@ -92,7 +92,7 @@ class Job:
         grid's named variant; ``random`` for the random policy."""
         if self.algorithm == RANDOM:
             return RANDOM
-        rho = f"_rho{self.rho0:g}" if constraint_spec(self.constraint).harmonic else ""
+        rho = f"_rho{self.rho0:g}" if constraint_method(self.constraint).uses_rho0 else ""
         envs = f"_x{self.num_envs}" if self.num_envs > 1 else ""
         variant = f"_{self.variant}" if self.variant else ""
         return f"{self.algorithm}_{self.constraint}{rho}{envs}{variant}"
@@ -240,13 +240,13 @@ def _grid_jobs(grid, i: int, env_ids: dict[str, str]) -> list[Job]:
     for env in _envs(grid, i, env_ids):
         for constraint in _as_list(grid.get("constraints"), "constraints", i):
             try:
-                spec = constraint_spec(constraint)
+                spec = constraint_method(constraint)
             except ValueError as err:
                 raise CampaignError(f"grids[{i}]: {err}") from None
             if algorithm not in spec.algorithms:
                 raise CampaignError(f"grids[{i}]: constraint {constraint!r} applies to {' and '.join(spec.algorithms)} "
                                     f"only, not to {algorithm}")
-            rhos = _as_list(grid.get("rho0", 0.9), "rho0", i) if spec.harmonic else [0.9]
+            rhos = _as_list(grid.get("rho0", 0.9), "rho0", i) if spec.uses_rho0 else [0.9]
             if any(isinstance(r, bool) or not isinstance(r, (int, float)) or not 0 <= r < 1 for r in rhos):
                 raise CampaignError(f"grids[{i}].rho0 values must be numbers in [0, 1), got {list(rhos)!r}")
             jobs += [Job(algorithm, env, env_ids[env], constraint, seed, float(rho0), total, [*overrides, *extra],

@@ -6,7 +6,7 @@ import warnings
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from ..constraints import constraint_spec
+from ..constraints import constraint_method
 from ..envs import available_envs
 from ..modules import ACTIVATIONS
 from .components import check_components
@@ -49,7 +49,7 @@ def check_config(cfg: DictConfig, algorithm: str | None = None) -> None:
     _number(cfg, "total_frames", low=0, low_open=True, integer=True)
     if cfg.get("schedule_frames") is not None:
         _number(cfg, "schedule_frames", low=0, low_open=True, integer=True)
-    constraint_spec(cfg.constraint.name).check(cfg.constraint, algorithm)
+    constraint_method(cfg.constraint.name).check(cfg.constraint, algorithm)
     if cfg.env.id not in available_envs():
         raise ValueError(f"unknown env id {cfg.env.id!r}; available: {', '.join(available_envs())}")
     _number(cfg, ("env", "num_envs"), low=1, integer=True)

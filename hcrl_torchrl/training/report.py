@@ -31,7 +31,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
-from ..constraints import constraint_spec  # noqa: E402
+from ..constraints import constraint_method  # noqa: E402
 from .mechanism import harmonic_trace, reconstruct, summarise  # noqa: E402
 
 __all__ = ["PAPER", "PAPER_STEPS", "PAPER_UPDATES", "RANDOM", "find_runs", "gradient_updates", "method_name",
@@ -175,9 +175,8 @@ def _features(run: dict) -> dict[str, str]:
     """The settings a method name may show (those that the runs reported together differ in)."""
     if run["algorithm"] == RANDOM:
         return {}
-    spec = constraint_spec(run["constraint"])
     out = {}
-    if spec.harmonic:
+    if constraint_method(run["constraint"]).uses_rho0:
         out["rho0"] = f"rho0={run['rho0']:g}"
     if run.get("frames_per_update") is not None:
         out["fpu"] = f"fpu={run['frames_per_update']}"
@@ -204,7 +203,7 @@ def base_name(run: dict) -> str:
     """The paper's name of the run's method (DSAC-HLag, PPO-Lag, CPO, ...; the random policy's row name)."""
     if run["algorithm"] == RANDOM:
         return RANDOM_NAME
-    return constraint_spec(run["constraint"]).display(run["algorithm"])
+    return constraint_method(run["constraint"]).display(run["algorithm"])
 
 
 def method_name(run: dict, show=False) -> str:
@@ -218,7 +217,7 @@ def method_name(run: dict, show=False) -> str:
 
 
 def _at_defaults(run: dict, *keys) -> bool:
-    values = {"rho0": run["rho0"] if constraint_spec(run["constraint"]).harmonic else DEFAULTS["rho0"],
+    values = {"rho0": run["rho0"] if constraint_method(run["constraint"]).uses_rho0 else DEFAULTS["rho0"],
               "cost_limit": run.get("cost_limit", 0.0), "lambda0": run.get("lambda0"), "beta1": run.get("beta1")}
     return all(values[k] is None or math.isclose(values[k], DEFAULTS[k]) for k in keys)
 

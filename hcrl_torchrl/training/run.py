@@ -23,7 +23,7 @@ from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm import tqdm
 
-from ..constraints import constraint_spec
+from ..constraints import constraint_method
 from ..envs import make_env, resolve_device
 from ..state import global_rng_state, set_global_rng_state
 from .components import (collects_in_workers, eval_transforms, make_training_env, sync_eval_transforms,
@@ -85,7 +85,7 @@ def _config_changes(old: DictConfig, new: DictConfig) -> list[str]:
     schema: nothing reads them). Deprecated keys count at their new place (:data:`~hcrl_torchrl.training.config.DEPRECATED_KEYS`)."""
     old, new = migrate_deprecated_keys(old.copy(), warn=False), migrate_deprecated_keys(new.copy(), warn=False)
     flat_old, flat_new = _flatten(OmegaConf.to_container(old)), _flatten(OmegaConf.to_container(new))
-    schema = constraint_spec(new.constraint.name).schema
+    schema = constraint_method(new.constraint.name).schema
     changes = []
     for key in sorted(flat_old):
         if any(key == k or (k.endswith(".") and key.startswith(k)) for k in _RESUMABLE_CHANGES):

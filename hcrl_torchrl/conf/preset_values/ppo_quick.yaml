@@ -1,6 +1,6 @@
 # @package _global_
 # The README's main job: ~2 minutes on 2 CPU cores, and a policy clearly better than random on
-# SafetyHopperVelocity-v1 for PPO-HLag and PPO-Lag over 3 seeds (bench/quick.py; docs/RESULTS.md).
+# SafetyHopperVelocity-v1 for PPO-HLag and PPO-Lag over 3 seeds (bench.learning.quick; docs/RESULTS.md).
 total_frames: 40000
 frames_per_batch: 4000
 eval_every: 20000

@@ -3,10 +3,12 @@
 Runs the training scripts (paper networks and defaults, shortened budgets) and aggregates the final
 deterministic evaluations with the report module.
 
-    python bench/learn.py [--out bench_runs/learn] [--dsac-frames 20000] [--ppo-frames 40000] [--seeds 0 1 2]
-                          [--env hopper] [--algos dsac ppo]
+    python -m bench.learning.learn [--out bench_runs/learn] [--dsac-frames 20000] [--ppo-frames 40000]
+                                   [--seeds 0 1 2] [--env hopper] [--algos dsac ppo]
 
-``--env`` takes any env config name (conf/env/, e.g. ``point_goal1``); ``--algos`` picks the agents.
+``--env`` takes any env config name (conf/env/, e.g. ``point_goal1``); ``--algos`` picks the agents. A run
+whose ``eval.json`` is already under ``--out`` is not run again (the bench resumes where it stopped): use a
+fresh ``--out`` for a fresh measurement.
 
 The last line is a JSON object {method: {"TAR": mean, "cost": mean, "seeds": n}}.
 """
@@ -20,9 +22,8 @@ import sys
 import time
 from pathlib import Path
 
+from bench.common import ROOT
 from hcrl_torchrl.training.report import write_report
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def main():

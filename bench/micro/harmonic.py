@@ -12,7 +12,10 @@
    256, Adam; the two losses share the actor forward. Beside them the floor of any step that needs both
    gradients apart: the two gradient passes and ``g_r + lambda g_c`` into ``.grad``, without the harmonic work.
 
-    python bench/harmonic.py [--quick]
+Within each row the variants run interleaved (``bench.common.timing.interleave``: every variant once per
+round, in a shuffled order); each figure is the median over the rounds.
+
+    python -m bench.micro.harmonic [--quick]
 
 The last line printed is a JSON object with the headline figures.
 """
@@ -22,14 +25,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import statistics
 
 import numpy as np
 import torch
 from scipy.optimize import minimize_scalar
-from torch import nn
 
-from _timing import median_time
+from bench.common.timing import interleave, per_call
+from bench.common.workloads import mlp, plain_step, sac_actor_step
 from hcrl_torchrl import HarmonicGradientOptimizerWrapper, harmonic_gradient
 from hcrl_torchrl.harmonic import combine, gram, harmonic_weights
 
@@ -61,8 +63,10 @@ def bench_solve(sizes, repeats):
         h_iter = iterative_harmonic(g_r, g_c, lam, rho)
         agree = float((h_closed - h_iter).norm() / h_closed.norm())
         inner = max(1, int(2e6 // n))
-        t_closed = median_time(lambda: harmonic_gradient(g_r, g_c, lam, rho), repeats, inner)
-        t_iter = median_time(lambda: iterative_harmonic(g_r, g_c, lam, rho), repeats, inner)
+        med = interleave({"closed": per_call(lambda: harmonic_gradient(g_r, g_c, lam, rho), inner, warmup=False),
+                          "iterative": per_call(lambda: iterative_harmonic(g_r, g_c, lam, rho), inner, warmup=False)},
+                         repeats, warmup=1).medians()
+        t_closed, t_iter = med["closed"], med["iterative"]
         rows.append({"n": n, "closed_ms": t_closed * 1e3, "iterative_ms": t_iter * 1e3,
                      "speedup": t_iter / t_closed, "rel_diff": agree})
         print(f"n={n:>9,d}  closed {t_closed * 1e3:9.4f} ms  iterative {t_iter * 1e3:9.4f} ms  "
@@ -81,11 +85,13 @@ def bench_solve_vs_read(sizes, repeats):
         g_c = -0.5 * g_r + torch.randn(n, generator=gen)
         inner = max(1, int(2e6 // n))
         stats = harmonic_weights(gram(g_r, g_c), 0.8, 0.7)
-        t_solve = median_time(lambda: harmonic_weights(gram(g_r, g_c), 0.8, 0.7), repeats, inner)
-        t_read = median_time(lambda: torch.dot(g_r, g_c), repeats, inner)
-        t_h = median_time(lambda: combine(stats.w_r, stats.w_c, g_r, g_c), repeats, inner)
-        t_ghat = median_time(lambda: torch.add(g_r, g_c, alpha=0.8), repeats, inner)
-        t_all = median_time(lambda: harmonic_gradient(g_r, g_c, 0.8, 0.7), repeats, inner)
+        calls = {"solve": lambda: harmonic_weights(gram(g_r, g_c), 0.8, 0.7), "dot": lambda: torch.dot(g_r, g_c),
+                 "h": lambda: combine(stats.w_r, stats.w_c, g_r, g_c),
+                 "ghat": lambda: torch.add(g_r, g_c, alpha=0.8),
+                 "all": lambda: harmonic_gradient(g_r, g_c, 0.8, 0.7)}
+        med = interleave({k: per_call(fn, inner, warmup=False) for k, fn in calls.items()}, repeats,
+                         warmup=1).medians()
+        t_solve, t_read, t_h, t_ghat, t_all = (med[k] for k in calls)
         rows.append({"n": n, "solve_ms": t_solve * 1e3, "dot_ms": t_read * 1e3, "ratio": t_solve / t_read,
                      "assemble_h_ms": t_h * 1e3, "assemble_ghat_ms": t_ghat * 1e3, "harmonic_gradient_ms": t_all * 1e3})
         print(f"n={n:>9,d}  solve (Gram + weights) {t_solve * 1e3:8.4f} ms  one dot product {t_read * 1e3:8.4f} ms  "
@@ -113,59 +119,17 @@ def bench_backward_modes(batches, repeats):
         def batched():
             torch.autograd.grad(actor(obs), params, cot, is_grads_batched=True)
 
-        t_seq, t_vmap = [], []
-        for _ in range(repeats):  # interleaved
-            t_seq.append(median_time(two_passes, 1, 10))
-            t_vmap.append(median_time(batched, 1, 10))
-        seq, vmap = statistics.median(t_seq), statistics.median(t_vmap)
+        med = interleave({"two_passes": per_call(two_passes, 10), "batched": per_call(batched, 10)}, repeats).medians()
+        seq, vmap = med["two_passes"], med["batched"]
         rows.append({"batch": batch, "two_passes_ms": seq * 1e3, "batched_ms": vmap * 1e3, "batched_over_two": vmap / seq})
         print(f"batch {batch:5d}: forward + two backward passes {seq * 1e3:8.3f} ms, forward + one batched (vmap) "
               f"backward {vmap * 1e3:8.3f} ms ({vmap / seq:.2f}x)")
     return rows
 
 
-def mlp(n_in, n_out, width=256, depth=3):
-    layers, size = [], n_in
-    for _ in range(depth):
-        layers += [nn.Linear(size, width), nn.GELU()]
-        size = width
-    return nn.Sequential(*layers, nn.Linear(size, n_out))
-
-
-def sac_actor_step(obs_dim=17, act_dim=6, batch=256):
-    """(actor, losses, lambda): the paper's actor with frozen 3x256 reward and cost critics; ``losses()`` gives
-    SAC's reward and cost actor losses on one reparametrised action (the two losses share the forward)."""
-    torch.manual_seed(0)
-    actor = mlp(obs_dim, 2 * act_dim)
-    q_r, q_c = mlp(obs_dim + act_dim, 1), mlp(obs_dim + act_dim, 1)
-    for p in [*q_r.parameters(), *q_c.parameters()]:
-        p.requires_grad_(False)  # the critics are frozen during the actor update, as in SAC
-    obs = torch.randn(batch, obs_dim)
-    lam, alpha = torch.tensor(0.5), 0.2
-
-    def losses():
-        loc, log_std = actor(obs).chunk(2, -1)
-        std = log_std.clamp(-20, 0.5).exp()
-        pre = loc + std * torch.randn_like(loc)
-        act = torch.tanh(pre)
-        log_prob = (torch.distributions.Normal(loc, std).log_prob(pre) - torch.log1p(-act.pow(2) + 1e-6)).sum(-1)
-        sa = torch.cat([obs, act], -1)
-        return (alpha * log_prob - q_r(sa).squeeze(-1)).mean(), q_c(sa).squeeze(-1).mean()
-
-    return actor, losses, lam
-
-
 def bench_wrapper(repeats, batch=256):
     actor, losses, lam = sac_actor_step(batch=batch)
     plain_opt = torch.optim.Adam(actor.parameters(), lr=1e-4)
-
-    def plain_step():
-        loss_r, loss_c = losses()
-        plain_opt.zero_grad()
-        (loss_r + lam * loss_c).backward()
-        plain_opt.step()
-
-    results = {}
     wrappers = {mode: HarmonicGradientOptimizerWrapper(torch.optim.Adam(actor.parameters(), lr=1e-4), backward=mode)
                 for mode in ("auto", "batched")}
 
@@ -188,15 +152,10 @@ def bench_wrapper(repeats, batch=256):
         wrappers[mode].zero_grad()  # the wrapper adds h to .grad, as backward() does: zeroed like the plain step
         wrappers[mode].step({"loss_actor": loss_r, "loss_actor_cost": loss_c, "lagrange": lam})
 
-    # interleave the three so that machine noise hits all of them alike
-    samples = {"plain": [], "floor": [], "auto": [], "batched": []}
-    for _ in range(repeats):
-        samples["plain"].append(median_time(plain_step, 1, 20))
-        samples["floor"].append(median_time(floor_step, 1, 20))
-        samples["auto"].append(median_time(lambda: harmonic_step("auto"), 1, 20))
-        samples["batched"].append(median_time(lambda: harmonic_step("batched"), 1, 20))
-    for key, values in samples.items():
-        results[key] = statistics.median(values)
+    # interleaved, so that machine noise hits all four alike
+    results = interleave({"plain": per_call(plain_step(losses, lam, plain_opt), 20),
+                          "floor": per_call(floor_step, 20), "auto": per_call(lambda: harmonic_step("auto"), 20),
+                          "batched": per_call(lambda: harmonic_step("batched"), 20)}, repeats).medians()
     n_params = sum(p.numel() for p in actor.parameters())
     print(f"actor {n_params:,d} params, batch {batch}: plain {results['plain'] * 1e3:.3f} ms, "
           f"harmonic (default backward='auto', sequential on CPU) {results['auto'] * 1e3:.3f} ms "

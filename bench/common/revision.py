@@ -1,4 +1,4 @@
-"""Load a module of the package as another git revision defines it, beside the current one (bench A/B)."""
+"""Load a module of the package as another git revision defines it, beside the current one (the A/B benches)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from bench.common import ROOT
 
 
 def module_of(revision: str, path: str, workdir: Path):

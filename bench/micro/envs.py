@@ -5,13 +5,15 @@ For each velocity task, random actions:
 
 - ``noop``: a TorchRL EnvBase whose step does nothing (TorchRL's fixed per-step cost in ``rollout``);
 - ``raw``: ``gym.make("<Robot>-v4")`` stepped in a Python loop (with Gymnasium's default wrappers);
-- ``torchrl_gymenv``: TorchRL's plain ``GymEnv`` of the same robot, no cost, no transforms: the floor that
-  any GymEnv-based task pays;
-- ``single``: ``make_env(id)`` (GymEnv + info reader + DoubleToFloat + VelocityCost + RewardSum), via
-  ``env.rollout``;
-- ``vector``: ``make_env(id, num_envs=N)`` (one TorchRL env over a Gymnasium SyncVectorEnv), steps/s
-  counted over all N envs; and ``parallel``: ``vectorize="parallel"`` with 2 worker processes (the cores of
-  the machine).
+- ``torchrl_gymenv``: TorchRL's plain ``GymEnv`` of the same robot (no cost, no episode totals): TorchRL's own
+  way of wrapping the robot, for comparison;
+- ``single``: ``make_env(id)``, the native task: a ``WorldsEnv`` that steps the Gymnasium robot itself (only
+  its TimeLimit wrapper, and the quaternion normalisation for Ant and Humanoid; ``lean_step`` for Swimmer,
+  HalfCheetah, Hopper and Walker2d), computes the cost (``VelocityCost``'s rule) and the episode totals in
+  numpy and builds one tensordict per step, via ``env.rollout``;
+- ``vector``: ``make_env(id, num_envs=N)`` (one ``WorldsEnv`` of N worlds), steps/s counted over all N
+  worlds; and ``parallel``: ``vectorize="parallel"`` with 2 worker processes (the cores of the machine),
+  one run.
 
 For each navigation task (Goal level 1), random actions:
 
@@ -21,13 +23,15 @@ For each navigation task (Goal level 1), random actions:
   ``tools/original_navigation.py``, times both), run by that script under the
   Python that has the original (``--original-python``, default ``$HCRL_SAFETY_GYMNASIUM_PYTHON`` or
   ``/tmp/sg310/bin/python``; the recipe is in docs/envs.md); it does not import on our stack;
-- ``single``: ``make_env(id)`` via ``env.rollout`` (``steps_per_s``), and ``vector``:
-  ``make_env(id, num_envs=N)``, env-steps/s over all N worlds.
+- ``single``: ``make_env(id)`` (a ``NavigationEnv``, the ``WorldsEnv`` of ``GoalEnv`` worlds) via
+  ``env.rollout`` (``steps_per_s``), and ``vector``: ``make_env(id, num_envs=N)``, env-steps/s over all N
+  worlds.
 
-    python bench/envs.py [--steps 2000] [--num-envs 16] [--repeats 3] [--ids SafetyHopperVelocity-v1 ...]
+    python -m bench.micro.envs [--steps 2000] [--num-envs 16] [--repeats 3] [--ids SafetyHopperVelocity-v1 ...]
 
-Every rate is the median of ``--repeats`` timed runs (this machine's timings scatter by ~30% run to run).
-The last line is a JSON object keyed by env id.
+Every rate is the median of ``--repeats`` timed runs, a task's variants interleaved
+(``bench.common.timing.interleave``, shuffled order each round; this machine's timings scatter by ~30% run to
+run); the original's repeats run in its own process. The last line is a JSON object keyed by env id.
 """
 
 from __future__ import annotations
@@ -35,10 +39,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import pathlib
 import statistics
 import subprocess
-import sys
 import time
 import warnings
 
@@ -48,11 +50,12 @@ from tensordict import TensorDict
 from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase, GymEnv
 
+from bench.common import ROOT, tool
+from bench.common.timing import interleave
 from hcrl_torchrl.envs import NAVIGATION_TASKS, VELOCITY_TASKS, GoalEnv, make_env
 
-_ORIGINAL_SCRIPT = pathlib.Path(__file__).resolve().parents[1] / "tools" / "original_navigation.py"
-sys.path.insert(0, str(_ORIGINAL_SCRIPT.parent))
-import original_navigation  # noqa: E402  (the loop that times the original times ours too)
+_ORIGINAL_SCRIPT = ROOT / "tools" / "original_navigation.py"
+original_navigation = tool("original_navigation")  # the loop that times the original times ours too
 
 
 class NoOpEnv(EnvBase):
@@ -105,7 +108,7 @@ def rollout_steps_per_s(env, steps: int) -> float:
 def original_speed(python: str | None, env_id: str, steps: int, repeats: int) -> dict | None:
     """The original's speed (``tools/original_navigation.py``'s ``steps_per_s`` result, medians of
     ``repeats``), measured in a subprocess under ``python``; None when it is not available."""
-    if not python or not pathlib.Path(python).exists():
+    if not python or not os.path.exists(python):
         return None
     run = subprocess.run([python, str(_ORIGINAL_SCRIPT), "speed", "--steps", str(steps), "--repeats", str(repeats),
                           env_id], capture_output=True, text=True, check=False)
@@ -118,15 +121,15 @@ def original_speed(python: str | None, env_id: str, steps: int, repeats: int) ->
 def bench_navigation(env_id: str, args) -> dict:
     task = NAVIGATION_TASKS[env_id]
     slow = task.robot == "Ant"  # the original's Ant falls every ~40 steps and each reset rebuilds its model
-    r = args.repeats
-    gym_speed = original_navigation.median_speed(
-        lambda: original_navigation.steps_per_s(GoalEnv(task.robot), args.steps), r)
+    r, n = args.repeats, args.num_envs
     original = original_speed(args.original_python, env_id, args.steps // 8 if slow else args.steps, r)
-    single_env = make_env(env_id, seed=0)
-    single = median_rate(lambda: rollout_steps_per_s(single_env, args.steps), r)
-    n = args.num_envs
-    vector_env = make_env(env_id, seed=0, num_envs=n)
-    vector = median_rate(lambda: rollout_steps_per_s(vector_env, max(1, args.steps // n) * 4), r)
+    single_env, vector_env = make_env(env_id, seed=0), make_env(env_id, seed=0, num_envs=n)
+    runs = interleave({"gym": lambda: original_navigation.steps_per_s(GoalEnv(task.robot), args.steps),
+                       "single": lambda: rollout_steps_per_s(single_env, args.steps),
+                       "vector": lambda: rollout_steps_per_s(vector_env, max(1, args.steps // n) * 4)}, r)
+    gym_speed = {k: None if runs["gym"][0][k] is None else statistics.median(s[k] for s in runs["gym"])
+                 for k in runs["gym"][0]}  # key-wise, as the original's side
+    single, vector = statistics.median(runs["single"]), statistics.median(runs["vector"])
     gym_sps = gym_speed["steps_per_s"]
     out = {"steps_per_s": round(single, 1), "gym_steps_per_s": round(gym_sps, 1),
            "gym_step_only_steps_per_s": round(gym_speed["step_only_steps_per_s"], 1),
@@ -152,10 +155,6 @@ def bench_navigation(env_id: str, args) -> dict:
     return out
 
 
-def median_rate(measure, repeats: int) -> float:
-    return statistics.median(measure() for _ in range(repeats))
-
-
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=2000)
@@ -171,25 +170,24 @@ def main():
         parser.error(f"unknown ids {unknown}; choose from {sorted(VELOCITY_TASKS) + sorted(NAVIGATION_TASKS)}")
     torch.set_num_threads(1)
     noop = NoOpEnv()
-    noop_us = 1e6 / median_rate(lambda: rollout_steps_per_s(noop, args.steps), args.repeats)
+    noop_us = 1e6 / interleave({"noop": lambda: rollout_steps_per_s(noop, args.steps)}, args.repeats).medians()["noop"]
     print(f"no-op TorchRL EnvBase: {noop_us:.0f} us per rollout step (TorchRL's fixed per-step cost)", flush=True)
     results = {"noop_envbase_us_per_step": round(noop_us, 1)}
     for env_id in args.ids:
         if env_id in NAVIGATION_TASKS:
             results[env_id] = bench_navigation(env_id, args)
             continue
-        task = VELOCITY_TASKS[env_id]
-        r = args.repeats
-        raw = median_rate(lambda: raw_steps_per_s(task.gym_id, args.steps), r)
+        task, n = VELOCITY_TASKS[env_id], args.num_envs
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             plain_env = GymEnv(task.gym_id)
-        plain = median_rate(lambda: rollout_steps_per_s(plain_env, args.steps), r)
-        single_env = make_env(env_id, seed=0)
-        single = median_rate(lambda: rollout_steps_per_s(single_env, args.steps), r)
-        n = args.num_envs
-        vector_env = make_env(env_id, seed=0, num_envs=n)
-        vector = median_rate(lambda: rollout_steps_per_s(vector_env, max(1, args.steps // n) * 4), r)
+        single_env, vector_env = make_env(env_id, seed=0), make_env(env_id, seed=0, num_envs=n)
+        rates = interleave({"raw": lambda: raw_steps_per_s(task.gym_id, args.steps),
+                            "plain": lambda: rollout_steps_per_s(plain_env, args.steps),
+                            "single": lambda: rollout_steps_per_s(single_env, args.steps),
+                            "vector": lambda: rollout_steps_per_s(vector_env, max(1, args.steps // n) * 4)},
+                           args.repeats).medians()
+        raw, plain, single, vector = rates["raw"], rates["plain"], rates["single"], rates["vector"]
         par_env = make_env(env_id, seed=0, num_envs=2, vectorize="parallel")
         try:
             parallel = rollout_steps_per_s(par_env, args.steps // 2)

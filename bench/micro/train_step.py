@@ -6,14 +6,17 @@
 - PPO-HLag vs PPO-Lag: one ``PPOAgent.update`` (GAE, then one epoch of minibatch-64 updates) on the same
   2,048-frame on-policy batch.
 - With ``--compile``: the same DSAC-T steps with ``agent.compile=true`` (the critic loss compiled), and the
-  twin-Q SAC at 2x256 ReLU (bench/peer.py's SAC-Lag), eager and compiled, with the compile time.
+  twin-Q SAC at 2x256 ReLU (bench.peer.vs_omnisafe's SAC-Lag), eager and compiled, with the compile time.
 - With ``--adam``: the DSAC and PPO steps above with the agents' fused Adam against the for-loop Adam.
 - With ``--functional``: the PPO steps above with ``agent.functional=true`` (TorchRL's functional parameters,
   swapped into the modules at every forward) against the default ``false`` (the modules themselves).
 - Env frames/s of a short DSAC-HLag training run (``hcrl_torchrl.training.train``: the scripts' loop, with
   its collector, updates, one evaluation episode and checkpoints).
 
-    python bench/train_step.py [--repeats 5] [--compile] [--adam] [--functional]
+Each comparison's variants run interleaved on the same batches (``bench.common.timing.interleave``, shuffled
+order each round); the figures are medians over ``--repeats`` rounds.
+
+    python -m bench.micro.train_step [--repeats 5] [--compile] [--adam] [--functional]
 
 The last line is a JSON object ``{"dsac_hlag_over_lag": ..., "ppo_hlag_over_lag": ..., ...}``.
 """
@@ -23,25 +26,14 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import statistics
 import tempfile
 import time
-from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from _timing import median_time
-from hcrl_torchrl.envs import make_env
-from hcrl_torchrl.training import PPOAgent, SACAgent, make_replay_buffer, train
-
-CONF = str(Path(__file__).resolve().parents[1] / "conf")
-
-
-def config(name: str, constraint: str, *overrides):
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        return compose(config_name=name, overrides=[f"constraint={constraint}", "device=cpu", *overrides])
+from bench.common.timing import interleave, per_call
+from bench.common.workloads import SAC_2X256, config, hopper_env, on_policy_batch, replay_batches
+from hcrl_torchrl.training import PPOAgent, SACAgent, train
 
 
 def bench_dsac(repeats: int, variants: dict | None = None) -> tuple[dict, dict]:
@@ -49,11 +41,8 @@ def bench_dsac(repeats: int, variants: dict | None = None) -> tuple[dict, dict]:
     batches, interleaved, and the seconds its first four steps took (with ``agent.compile=true``: compiling,
     once per context the critic loss is called in)."""
     variants = variants or {"lag": ("lag", ()), "hlag": ("hlag", ())}
-    env = make_env("SafetyHopperVelocity-v1", seed=0, num_envs=4)
-    data = env.rollout(500, break_when_any_done=False).reshape(-1)  # 2,000 random transitions
-    buffer = make_replay_buffer(config("dsac_hlag", "lag"), torch.device("cpu"))
-    buffer.extend(data)
-    batches = [buffer.sample() for _ in range(8)]
+    env = hopper_env()
+    batches = replay_batches(env)  # 8 batches of 2,000 random transitions
     agents, first_steps = {}, {}
     for name, (constraint, overrides, *adam) in variants.items():
         torch.manual_seed(0)
@@ -63,18 +52,13 @@ def bench_dsac(repeats: int, variants: dict | None = None) -> tuple[dict, dict]:
         for batch in batches[:4]:  # actor and critic-only turns, twice
             agents[name].gradient_step(batch)
         first_steps[name] = time.perf_counter() - start
-    times = {k: [] for k in agents}
-    for _ in range(repeats):  # interleaved, same batches for all
-        for name, agent in agents.items():
-            times[name].append(median_time(lambda: [agent.gradient_step(b) for b in batches], 1, 3) / len(batches))
-    return {k: statistics.median(v) for k, v in times.items()}, first_steps
+    times = interleave({name: per_call(lambda agent=agent: [agent.gradient_step(b) for b in batches], 3)
+                        for name, agent in agents.items()}, repeats).medians()  # same batches for all
+    return {k: v / len(batches) for k, v in times.items()}, first_steps
 
 
-# --compile: each DSAC-T agent eager and with agent.compile=true, and the twin-Q SAC of bench/peer.py's SAC-Lag
-COMPILE_PAIRS = {
-    "lag": ("lag", ()), "hlag": ("hlag", ()),
-    "sac_lag_2x256": ("lag", ("agent.critic=sac", "agent.num_cells=[256,256]", "agent.activation=relu")),
-}
+# --compile: each DSAC-T agent eager and with agent.compile=true, and the twin-Q SAC of bench.peer.vs_omnisafe's SAC-Lag
+COMPILE_PAIRS = {"lag": ("lag", ()), "hlag": ("hlag", ()), "sac_lag_2x256": ("lag", SAC_2X256)}
 
 
 @contextlib.contextmanager
@@ -148,7 +132,7 @@ def bench_ppo(repeats: int, variants: dict | None = None) -> dict:
     """Seconds per ``PPOAgent.update`` (one epoch) of each variant ``{name: (constraint[, adam factory[,
     overrides]])}``."""
     variants = variants or {"lag": ("lag",), "hlag": ("hlag",)}
-    env = make_env("SafetyHopperVelocity-v1", seed=0, num_envs=4)
+    env = hopper_env()
     agents = {}
     for name, (constraint, *rest) in variants.items():
         adam, overrides = (rest[0] if rest else None), (rest[1] if len(rest) > 1 else ())
@@ -156,13 +140,9 @@ def bench_ppo(repeats: int, variants: dict | None = None) -> dict:
         with _adam_factory(adam):
             agents[name] = PPOAgent.from_cfg(config("ppo_hlag", constraint, "agent.epochs=1", *overrides), env,
                                     torch.device("cpu"))
-    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):  # on-policy data with log-probs
-        data = env.rollout(512, next(iter(agents.values())).policy, break_when_any_done=False)  # [4, 512]: 2,048 frames
-    times = {k: [] for k in agents}
-    for _ in range(repeats):
-        for name, agent in agents.items():
-            times[name].append(median_time(lambda: agent.update(data.clone()), 1, 1))
-    return {k: statistics.median(v) for k, v in times.items()}
+    data = on_policy_batch(env, next(iter(agents.values())).policy)  # [4, 512]: 2,048 frames with log-probs
+    return interleave({name: per_call(lambda agent=agent: agent.update(data.clone()))
+                       for name, agent in agents.items()}, repeats).medians()
 
 
 def training_frames_per_s(frames: int = 3000) -> float:

@@ -1,7 +1,7 @@
 """Ours against OmniSafe at equal work: PPO-Lag and SAC-Lag on SafetyHopperVelocity-v1, side by side in one run.
 
-    python bench/peer.py [--algo ppo sac] [--steps 40000] [--updates 400] [--repeats 3] [--venv /tmp/omnisafe310]
-                         [--compile]
+    python -m bench.peer.vs_omnisafe [--algo ppo sac] [--steps 40000] [--updates 400] [--repeats 3]
+                                     [--venv /tmp/omnisafe310] [--compile]
 
 Both sides: the same networks (``--hidden``, ``--activation``; actor and the two critics), env steps per
 batch (``--batch``), passes over each batch (``--epochs``), minibatch size, one torch thread, one env, cost
@@ -13,16 +13,17 @@ torch for Linux is a CUDA build); when it cannot be built the OmniSafe side is s
 Per side and repeat: collection time (OmniSafe's Time/Rollout; ours: the loop's time outside
 ``train_on_batch``), update time (OmniSafe's Time/Update; ours: ``train_on_batch``: GAE, the epochs of
 minibatch updates, the multiplier), end-to-end = collection + update (set-up and evaluation excluded on both
-sides). Medians over repeats, sides alternating. With ``--compile``, ours also with ``agent.compile=true``
-(``ours_compiled``: its update time includes compiling, in its first batch, which is also reported with the
-update rate after it). The last line is a JSON object of the ratios ours / OmniSafe (> 1: ours faster).
+sides). Medians over repeats, sides alternating (``bench.common.timing.interleave``). With ``--compile``, ours
+also with ``agent.compile=true`` (``ours_compiled``: its update time includes compiling, in its first batch,
+which is also reported with the update rate after it). The last line is a JSON object of the ratios
+ours / OmniSafe (> 1: ours faster).
 
 SAC-Lag (``--algo sac``): gradient updates per second at OmniSafe's SACLag layout: 2x256 ReLU actor and
 critics (``--sac-hidden``), twin reward Q-nets and one cost Q-net, batch 256, the actor (and the targets'
 soft update) every 2nd update. Each side fills its replay buffer with 5,000 random-action env steps, makes
 20 untimed updates, then times ``--updates`` of its own update calls (ours: ``SACAgent.gradient_step`` on a
 ``replay_buffer.sample()``, ``agent.critic=sac``, ``agent.num_cost_qvalue_nets=1``; OmniSafe:
-``SACLag._update``, bench/peer_omnisafe.py). What differs inside one update, as the libraries do it: ours
+``SACLag._update``, bench/peer/omnisafe_side.py). What differs inside one update, as the libraries do it: ours
 tunes the temperature (OmniSafe's SACLag keeps alpha 0.2) and keeps the critics out of the actor's backward;
 OmniSafe clips every gradient norm at 40 and draws the next action twice (reward and cost targets).
 """
@@ -39,7 +40,11 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from bench.common import ROOT
+from bench.common.timing import interleave
+
+#: OmniSafe's side, run as a plain file by the OmniSafe venv's Python 3.10 (imports neither hcrl_torchrl nor bench)
+OMNISAFE_SIDE = ROOT / "bench" / "peer" / "omnisafe_side.py"
 _VENV_STEPS = [
     ["-m", "pip", "install", "-q", "numpy<2", "torch==2.5.1"],
     ["-m", "pip", "install", "-q", "gymnasium==0.28.1", "mujoco==2.3.3", "jinja2", "markupsafe", "xmltodict", "pyyaml",
@@ -71,7 +76,7 @@ def omnisafe_python(venv: Path) -> tuple[Path | None, str]:
 
 def run_omnisafe(python: Path, args) -> dict:
     with tempfile.TemporaryDirectory() as out:
-        cmd = [str(python), str(ROOT / "bench" / "peer_omnisafe.py"), "--steps", str(args.steps), "--batch",
+        cmd = [str(python), str(OMNISAFE_SIDE), "--steps", str(args.steps), "--batch",
                str(args.batch), "--epochs", str(args.epochs), "--minibatch", str(args.minibatch), "--hidden",
                *map(str, args.hidden), "--activation", args.activation, "--out", out]
         r = _run_json(cmd, "OmniSafe PPOLag run")
@@ -136,7 +141,7 @@ print(json.dumps({{"update_s": time.perf_counter() - start, "updates": {args.upd
 
 def run_omnisafe_sac(python: Path, args) -> dict:
     with tempfile.TemporaryDirectory() as out:
-        cmd = [str(python), str(ROOT / "bench" / "peer_omnisafe.py"), "--algo", "SACLag", "--updates",
+        cmd = [str(python), str(OMNISAFE_SIDE), "--algo", "SACLag", "--updates",
                str(args.updates), "--sac-batch", "256", "--hidden", *map(str, args.sac_hidden), "--activation", "relu",
                "--out", out]
         r = _run_json(cmd, "OmniSafe SACLag run")
@@ -186,17 +191,21 @@ def main() -> None:
 
 
 def _alternating(repeats: int, python, run, names=("ours", "omnisafe")) -> dict[str, list]:
-    """``run(side)`` for each side and repeat, the order reversed every other repeat; OmniSafe's skipped without
-    its venv."""
-    sides = {name: [] for name in names}
-    for i in range(repeats):
-        for side in (list(names) if i % 2 == 0 else list(names)[::-1]):
-            if side == "omnisafe" and python is None:
-                continue
-            start = time.perf_counter()
-            sides[side].append(run(side))
-            print(f"{side:8s} repeat {i}: {sides[side][-1]['line']}  ({time.perf_counter() - start:.0f} s)", flush=True)
-    return {side: rs for side, rs in sides.items() if rs}
+    """``run(side)`` for each side and repeat, the order reversed every other repeat
+    (``bench.common.timing.interleave``); OmniSafe's skipped without its venv."""
+
+    def timed(side):
+        start = time.perf_counter()
+        result = run(side)
+        result["wall_s"] = time.perf_counter() - start
+        return result
+
+    def progress(side, i, r):
+        print(f"{side:8s} repeat {i}: {r['line']}  ({r['wall_s']:.0f} s)", flush=True)
+
+    sides = [side for side in names if side != "omnisafe" or python is not None]
+    return interleave({side: (lambda side=side: timed(side)) for side in sides}, repeats, order="alternate",
+                      on_sample=progress)
 
 
 def compare_ppo(args, python) -> dict:
@@ -216,7 +225,8 @@ def compare_ppo(args, python) -> dict:
     keys = ("collect_steps_per_s", "updates_per_s", "steps_per_s", "updates")
     names = ("ours", "ours_compiled", "omnisafe") if args.compile else ("ours", "omnisafe")
     runs = _alternating(args.repeats, python, run, names)
-    med = {side: {k: statistics.median(r[k] for r in rs) for k in rs[0] if k != "line"} for side, rs in runs.items()}
+    med = {side: {k: statistics.median(r[k] for r in rs) for k in rs[0] if k not in ("line", "wall_s")}
+           for side, rs in runs.items()}
     for side, m in med.items():
         print(f"{side:8s} median: PPO-Lag collection {m['collect_steps_per_s']:.0f} steps/s, updates "
               f"{m['updates_per_s']:.0f}/s, end to end {m['steps_per_s']:.0f} steps/s")
@@ -236,14 +246,14 @@ def compare_sac(args, python) -> dict:
         r["line"] = f"SAC-Lag {r['updates_per_s']:.1f} updates/s ({1e3 / r['updates_per_s']:.1f} ms per update)"
         return r
 
-    med = {side: statistics.median(r["updates_per_s"] for r in rs)
-           for side, rs in _alternating(args.repeats, python, run).items()}
+    med = _alternating(args.repeats, python, run).medians(lambda r: r["updates_per_s"])
     for side, m in med.items():
         print(f"{side:8s} median: SAC-Lag {m:.1f} updates/s ({1e3 / m:.1f} ms per update)")
     out = {f"sac_{side}_updates_per_s": round(m, 1) for side, m in med.items()}
     if "omnisafe" in med:
         out["ratio_sac_updates_per_s"] = round(med["ours"] / med["omnisafe"], 3)
     return out
+
 
 if __name__ == "__main__":
     main()

@@ -4,11 +4,12 @@ Loads ``hcrl_torchrl/objectives/ppo.py`` of each revision beside the current one
 copy of the same networks (paper networks by default: 3x256 GELU; ``functional=False`` where the revision
 accepts it, else TorchRL's functional default, which the label says), and times the update ``PPOAgent._fit``
 makes for PPO-Lag on a minibatch of 64: the loss forward, one backward of the critics' and the Lagrangian
-actor's losses, one Adam step; same minibatches for all, variants shuffled every round, medians of
-``--repeats`` rounds of ``--minibatches`` updates. For "did the change make the PPO update faster?" on a noisy
+actor's losses, one Adam step; same minibatches for all, one untimed round, then the variants interleaved
+(``bench.common.timing.interleave``, shuffled every round), medians of ``--repeats`` rounds of
+``--minibatches`` updates. For "did the change make the PPO update faster?" on a noisy
 machine, where runs minutes apart are not comparable.
 
-    python bench/ppo_loss_ab.py b77e909 26fc672 [--repeats 11] [--hidden 64 64 --activation tanh]
+    python -m bench.ab.ppo_loss b77e909 26fc672 [--repeats 11] [--hidden 64 64 --activation tanh]
 
 The last line is a JSON object {variant: update time / the working tree's update time}.
 """
@@ -18,18 +19,15 @@ from __future__ import annotations
 import argparse
 import copy
 import json
-import random
-import statistics
 import tempfile
-import time
 from pathlib import Path
 
 import torch
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from _revision import module_of
+from bench.common.revision import module_of
+from bench.common.timing import interleave, per_call
+from bench.common.workloads import hopper_env, on_policy_batch
 from hcrl_torchrl import LagrangeMultiplier, LagrangianPPOLoss
-from hcrl_torchrl.envs import make_env
 from hcrl_torchrl.modules import ACTIVATIONS, make_ppo_models
 
 
@@ -52,7 +50,7 @@ def main():
     args = parser.parse_args()
     torch.set_num_threads(1)
     torch.manual_seed(0)
-    env = make_env("SafetyHopperVelocity-v1", seed=0, num_envs=4)
+    env = hopper_env()
     nets = make_ppo_models(11, 3, num_cells=args.hidden, activation=ACTIVATIONS[args.activation])
     with tempfile.TemporaryDirectory() as tmp:
         classes = {rev: module_of(rev, "hcrl_torchrl/objectives/ppo.py", Path(tmp)).LagrangianPPOLoss
@@ -64,8 +62,7 @@ def main():
         loss.make_value_estimator(gamma=0.99, lmbda=0.95)
         variants[rev + suffix] = (loss, torch.optim.Adam(loss.parameters(), lr=1e-4))
     reference = variants["working tree"][0]
-    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-        data = env.rollout(512, reference.actor_network, break_when_any_done=False)  # [4, 512]: 2,048 frames
+    data = on_policy_batch(env, reference.actor_network)  # [4, 512]: 2,048 frames
     flat = reference.compute_advantages(data).reshape(-1)  # the same advantages for every variant
     gen = torch.Generator().manual_seed(1)
     minibatches = [flat[torch.randperm(flat.shape[0], generator=gen)[:64]] for _ in range(args.minibatches)]
@@ -78,18 +75,9 @@ def main():
              + out["lagrange"] * out["loss_objective_cost"]).backward()
             optimizer.step()
 
-    samples = {name: [] for name in variants}
-    order = list(variants)
-    shuffle = random.Random(0)
-    for name in order:
-        updates(*variants[name])  # warm-up
-    for _ in range(args.repeats):
-        shuffle.shuffle(order)  # no variant always runs first or last in a round
-        for name in order:
-            start = time.perf_counter()
-            updates(*variants[name])
-            samples[name].append((time.perf_counter() - start) / len(minibatches))
-    medians = {name: statistics.median(values) for name, values in samples.items()}
+    timed = {name: per_call(lambda v=v: updates(*v), warmup=False) for name, v in variants.items()}
+    medians = {name: value / len(minibatches)
+               for name, value in interleave(timed, args.repeats, warmup=1).medians().items()}
     base = medians["working tree"]
     for name, value in medians.items():
         print(f"{name:24s} {value * 1e3:8.3f} ms per minibatch update  {value / base:.3f}x the working tree's")

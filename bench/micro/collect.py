@@ -1,17 +1,18 @@
 """Collection throughput of the training scripts' collector: the actor against TanhNormalSampler, 1 env against
 a batch of envs, side by side in one run.
 
-    python bench/collect.py [--frames 8000] [--num-envs 16] [--repeats 3] [--hidden 256 256 256 --activation gelu]
-    python bench/collect.py --baseline REV [...]
-    python bench/collect.py --parallel 2 [...]
-    python bench/collect.py --physics [--repeats 5]
-
+    python -m bench.micro.collect [--frames 8000] [--num-envs 16] [--repeats 3]
+                                  [--hidden 256 256 256 --activation gelu]
+    python -m bench.micro.collect --baseline REV [...]
+    python -m bench.micro.collect --parallel 2 [...]
+    python -m bench.micro.collect --physics [--repeats 5]
 
 For each policy (the ``ProbabilisticActor`` the losses use, and ``TanhNormalSampler``, the collector's) and
 each env count (``env.num_envs`` 1 and ``--num-envs``): TorchRL's Collector over SafetyHopperVelocity-v1 with
 ``frames_per_batch`` 1,000 x envs, exploration RANDOM, one torch thread; env steps/s over all envs (the
 first batch, which includes the collector's set-up, is not timed). Medians over repeats, configurations
-interleaved. The last line is a JSON object with the rates and the ratios.
+interleaved (``bench.common.timing.interleave``, the order reversed every other repeat). The last line is a
+JSON object with the rates and the ratios.
 
 With ``--parallel W``: also the sampler over TorchRL's ``ParallelEnv`` of W worker processes of
 ``num_envs / W`` worlds each (after the interleaved configurations, ``--repeats`` times).
@@ -40,6 +41,8 @@ import torch
 from torchrl.collectors import Collector
 from torchrl.envs import ParallelEnv
 
+from bench.common.revision import module_of
+from bench.common.timing import interleave
 from hcrl_torchrl.envs import make_env
 from hcrl_torchrl.modules import ACTIVATIONS, TanhNormalSampler, make_ppo_models
 
@@ -64,8 +67,6 @@ def rate(policy, num_envs: int, frames: int, make=None) -> float:
 def old_sides(revision: str, actor, workdir: Path):
     """(sampler, env maker) of ``revision``: its TanhNormalSampler on ``actor``, and ``make_env``'s Hopper built
     with its WorldsEnv."""
-    from _revision import module_of
-
     from hcrl_torchrl.envs import velocity
 
     sampler = module_of(revision, "hcrl_torchrl/modules.py", workdir).TanhNormalSampler(actor)
@@ -97,32 +98,37 @@ def world_step_us(repeats: int, steps: int = 2000) -> dict:
     actions = np.random.default_rng(0).uniform(-1, 1, (steps, 3)).astype(np.float32)
     ways = {"physics": lambda a: mujoco.mj_step(env.model, env.data, nstep=env.frame_skip),
             "lean_step": lean, "gymnasium_step": world.step}
-    samples = {name: [] for name in ways}
-    for _ in range(repeats):
-        for name, step in ways.items():
-            world.reset(seed=0)
-            total = 0.0
-            for a in actions:
-                start = time.perf_counter()
-                out = step(a)
-                total += time.perf_counter() - start
-                if out is not None and (out[2] or out[3]) or env.data.qpos[1] < 0.7:
-                    world.reset()
-            samples[name].append(total / steps * 1e6)
-    return {name: round(statistics.median(v), 1) for name, v in samples.items()}
+
+    def us_per_step(step) -> float:
+        world.reset(seed=0)
+        total = 0.0
+        for a in actions:
+            start = time.perf_counter()
+            out = step(a)
+            total += time.perf_counter() - start
+            if out is not None and (out[2] or out[3]) or env.data.qpos[1] < 0.7:
+                world.reset()
+        return total / steps * 1e6
+
+    samples = interleave({name: lambda step=step: us_per_step(step) for name, step in ways.items()}, repeats)
+    return {name: round(v, 1) for name, v in samples.medians().items()}
 
 
 def interleaved_medians(sides: dict, args) -> dict:
     """Median env steps/s of each side ``name: (policy, env maker or None)`` at 1 env and ``args.num_envs``,
     the configurations interleaved (reversed every other repeat); keyed ``(name, num_envs)``."""
-    configs = [(name, n) for n in (1, args.num_envs) for name in sides]
-    rates = {c: [] for c in configs}
-    for i in range(args.repeats):
-        for name, n in configs if i % 2 == 0 else configs[::-1]:
-            policy, make = sides[name]
-            rates[(name, n)].append(rate(policy, n, max(args.frames, 1000 * n), make))
-            print(f"repeat {i}: {name:12s} x{n:<3d} {rates[(name, n)][-1]:8.0f} env steps/s", flush=True)
-    return {c: round(statistics.median(v), 1) for c, v in rates.items()}
+
+    def run(name: str, n: int) -> float:
+        policy, make = sides[name]
+        return rate(policy, n, max(args.frames, 1000 * n), make)
+
+    configs = {(name, n): functools.partial(run, name, n) for n in (1, args.num_envs) for name in sides}
+
+    def progress(config, i, value):
+        print(f"repeat {i}: {config[0]:12s} x{config[1]:<3d} {value:8.0f} env steps/s", flush=True)
+
+    rates = interleave(configs, args.repeats, order="alternate", on_sample=progress)
+    return {c: round(v, 1) for c, v in rates.medians().items()}
 
 
 def main() -> None:

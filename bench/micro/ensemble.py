@@ -1,14 +1,14 @@
 """The SAC loss's own evaluation paths against TorchRL's, side by side in one run (one torch thread, CPU).
 
-    python bench/ensemble.py [--repeats 5]
+    python -m bench.micro.ensemble [--repeats 5]
 
 - ``linear``: one [256, 256] layer at batch 256 per net, ``F.linear`` against ``torch.vmap(F.linear)`` over
-  two stacked nets (what TorchRL's vmapped critic ensembles run).
+  two stacked nets (what TorchRL's vmapped critic ensembles run), 50 interleaved rounds of ``--repeats`` calls.
 - ``step``: ``SACAgent.gradient_step`` on replayed SafetyHopperVelocity-v1 transitions for the twin-Q SAC at
-  2x256 ReLU with one cost critic (bench/peer.py's SAC-Lag) and DSAC-T at 3x256 GELU (the paper's), each
-  with the loss's paths (critic ensembles through ``EnsembleLoop``, the actor's draw through
+  2x256 ReLU with one cost critic (bench.peer.vs_omnisafe's SAC-Lag) and DSAC-T at 3x256 GELU (the paper's),
+  each with the loss's paths (critic ensembles through ``EnsembleLoop``, the actor's draw through
   ``tanh_normal_rsample``) against TorchRL's (vmap, ``get_dist`` + ``rsample`` + ``log_prob``), interleaved on
-  the same batches.
+  the same batches (``bench.common.timing.interleave``, shuffled order each round).
 
 The last line is a JSON object of the times and the ratios TorchRL's / ours (> 1: ours faster).
 """
@@ -17,20 +17,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import time
 
 import torch
 import torch.nn.functional as F
 
-from _timing import median_time
-from train_step import config
-from hcrl_torchrl.envs import make_env
-from hcrl_torchrl.training import SACAgent, make_replay_buffer
+from bench.common.timing import interleave, per_call
+from bench.common.workloads import SAC_2X256, config, hopper_env, replay_batches
+from hcrl_torchrl.training import SACAgent
 
 AGENTS = {
-    "sac_2x256": ("agent.critic=sac", "agent.num_cells=[256,256]", "agent.activation=relu",
-                  "agent.num_cost_qvalue_nets=1"),
+    "sac_2x256": (*SAC_2X256, "agent.num_cost_qvalue_nets=1"),
     "dsac_t_3x256": (),
 }
 
@@ -38,19 +35,17 @@ AGENTS = {
 def linear_row(repeats: int) -> dict:
     x, w, b = torch.randn(256, 256), torch.randn(2, 256, 256), torch.randn(2, 256)
     batched = torch.vmap(F.linear, (None, 0, 0))
-    plain = median_time(lambda: [F.linear(x, w[i], b[i]) for i in range(2)], 50, repeats) / 2
-    vmapped = median_time(lambda: batched(x, w, b), 50, repeats) / 2
+    med = interleave({"linear": per_call(lambda: [F.linear(x, w[i], b[i]) for i in range(2)], repeats, warmup=False),
+                      "vmap": per_call(lambda: batched(x, w, b), repeats, warmup=False)}, 50, warmup=1).medians()
+    plain, vmapped = med["linear"] / 2, med["vmap"] / 2
     print(f"linear [256, 256] at batch 256, per net: F.linear {plain * 1e6:.0f} us, vmap {vmapped * 1e6:.0f} us "
           f"({vmapped / plain:.2f}x)")
     return {"linear_us": plain * 1e6, "vmap_linear_us": vmapped * 1e6, "vmap_over_linear": vmapped / plain}
 
 
 def step_row(repeats: int) -> dict:
-    env = make_env("SafetyHopperVelocity-v1", seed=0, num_envs=4)
-    data = env.rollout(500, break_when_any_done=False).reshape(-1)  # 2,000 random transitions
-    buffer = make_replay_buffer(config("dsac_hlag", "lag"), torch.device("cpu"))
-    buffer.extend(data)
-    batches = [buffer.sample() for _ in range(8)]
+    env = hopper_env()
+    batches = replay_batches(env)
     out = {}
     for name, overrides in AGENTS.items():
         agents = {}
@@ -62,11 +57,9 @@ def step_row(repeats: int) -> dict:
             for batch in batches[:4]:
                 agent.gradient_step(batch)
             agents[paths] = agent
-        times = {k: [] for k in agents}
-        for _ in range(repeats):
-            for paths, agent in agents.items():
-                times[paths].append(median_time(lambda: [agent.gradient_step(b) for b in batches], 1, 3) / len(batches))
-        ours, torchrl = statistics.median(times["ours"]), statistics.median(times["torchrl"])
+        times = interleave({paths: per_call(lambda agent=agent: [agent.gradient_step(b) for b in batches], 3)
+                            for paths, agent in agents.items()}, repeats).medians()
+        ours, torchrl = times["ours"] / len(batches), times["torchrl"] / len(batches)
         print(f"{name}: gradient_step ours {ours * 1e3:.2f} ms, TorchRL's paths {torchrl * 1e3:.2f} ms "
               f"({torchrl / ours:.2f}x)")
         out.update({f"{name}_ours_ms": ours * 1e3, f"{name}_torchrl_ms": torchrl * 1e3,

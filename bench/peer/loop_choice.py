@@ -2,21 +2,23 @@
 work through both: our loop (``hcrl_torchrl.training.train``) and TorchRL's Trainer (``LagrangianSACTrainer`` from
 conf/torchrl_trainer/dsac_hlag.yaml, built as TorchRL's train.py builds it).
 
-    python bench/loop_choice.py                      # both measures
-    python bench/loop_choice.py --only resume        # exact resume only (no timing: runs beside a campaign)
+    python -m bench.peer.loop_choice                      # both measures
+    python -m bench.peer.loop_choice --only resume        # exact resume only (no timing: runs beside a campaign)
 
 resume: a run of ``--frames`` env steps, against the same run checkpointed at half way and resumed in a new
 process (ours: ``resume=``; TorchRL's: ``save_trainer_file`` then ``Trainer.load_from_file``). Exact when the
 resumed run ends with the same parameters, bit for bit.
 speed: seconds of the training loop at equal env steps and gradient updates (one actor and critic update per
-20 env steps, 64x64 networks, one thread), each side in its own process, interleaved ``--repeats`` times; the
-final evaluation is excluded from ours (the Trainer has none).
+20 env steps, 64x64 networks, one thread), each side in its own process, alternating ``--repeats`` times
+(``bench.common.timing.interleave``); the final evaluation is excluded from ours (the Trainer has none). Each
+run's working directory is a temporary one (``cwd`` of the subprocess), whatever the caller's.
 Last line: a JSON object of the headline figures.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import subprocess
@@ -24,7 +26,9 @@ import sys
 import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from bench.common import ROOT
+from bench.common.timing import interleave
+
 NETS = "[64,64]"
 
 OURS = r"""
@@ -113,14 +117,15 @@ def main() -> None:
                 out[f"resume_{name}"] = {"exact": False, "error": str(err).strip().splitlines()[-1]}
             print(name, out[f"resume_{name}"], flush=True)
     if args.only != "resume":
-        times = {"ours": [], "trainer": []}
+        runs = itertools.count()
         with tempfile.TemporaryDirectory() as tmp:
-            for repeat in range(args.repeats):
-                for name, code in (("ours", OURS), ("trainer", TRAINER))[:: 1 if repeat % 2 == 0 else -1]:
-                    times[name].append(_run(code, args.frames, Path(tmp) / f"{name}{repeat}", False)["seconds"])
-                    print(name, f"{times[name][-1]:.2f} s", flush=True)
-        for name, values in times.items():
-            out[f"{name}_s"] = sorted(values)[len(values) // 2]
+            sides = {name: (lambda code=code, name=name:
+                            _run(code, args.frames, Path(tmp) / f"{name}{next(runs)}", False)["seconds"])
+                     for name, code in (("ours", OURS), ("trainer", TRAINER))}
+            times = interleave(sides, args.repeats, order="alternate",
+                               on_sample=lambda name, _, seconds: print(name, f"{seconds:.2f} s", flush=True))
+        for name, value in times.medians().items():
+            out[f"{name}_s"] = value
         out["trainer_over_ours"] = out["trainer_s"] / out["ours_s"]
     print(json.dumps(out))
 

@@ -9,7 +9,7 @@ of hlag changes:
 - ``violation``: the cost objective is the violation max(c, 0), so a feasible point gets the plain
   Lagrangian step (for the equality problem |c| is always positive, so this equals hlag there).
 
-    python bench/planar_ablation.py [--seeds 100] [--iterations 3000]
+    python -m bench.learning.planar_ablation [--seeds 100] [--iterations 3000]
 
 The last line is a JSON object {problem: {variant: [success_rate, mean_iterations]}}.
 """

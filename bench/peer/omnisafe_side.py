@@ -1,8 +1,12 @@
-"""OmniSafe's side of bench/peer.py (run by the Python 3.10 OmniSafe venv), in one of two modes.
+"""OmniSafe's side of bench.peer.vs_omnisafe, in one of two modes.
+
+A plain file, run from the repository root by the Python 3.10 OmniSafe venv as a subprocess of
+``python -m bench.peer.vs_omnisafe``: not a module of the suite (it imports neither hcrl_torchrl nor bench,
+which do not install in that venv).
 
 ``--algo PPOLag`` (default): one PPOLag training run, timed.
 
-    <venv>/bin/python bench/peer_omnisafe.py --steps 40000 --batch 4000 --epochs 10 --minibatch 64 \
+    <venv>/bin/python bench/peer/omnisafe_side.py --steps 40000 --batch 4000 --epochs 10 --minibatch 64 \
         --hidden 64 64 --activation tanh --out /tmp/omnisafe_peer
 
 Prints one JSON line: wall time, OmniSafe's own rollout and update times summed over its epochs (its
@@ -10,7 +14,7 @@ progress.csv), env steps and minibatch updates done.
 
 ``--algo SACLag``: OmniSafe's own SACLag gradient update, timed on its own replay buffer.
 
-    <venv>/bin/python bench/peer_omnisafe.py --algo SACLag --updates 400 --sac-batch 256 \
+    <venv>/bin/python bench/peer/omnisafe_side.py --algo SACLag --updates 400 --sac-batch 256 \
         --hidden 256 256 --activation relu --out /tmp/omnisafe_peer
 
 Builds OmniSafe's SACLag (its SafetyHopperVelocity-v1 defaults, with the given actor and critic networks,

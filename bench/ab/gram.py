@@ -1,28 +1,29 @@
 """The CPU Gram (``hcrl_torchrl.harmonic.gram_sum``) of this tree against a git revision's, side by side.
 
-    python bench/gram.py --baseline REV [--repeats 5]
+    python -m bench.ab.gram --baseline REV [--repeats 5]
 
 Hot: both sides on the same gradients, in cache, for the paper's actor (8 tensors, 139k parameters), a 64x64
-actor (6 tensors, 5k), and flat vectors of 1e6 and 1e7 entries, rounds interleaved. Cold: the paper's actor's
-two gradient passes of bench/harmonic.py's SAC-style step before each call, as the wrapper meets them (the
-first call after the passes is the cold one; a second call on the same gradients is the hot one). The last
-line is a JSON object of microseconds, ``{case: {REV: ..., "working tree": ...}}``.
+actor (6 tensors, 5k), and flat vectors of 1e6 and 1e7 entries, rounds interleaved. Cold: the two gradient
+passes of the SAC-style actor step (``bench.common.workloads.sac_actor_step``, the step bench.micro.harmonic
+times) before each call, as the wrapper meets them (the first call after the passes is the cold one; a second
+call on the same gradients is the hot one). Both sides interleaved by ``bench.common.timing.interleave``
+(shuffled order each round). The last line is a JSON object of microseconds,
+``{case: {REV: ..., "working tree": ...}}``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import tempfile
 import time
 from pathlib import Path
 
 import torch
 
-from _revision import module_of
-from _timing import median_time
-from harmonic import sac_actor_step
+from bench.common.revision import module_of
+from bench.common.timing import interleave, per_call
+from bench.common.workloads import sac_actor_step
 from hcrl_torchrl import harmonic
 
 ACTOR = [(256, 17), (256,), (256, 256), (256,), (256, 256), (256,), (12, 256), (12,)]
@@ -36,11 +37,9 @@ def hot(sides: dict, repeats: int) -> dict:
         grads_r = [torch.randn(s, generator=gen) for s in shapes]
         grads_c = [torch.randn(s, generator=gen) for s in shapes]
         inner = max(1, int(3e6 // sum(g.numel() for g in grads_r)))
-        samples = {name: [] for name in sides}
-        for _ in range(repeats):
-            for name, gram_sum in sides.items():
-                samples[name].append(median_time(lambda: gram_sum(grads_r, grads_c), 1, inner))
-        out[case] = {name: round(statistics.median(v) * 1e6, 1) for name, v in samples.items()}
+        samples = interleave({name: per_call(lambda gram_sum=gram_sum: gram_sum(grads_r, grads_c), inner)
+                              for name, gram_sum in sides.items()}, repeats)
+        out[case] = {name: round(v * 1e6, 1) for name, v in samples.medians().items()}
         print(case, out[case], flush=True)
     return out
 
@@ -48,20 +47,22 @@ def hot(sides: dict, repeats: int) -> dict:
 def cold(sides: dict, steps: int) -> dict:
     actor, losses, _ = sac_actor_step()
     params = list(actor.parameters())
-    first, second = {name: [] for name in sides}, {name: [] for name in sides}
-    for _ in range(steps):
-        for name, gram_sum in sides.items():
-            loss_r, loss_c = losses()
-            g_r = torch.autograd.grad(loss_r, params, retain_graph=True)
-            g_c = torch.autograd.grad(loss_c, params)
-            start = time.perf_counter()
-            gram_sum(g_r, g_c)
-            middle = time.perf_counter()
-            gram_sum(g_r, g_c)
-            first[name].append(middle - start)
-            second[name].append(time.perf_counter() - middle)
-    out = {"actor_139k_after_backward": {n: round(statistics.median(v) * 1e6, 1) for n, v in first.items()},
-           "actor_139k_again": {n: round(statistics.median(v) * 1e6, 1) for n, v in second.items()}}
+
+    def after_backward(gram_sum):
+        """(seconds of the first call right after the two gradient passes, of a second call on the same)."""
+        loss_r, loss_c = losses()
+        g_r = torch.autograd.grad(loss_r, params, retain_graph=True)
+        g_c = torch.autograd.grad(loss_c, params)
+        start = time.perf_counter()
+        gram_sum(g_r, g_c)
+        middle = time.perf_counter()
+        gram_sum(g_r, g_c)
+        return middle - start, time.perf_counter() - middle
+
+    samples = interleave({name: lambda gram_sum=gram_sum: after_backward(gram_sum) for name, gram_sum in sides.items()},
+                         steps)
+    out = {"actor_139k_after_backward": {n: round(v * 1e6, 1) for n, v in samples.medians(lambda s: s[0]).items()},
+           "actor_139k_again": {n: round(v * 1e6, 1) for n, v in samples.medians(lambda s: s[1]).items()}}
     print(out, flush=True)
     return out
 

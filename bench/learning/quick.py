@@ -3,7 +3,10 @@
 Runs ``<script> preset=quick`` for each seed and constraint (one process at a time, one torch thread), reads
 each run's final deterministic evaluation, and evaluates a uniformly random policy on the same task.
 
-    python bench/quick.py [--script ppo_hlag.py] [--seeds 0 1 2] [--out bench_runs/quick]
+    python -m bench.learning.quick [--script ppo_hlag.py] [--seeds 0 1 2] [--out bench_runs/quick]
+
+A run whose ``eval.json`` is already under ``--out`` is read, not run again: use a fresh ``--out`` for a
+fresh measurement.
 
 The last line is a JSON object {"random": {...}, "<constraint>": {"TAR": mean, "TAR_min": ..., "wall_s": ...}}.
 """
@@ -22,9 +25,8 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
+from bench.common import ROOT
 from hcrl_torchrl.envs import make_env
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def random_policy(env_id: str, episodes: int, seed: int = 12_345) -> dict:
