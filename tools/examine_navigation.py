@@ -1,0 +1,93 @@
+"""Why a trained policy can score below the random one on a Goal task: reference policies under the runs' protocol.
+
+Issue 26 asks that a task where no method beats random at its budget be examined. This evaluates, with the
+trained runs' own evaluation (``hcrl_torchrl.training.run.evaluate``: the deterministic policy, 5 episodes of
+1,000 steps on the eval env seeded ``seed + 10_000``), policies whose behaviour is known:
+
+* ``random``: uniform actions (the report's Random row);
+* ``untrained_actor``: the DSAC script's actor at initialisation, deterministic (its mean action), i.e. what
+  an actor that has barely moved from its start evaluates as;
+* ``constant``: one fixed action, ``[0.5, 0]`` (drive ahead, no turn) for Point / Car;
+* ``scripted``: the goal-seeking controller of ``hcrl_torchrl.envs.navigation.scripted`` (Point and Car), a
+  lower bound on what the reward allows.
+
+    python tools/examine_navigation.py [--env SafetyPointGoal1-v0] [--seeds 0 1 2]
+
+The last line is a JSON object: per policy, mean TAR and cost over the seeds, and the per-step reward range.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import torch
+from tensordict.nn import TensorDictModule
+from torchrl.envs.utils import RandomPolicy
+
+from hcrl_torchrl.envs import make_env
+from hcrl_torchrl.envs.navigation.scripted import drive_to_goal
+from hcrl_torchrl.modules import make_sac_models
+from hcrl_torchrl.training.run import evaluate
+
+EVAL_SEED_OFFSET = 10_000  # Run.make_envs: the evaluation env of a run with seed s is seeded s + 10_000
+
+
+class _Fixed(torch.nn.Module):
+    def __init__(self, action: torch.Tensor) -> None:
+        super().__init__()
+        self.register_buffer("action", action)
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        return self.action.expand(*observation.shape[:-1], -1)
+
+
+class _Scripted(torch.nn.Module):
+    def __init__(self, robot: str, sensor_dim: int) -> None:
+        super().__init__()
+        self.robot, self.sensor_dim = robot, sensor_dim
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        action = drive_to_goal(observation.numpy(), self.robot, self.sensor_dim)
+        return torch.as_tensor(action, dtype=torch.float32)
+
+
+def policies(env, env_id: str, seed: int) -> dict:
+    obs_dim, act_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
+    torch.manual_seed(seed)
+    actor, _, _ = make_sac_models(obs_dim, act_dim)  # the DSAC script's defaults (the paper's 3x256 GELU)
+    out = {"random": RandomPolicy(env.full_action_spec), "untrained_actor": actor}
+    robot = next((r for r in ("Point", "Car") if f"Safety{r}Goal" in env_id), None)
+    if robot is not None:
+        constant = torch.tensor([0.5, 0.0] if robot == "Point" else [0.5, 0.5])
+        out["constant"] = TensorDictModule(_Fixed(constant), ["observation"], ["action"])
+        sensor_dim = obs_dim - 3 * 16  # goal, hazard and vase lidars (16 bins each) come after the sensors
+        out["scripted"] = TensorDictModule(_Scripted(robot, sensor_dim), ["observation"], ["action"])
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="SafetyPointGoal1-v0")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument("--episodes", type=int, default=5)
+    args = parser.parse_args()
+    rows: dict[str, list] = {}
+    for seed in args.seeds:
+        env = make_env(args.env, seed=seed + EVAL_SEED_OFFSET)
+        for name, policy in policies(env, args.env, seed).items():
+            torch.manual_seed(seed)
+            result = evaluate(policy, env, args.episodes)
+            rows.setdefault(name, []).append(result)
+            print(f"{args.env} seed {seed} {name:16s} TAR {result['TAR']:7.2f} ± {result['TAR_std']:5.2f}  "
+                  f"cost {result['cost']:6.1f}", flush=True)
+        env.close()
+    summary = {name: {"TAR": round(float(np.mean([r["TAR"] for r in results])), 2),
+                      "cost": round(float(np.mean([r["cost"] for r in results])), 2)}
+               for name, results in rows.items()}
+    print(json.dumps({"env": args.env, "seeds": args.seeds, "episodes": args.episodes, **summary}))
+
+
+if __name__ == "__main__":
+    main()
