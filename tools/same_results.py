@@ -36,7 +36,7 @@ RUNS = {**{f"dsac_{c}": ("dsac_hlag", [f"constraint={c}", "init_random_frames=40
 
 def _hash(value, digest) -> None:
     if isinstance(value, torch.Tensor):
-        digest.update(value.detach().cpu().reshape(-1).contiguous().view(torch.uint8).numpy().tobytes())
+        digest.update(value.detach().cpu().reshape(-1).numpy().tobytes())  # (numpy copies a strided view)
     elif isinstance(value, dict):
         for key in sorted(value, key=str):
             digest.update(str(key).encode())
