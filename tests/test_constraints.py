@@ -130,3 +130,37 @@ def test_a_new_method_is_one_object_and_one_config(monkeypatch):
         assert any(not torch.allclose(g_cap, g_plain) for g_cap, g_plain in zip(capped, plain))
         metrics = agent.train_on_batch(data, 64)  # and the agent trains with it
         assert torch.isfinite(torch.as_tensor(metrics["lagrange"]))
+
+
+def test_an_unregistered_method_object_drives_a_typed_agent():
+    """Components without our config: PPOAgent(loss, settings, ActorRule(<a ConstraintMethod object>)) takes the
+    object's actor rule and its multiplier-rate schedule, with nothing registered."""
+    from hcrl_torchrl.envs import make_env
+    from hcrl_torchrl.modules import make_ppo_models
+    from hcrl_torchrl.objectives import LagrangianPPOLoss
+    from hcrl_torchrl.training import ActorRule, PPOAgent, PPOSettings
+
+    method = WeightedSum("halfcost", "-Half", lagrange_multiplier, lambda r, c, lam: r + 0.5 * c,
+                         schema=DUAL_ASCENT_SCHEMA, multiplier_rate=("lr", "lr_end"))
+    assert "halfcost" not in CONSTRAINTS
+    env = make_env("SafetyHopperVelocity-v1", seed=0)
+    obs_dim, act_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
+    loss = LagrangianPPOLoss(*make_ppo_models(obs_dim, act_dim, num_cells=[8]),
+                             multiplier=lagrange_multiplier({"lambda0": 0.1, "lr": 0.5, "activation": "softplus",
+                                                             "max_value": 20.0}))
+    loss.make_value_estimator(gamma=0.99, lmbda=0.95)
+    agent = PPOAgent(loss, PPOSettings(epochs=1, minibatch_size=32, schedule_frames=128),
+                     ActorRule(method, multiplier_lr=(0.5, 0.1)))
+    assert agent.method is method and agent.harmonic is None
+    with torch.no_grad():
+        data = env.rollout(64, agent.policy, break_when_any_done=False)
+    agent.loss.compute_advantages(data)
+    out = agent.loss(data)
+    actor = agent.actor_optim.param_groups[0]["params"]
+    reward = sum(out[k] for k in agent.reward_keys)
+    expected = torch.autograd.grad(reward + 0.5 * out[agent.loss.cost_objective_key], actor, retain_graph=True)
+    agent.actor_update.backward(out)
+    for p, g in zip(actor, expected):
+        torch.testing.assert_close(p.grad, g)
+    agent.schedule(0.5)  # halfway: the rate 0.5 -> 0.1 is at 0.3
+    assert agent.loss.multiplier.lr == pytest.approx(0.3)
