@@ -256,17 +256,30 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
             f"keys={self.keys!r}, optimizer={self.optimizer!r})"
         )
 
+    # the keys, readable and settable one at a time (TorchRL's Trainer stepper points them at its loss's entries)
     @property
     def reward_key(self):
         return self.keys.reward
+
+    @reward_key.setter
+    def reward_key(self, key) -> None:
+        self.keys = LossKeys(key, self.keys.cost, self.keys.multiplier)
 
     @property
     def cost_key(self):
         return self.keys.cost
 
+    @cost_key.setter
+    def cost_key(self, key) -> None:
+        self.keys = LossKeys(self.keys.reward, key, self.keys.multiplier)
+
     @property
     def multiplier_key(self):
         return self.keys.multiplier
+
+    @multiplier_key.setter
+    def multiplier_key(self, key) -> None:
+        self.keys = LossKeys(self.keys.reward, self.keys.cost, key)
 
     @property
     def backward_mode(self) -> str:

@@ -627,3 +627,17 @@ def test_the_facade_is_the_inner_optimizer_live_after_a_load_and_for_hooks():
         o.step(m.losses(x))
     for p, q in zip(model.parameters(), clone[0].parameters()):
         assert torch.equal(p, q)
+
+
+def test_keys_are_settable_after_construction_and_checked():
+    """TorchRL's Trainer stepper points the wrapper at its loss's entries after building it: setting a key changes
+    what the next backward reads, and a bad one (an empty list) is refused by name."""
+    model, x = make(24)
+    opt = HarmonicGradientOptimizerWrapper(torch.optim.SGD(model.parameters(), lr=0.1), cost_key="missing")
+    with pytest.raises(KeyError, match="cost loss key 'missing'"):
+        opt.backward(model.losses(x))
+    opt.cost_key = "loss_actor_cost"
+    assert opt.backward(model.losses(x)) and opt.cost_key == "loss_actor_cost"
+    with pytest.raises(ValueError, match="reward_key must be a key or a non-empty list of keys, got \\[\\]"):
+        opt.reward_key = []
+    assert opt.reward_key == "loss_actor"
