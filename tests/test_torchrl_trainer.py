@@ -51,7 +51,10 @@ if __name__ == "__main__":
     main()
 '''
 
-TINY = ["num_cells=[16,16]", "trainer.progress_bar=false", "trainer.log_interval=0", "loss.cost_limit=1.0",
+# cost_limit 0.37: the dual steps add up lr * sum(J_c - d) over the batches, and J_c is a mean of whole-step
+# episode costs; with d = 1.0 two batches with J_c = 2 and 0 brought lambda back to exactly lambda0 (seen in a CI
+# run: the trainer is not seeded); no sum of such means over a few batches is a multiple of 0.37
+TINY = ["num_cells=[16,16]", "trainer.progress_bar=false", "trainer.log_interval=0", "loss.cost_limit=0.37",
         "loss.multiplier.lr=0.05"]
 OVERRIDES = {
     "dsac_hlag": ["total_frames=300", "collector.frames_per_batch=100", "collector.init_random_frames=100",
