@@ -165,6 +165,32 @@ class ConstraintMethod:
     def penalize(self, data, multiplier_value: Tensor) -> None:
         """Prepare an on-policy batch before its advantages (RCPO writes the penalised reward); nothing here."""
 
+    # --- the 0.1 spec's flags, read-only and deprecated: what the strategy object now says by its kind -----
+    def _deprecated(self, name: str, value):
+        warnings.warn(f"ConstraintMethod.{name} is deprecated (0.1's spec flags): the method's kind and its "
+                      "actor_update say it now", DeprecationWarning, stacklevel=3)
+        return value
+
+    @property
+    def harmonic(self) -> bool:
+        return self._deprecated("harmonic", isinstance(self, HarmonicLagrangian))
+
+    @property
+    def trust_region(self) -> bool:
+        return self._deprecated("trust_region", isinstance(self, TrustRegion))
+
+    @property
+    def penalized_reward(self) -> bool:
+        return self._deprecated("penalized_reward", isinstance(self, PenalizedReward))
+
+    @property
+    def lr_schedule(self) -> bool:
+        return self._deprecated("lr_schedule", self.multiplier_rate is not None)
+
+    @property
+    def combine(self):
+        return self._deprecated("combine", getattr(self, "rule", None))
+
     def direction(self, grad_f: Tensor, grad_c: Tensor, lam: Tensor, *, rho0: float, adaptive: bool):
         """The planar benchmark's primal direction from batched gradients ``[N, 2]`` and ``lam`` ``[N]``;
         returns ``(direction, ||h|| / ||g_hat||`` or None)``."""

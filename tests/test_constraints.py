@@ -79,6 +79,11 @@ def test_the_deprecated_spec_names_still_build_the_same_methods():
         kinds = [type(ConstraintSpec("x", "-X", lagrange_multiplier, None, **flags)) for flags in
                  ({"harmonic": True}, {"trust_region": True}, {"penalized_reward": True}, {})]
     assert kinds == [HarmonicLagrangian, TrustRegion, PenalizedReward, WeightedSum]
+    with pytest.warns(DeprecationWarning, match="ConstraintMethod.harmonic is deprecated"):
+        flags = {n: (CONSTRAINTS[n].harmonic, CONSTRAINTS[n].trust_region, CONSTRAINTS[n].penalized_reward,
+                     CONSTRAINTS[n].lr_schedule, CONSTRAINTS[n].combine is None) for n in ("lag", "hlag", "rcpo", "cpo")}
+    assert flags == {"lag": (False, False, False, True, False), "hlag": (True, False, False, True, True),
+                     "rcpo": (False, False, True, True, False), "cpo": (False, True, False, False, True)}
 
 
 def test_constraint_names_are_compared_nowhere_else():
