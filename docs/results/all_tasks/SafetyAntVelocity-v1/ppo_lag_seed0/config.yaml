@@ -15,6 +15,8 @@ logger:
   backend: csv
   project: hcrl_torchrl
   mode: offline
+collector:
+  _target_: torchrl.collectors.Collector
 preset: {}
 rho0: 0.9
 seed: 0
@@ -23,7 +25,7 @@ schedule_frames: 10000000
 cost_limit: 0.0
 device: auto
 resume: null
-stop_at: 1797627080
+stop_at: 1797864436
 frames_per_batch: 20000
 eval_every: 50000
 eval_episodes: 5
@@ -47,3 +49,4 @@ agent:
   critic_lr_end: 1.0e-06
   compile: false
   functional: false
+transform: {}
