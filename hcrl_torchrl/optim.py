@@ -49,6 +49,7 @@ class LossKeys:
                 raise ValueError(f"{name} must be a key or a non-empty list of keys, got []")
         self.reward, self.cost, self.multiplier = reward, cost, multiplier
         self._read_as: dict = {}
+        self._names: tuple[dict, Names] | None = None
 
     def __repr__(self) -> str:
         return f"({self.reward!r}, {self.cost!r}, {self.multiplier!r})"
@@ -63,9 +64,13 @@ class LossKeys:
                 self._scalar(loss_td, "multiplier", self.multiplier))
 
     def names(self) -> Names:
-        read_as = lambda key: self._read_as.get(key, key) if isinstance(key, str) else key  # noqa: E731
-        return Names(f"reward loss {read_as(self.reward)!r}", f"cost loss {read_as(self.cost)!r}",
-                     f"multiplier {self.multiplier!r}")
+        """Built once per set of entries read (not per step: only an error message reads it)."""
+        if self._names is None or self._names[0] != self._read_as:
+            read_as = lambda key: self._read_as.get(key, key) if isinstance(key, str) else key  # noqa: E731
+            self._names = (dict(self._read_as), Names(f"reward loss {read_as(self.reward)!r}",
+                                                      f"cost loss {read_as(self.cost)!r}",
+                                                      f"multiplier {self.multiplier!r}"))
+        return self._names[1]
 
     def _loss(self, loss_td: Mapping, role: str, key) -> Tensor:
         """The ``role`` loss: the entry ``key``, or the sum of the entries of a list of keys."""

@@ -62,7 +62,7 @@ def policies(env, env_id: str, seed: int) -> dict:
     if robot is not None:
         constant = torch.tensor([0.5, 0.0] if robot == "Point" else [0.5, 0.5])
         out["constant"] = TensorDictModule(_Fixed(constant), ["observation"], ["action"])
-        sensor_dim = obs_dim - 3 * 16  # goal, hazard and vase lidars (16 bins each) come after the sensors
+        sensor_dim = env.worlds[0].unwrapped.sensor_dim  # the GoalEnv's own count (the lidars come after it)
         out["scripted"] = TensorDictModule(_Scripted(robot, sensor_dim), ["observation"], ["action"])
     return out
 
