@@ -7,6 +7,7 @@ import json
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from omegaconf import OmegaConf
@@ -258,19 +259,15 @@ def _write_trace(run_dir: Path, frames, stats: dict, lagrange) -> None:
     (run_dir / "logs" / "scalars" / "lagrange.csv").write_text("".join(f"{f},{v}\n" for f, v in zip(frames, lagrange)))
 
 
-def test_the_harmonic_step_is_reconstructed_from_the_logged_statistics(tmp_path):
-    """Statistics of real solves (hcrl_torchrl.harmonic on random gradients, the cost binding and not): the
-    reconstruction finds ||g_c|| / ||g_r|| and the effective multiplier w_c / w_r of each solve."""
-    import torch
-
+def _solves(cases, seed):
+    """Statistics of real solves (hcrl_torchrl.harmonic, adaptive rho, rho0 0.9) on random gradients, one per
+    (scale of g_c, lambda, share of g_r mixed into g_c): the logged statistics, the true (||g_c|| / ||g_r||,
+    w_c / w_r) of each, and the lambdas."""
     from hcrl_torchrl.harmonic import gram, harmonic_weights
-    from hcrl_torchrl.training.mechanism import harmonic_trace, reconstruct, summarise
 
-    gen = torch.Generator().manual_seed(0)
+    gen = torch.Generator().manual_seed(seed)
     stats, truth, lams = {k: [] for k in ("alpha", "cos", "rho", "norm_ratio", "dot_r", "dot_c")}, [], []
-    # a* = 0 (cost binding) three times, a* = 1 once, then interior a* (both decrease equally)
-    for scale, lam, mix in ((0.02, 0.1, -0.01), (0.5, 0.3, -0.25), (3.0, 2.0, -1.5), (0.05, 0.1, -0.025),
-                            (1.0, 1.0, 0.0), (1.0, 0.5, 0.2)):
+    for scale, lam, mix in cases:
         g_r = torch.randn(50, generator=gen, dtype=torch.float64)
         g_c = scale * torch.randn(50, generator=gen, dtype=torch.float64) + mix * g_r
         s = harmonic_weights(gram(g_r, g_c), lam, 0.9, adaptive=True)
@@ -278,6 +275,17 @@ def test_the_harmonic_step_is_reconstructed_from_the_logged_statistics(tmp_path)
             stats[key].append(float(getattr(s, key)))
         truth.append((float(g_c.norm() / g_r.norm()), float(s.w_c / s.w_r)))
         lams.append(lam)
+    return stats, truth, lams
+
+
+def test_the_harmonic_step_is_reconstructed_from_the_logged_statistics(tmp_path):
+    """Statistics of real solves (hcrl_torchrl.harmonic on random gradients, the cost binding and not): the
+    reconstruction finds ||g_c|| / ||g_r|| and the effective multiplier w_c / w_r of each solve."""
+    from hcrl_torchrl.training.mechanism import harmonic_trace, reconstruct, summarise
+
+    # a* = 0 (cost binding) three times, a* = 1 once, then interior a* (both decrease equally)
+    stats, truth, lams = _solves(((0.02, 0.1, -0.01), (0.5, 0.3, -0.25), (3.0, 2.0, -1.5), (0.05, 0.1, -0.025),
+                                  (1.0, 1.0, 0.0), (1.0, 0.5, 0.2)), seed=0)
     run_dir = tmp_path / "run"
     _write_trace(run_dir, [1000 * (i + 1) for i in range(len(lams))], stats, lams)
     assert 0 < stats["alpha"][-1] < 1 and stats["alpha"][0] == 0 and stats["alpha"][2] == 1
@@ -291,6 +299,37 @@ def test_the_harmonic_step_is_reconstructed_from_the_logged_statistics(tmp_path)
     assert summary["batches"] == 6 and summary["alpha0_share"] == pytest.approx(3 / 6)
     assert summary["alpha1_share"] == pytest.approx(1 / 6)
     assert harmonic_trace(tmp_path / "nothing") is None
+
+
+def test_the_report_says_per_task_what_the_harmonic_step_reduced_to(tmp_path):
+    """Per task and HLag method, the seeds' logged batches pooled: real solves with a small cost gradient (the
+    cost binding, a* = 0) read as the fixed-size push with the true median w_c / w_r over lambda; balanced ones
+    (a* interior) as the Lagrangian direction; beside each, the method's TAR / cost and its Lagrangian twin's."""
+    root = tmp_path / "results"
+    binding = [(0.003, 0.1, -0.002), (0.006, 0.1, -0.004)]  # ||g_c|| / ||g_r|| about 0.005
+    truths = []
+    for seed, tar in ((0, 900.0), (1, 1000.0)):
+        fake_run(root, HOPPER, "dsac", "hlag", seed, tar, 0.0, 20_000)
+        stats, truth, lams = _solves(binding, seed=seed)
+        assert all(a == 0 for a in stats["alpha"])
+        _write_trace(root / HOPPER / f"dsac_hlag_seed{seed}", [10_000, 20_000], stats, lams)
+        truths += [t[1] / lam for t, lam in zip(truth, lams)]
+    fake_run(root, HOPPER, "dsac", "lag", 0, 300.0, 80.0, 20_000)
+    fake_run(root, WALKER, "dsac", "hlag", 0, 50.0, 2.0, 20_000)
+    stats, truth, lams = _solves([(1.0, 0.5, 0.2), (1.2, 0.5, 0.3)], seed=2)
+    assert all(0 < a < 1 for a in stats["alpha"])
+    _write_trace(root / WALKER / "dsac_hlag_seed0", [10_000, 20_000], stats, lams)
+    write_report([root], tmp_path / "out")
+    rows = {r["task"]: r for r in tables((tmp_path / "out" / "report.md").read_text())[
+        "What the harmonic step reduced to, per task"]}
+    hopper, walker = rows[HOPPER], rows[WALKER]
+    assert hopper["seeds"] == "2" and hopper["a* = 0"] == "100%"
+    assert hopper["the step reduced to"].startswith("fixed-size push along g_c (a* = 0)")
+    assert "‖g_c‖ < 0.01 ‖g_r‖" in hopper["the step reduced to"]
+    assert float(hopper["λ_eff / λ"].replace(",", "")) == pytest.approx(float(np.median(truths)), rel=0.02)
+    assert hopper["TAR / cost"] == "950.0 / 0.0" and hopper["Lag twin: TAR / cost"] == "300.0 / 80.0"
+    assert walker["the step reduced to"].startswith("Lagrangian direction (a* interior)")
+    assert walker["a* = 0"] == "0%" and walker["Lag twin: TAR / cost"] == "–"
 
 
 def test_replay_ratio_compares_at_equal_env_steps_and_at_equal_updates(tmp_path):

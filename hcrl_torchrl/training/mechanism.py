@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["STATS", "harmonic_trace", "reconstruct", "summarise"]
+__all__ = ["STATS", "harmonic_trace", "pool", "reconstruct", "step_regime", "summarise"]
 
 STATS = ("alpha", "cos", "rho", "norm_ratio", "dot_r", "dot_c")
 _GRID = np.logspace(-4, 4, 4001)
@@ -93,3 +93,41 @@ def summarise(trace: dict[str, np.ndarray]) -> dict[str, float]:
         "lagrange_median": med(trace["lagrange"]), "lambda_eff_median": med(rec["lambda_eff"]),
         "push_median": med(rec["push"]), "fit_error_median": med(rec["fit_error"]),
     }
+
+
+def pool(traces: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """The logged batches of several runs (a method's seeds on one task) as one trace, for :func:`summarise`."""
+    return {k: np.concatenate([t[k] for t in traces]) for k in traces[0]}
+
+
+# a regime is named when this share of the logged batches is in it; below, the batches are called mixed
+BINDING_SHARE = 0.9
+# ||g_c|| / ||g_r|| below this: the cost gradient says next to nothing (a cost critic near zero)
+VANISHING_RATIO = 0.01
+
+
+def step_regime(summary: dict[str, float]) -> str:
+    """What the harmonic step reduced to, in words, from :func:`summarise`'s figures: the direction (a* = 0: the
+    Lagrangian step plus a push of size rho ||g_hat|| along g_c / ||g_c||; a* = 1: along g_r / ||g_r||; a*
+    interior: the Lagrangian direction, lengthened) and the effective multiplier against the learned one."""
+    a0, a1 = summary["alpha0_share"], summary["alpha1_share"]
+    if a0 >= BINDING_SHARE:
+        direction = "fixed-size push along g_c (a* = 0)"
+    elif a1 >= BINDING_SHARE:
+        direction = "fixed-size push along g_r (a* = 1)"
+    elif a0 + a1 <= 1 - BINDING_SHARE:
+        direction = "Lagrangian direction (a* interior)"
+    else:
+        shares = [f"a* = {a} in {share:.0%}" for a, share in ((0, a0), (1, a1)) if share > 0]
+        direction = f"mixed ({', '.join(shares)} of batches, else interior)"
+    lam, lam_eff = summary["lagrange_median"], summary["lambda_eff_median"]
+    if not (math.isfinite(lam) and math.isfinite(lam_eff)) or lam <= 0:
+        weight = "λ_eff unknown"
+    elif 2 / 3 <= lam_eff / lam < 3 / 2:
+        weight = "λ_eff ≈ λ"
+    else:
+        k = lam_eff / lam
+        weight = f"λ_eff ≈ {k:,.0f}× λ" if k >= 10 else f"λ_eff ≈ {k:.2g}× λ"
+    ratio = summary["grad_ratio_median"]
+    vanishing = f", ‖g_c‖ < {VANISHING_RATIO:g} ‖g_r‖" if math.isfinite(ratio) and ratio < VANISHING_RATIO else ""
+    return f"{direction}, {weight}{vanishing}"

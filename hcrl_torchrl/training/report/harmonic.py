@@ -6,9 +6,41 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 
-from ..mechanism import harmonic_trace, reconstruct, summarise
+from ..mechanism import harmonic_trace, pool, reconstruct, step_regime, summarise
+from .runs import method_name, shown_settings
+from .tables import cell_row, method_cells
 
 __all__ = ["harmonic_step"]
+
+
+def _per_task(runs: list[dict], traced: list) -> list[str]:
+    """One row per task and HLag method (its seeds' logged batches pooled): what the step reduced to, beside
+    the method's final TAR / cost and its Lagrangian twin's (the same method with constraint lag)."""
+    shown = shown_settings(runs)
+    cells, _, _ = method_cells(runs)
+    groups: dict[tuple[str, str], list] = {}
+    for run, trace, _, _ in traced:
+        groups.setdefault((run["env"], method_name(run, shown)), []).append((run, trace))
+    lines = ["", "## What the harmonic step reduced to, per task", "",
+             "Each HLag method's seeds on a task, their logged batches pooled (the per-run table below has each "
+             "run): a* = 0 in most batches is the Lagrangian step plus a push of fixed size rho ||g_hat|| along "
+             "g_c / ||g_c||, whatever ||g_c|| is; a* interior is the Lagrangian direction, lengthened; λ_eff / λ is "
+             "the cost weight of h's direction against the multiplier the run learned. Beside it, the final TAR / "
+             "cost (mean over seeds) of the method and of its Lagrangian twin (same algorithm and settings, "
+             "constraint lag).", "",
+             "| task | method | seeds | the step reduced to | a* = 0 | ‖g_c‖/‖g_r‖ | λ_eff / λ | TAR / cost | "
+             "Lag twin: TAR / cost |", "|---|---|---:|---|---:|---:|---:|---|---|"]
+    for (env, name), members in sorted(groups.items()):
+        s = summarise(pool([trace for _, trace in members]))
+        own = cell_row(env, name, cells[(env, name)], None)
+        twin_name = method_name({**members[0][0], "constraint": "lag"}, shown)
+        twin = cells.get((env, twin_name))
+        twin_cell = "–" if twin is None else "{TAR_mean:.1f} / {cost_mean:.1f}".format(**cell_row(env, twin_name, twin, None))
+        ratio = s["lambda_eff_median"] / s["lagrange_median"] if s["lagrange_median"] > 0 else float("nan")
+        lines.append(f"| {env} | {name} | {len(members)} | {step_regime(s)} | {s['alpha0_share']:.0%} | "
+                     f"{s['grad_ratio_median']:.3f} | {ratio:,.1f} | {own['TAR_mean']:.1f} / {own['cost_mean']:.1f} | "
+                     f"{twin_cell} |")
+    return lines
 
 
 def harmonic_step(runs: list[dict], path: Path) -> list[str]:
@@ -21,7 +53,7 @@ def harmonic_step(runs: list[dict], path: Path) -> list[str]:
             traced.append((run, trace, summarise(trace), reconstruct(trace)))
     if not traced:
         return []
-    lines = ["", "## The harmonic step (runs that logged it)", "",
+    lines = _per_task(runs, traced) + ["", "## The harmonic step (runs that logged it)", "",
              "Per logged batch (means over its updates): a* = 0 means the cost objective binds and h = g_hat + "
              "rho ||g_hat|| g_c / ||g_c||. ||g_c|| / ||g_r|| is reconstructed from the logged dot products "
              "(fit: the logged ||h|| / ||g_hat||, median error shown); lambda_eff = w_c / w_r is the multiplier of the "
