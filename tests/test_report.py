@@ -317,19 +317,19 @@ def test_the_report_says_per_task_what_the_harmonic_step_reduced_to(tmp_path):
     fake_run(root, HOPPER, "dsac", "lag", 0, 300.0, 80.0, 20_000)
     fake_run(root, WALKER, "dsac", "hlag", 0, 50.0, 2.0, 20_000)
     stats, truth, lams = _solves([(1.0, 0.5, 0.2), (1.2, 0.5, 0.3)], seed=2)
-    assert all(0 < a < 1 for a in stats["alpha"])
+    assert all(0.05 < a < 0.95 for a in stats["alpha"])
     _write_trace(root / WALKER / "dsac_hlag_seed0", [10_000, 20_000], stats, lams)
     write_report([root], tmp_path / "out")
     rows = {r["task"]: r for r in tables((tmp_path / "out" / "report.md").read_text())[
         "What the harmonic step reduced to, per task"]}
     hopper, walker = rows[HOPPER], rows[WALKER]
-    assert hopper["seeds"] == "2" and hopper["a* = 0"] == "100%"
-    assert hopper["the step reduced to"].startswith("fixed-size push along g_c (a* = 0)")
+    assert hopper["seeds"] == "2" and hopper["push along g_c"] == "100%"
+    assert hopper["the step reduced to"].startswith("fixed-size push along g_c,")
     assert "‖g_c‖ < 0.01 ‖g_r‖" in hopper["the step reduced to"]
     assert float(hopper["λ_eff / λ"].replace(",", "")) == pytest.approx(float(np.median(truths)), rel=0.02)
     assert hopper["TAR / cost"] == "950.0 / 0.0" and hopper["Lag twin: TAR / cost"] == "300.0 / 80.0"
-    assert walker["the step reduced to"].startswith("Lagrangian direction (a* interior)")
-    assert walker["a* = 0"] == "0%" and walker["Lag twin: TAR / cost"] == "–"
+    assert walker["the step reduced to"].startswith("balanced push (a* interior)")
+    assert walker["push along g_c"] == walker["push along g_r"] == "0%" and walker["Lag twin: TAR / cost"] == "–"
 
 
 def test_replay_ratio_compares_at_equal_env_steps_and_at_equal_updates(tmp_path):

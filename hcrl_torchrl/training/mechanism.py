@@ -22,6 +22,10 @@ __all__ = ["STATS", "harmonic_trace", "pool", "reconstruct", "step_regime", "sum
 
 STATS = ("alpha", "cos", "rho", "norm_ratio", "dot_r", "dot_c")
 _GRID = np.logspace(-4, 4, 4001)
+# a batch whose push direction d is g_c's (or g_r's) but for this share stepped along g_c (or g_r)
+NEAR_END = 0.05
+# a regime is named when this share of the logged batches is in it; below, the batches are called mixed
+BINDING_SHARE = 0.9
 
 
 def _scalars(path: Path) -> dict[int, float]:
@@ -57,9 +61,12 @@ def _model(x: np.ndarray, alpha: float, cos: float, rho: float, lam: float) -> d
 
 def reconstruct(trace: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Per logged batch: ``grad_ratio`` (||g_c|| / ||g_r||), ``lambda_eff`` (w_c / w_r), ``push`` (R (1 - a*) /
-    ||d|| / lambda_eff: the share of the cost weight that the trust region adds) and ``fit_error`` (relative
-    error of the reconstructed norm_ratio against the logged one)."""
-    out = {k: np.full(len(trace["frames"]), math.nan) for k in ("grad_ratio", "lambda_eff", "push", "fit_error")}
+    ||d|| / lambda_eff: the share of the cost weight that the trust region adds), ``cost_share`` ((1 - a*)
+    ||g_c|| / (a* ||g_r|| + (1 - a*) ||g_c||): how much of the push's direction d is g_c's; a* = 0.01 with
+    ||g_c|| = 0.4 ||g_r|| is still a push along g_c) and ``fit_error`` (relative error of the reconstructed
+    norm_ratio against the logged one)."""
+    out = {k: np.full(len(trace["frames"]), math.nan)
+           for k in ("grad_ratio", "lambda_eff", "push", "cost_share", "fit_error")}
     for i in range(len(trace["frames"])):
         alpha, cos, rho, lam = (float(trace[k][i]) for k in ("alpha", "cos", "rho", "lagrange"))
         dot_r, dot_c = float(trace["dot_r"][i]), float(trace["dot_c"][i])
@@ -71,6 +78,7 @@ def reconstruct(trace: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
             mismatch = np.abs(model["dot_c"] / model["dot_r"] - dot_c / dot_r)
         j = int(np.nanargmin(mismatch))
         out["grad_ratio"][i] = _GRID[j]
+        out["cost_share"][i] = (1 - alpha) * _GRID[j] / (alpha + (1 - alpha) * _GRID[j])
         out["lambda_eff"][i] = model["w_c"][j] / model["w_r"][j]
         out["push"][i] = (model["w_c"][j] - lam) / model["w_c"][j] if model["w_c"][j] > 0 else math.nan
         logged = float(trace["norm_ratio"][i])
@@ -88,6 +96,8 @@ def summarise(trace: dict[str, np.ndarray]) -> dict[str, float]:
     med = lambda v: float(np.nanmedian(v)) if np.isfinite(v).any() else math.nan  # noqa: E731
     return {
         "batches": n, "alpha0_share": float(np.mean(alpha <= 1e-6)), "alpha1_share": float(np.mean(alpha >= 1 - 1e-6)),
+        "push_c_share": float(np.mean(rec["cost_share"] >= 1 - NEAR_END)),
+        "push_r_share": float(np.mean(rec["cost_share"] <= NEAR_END)),
         "cos_median": med(trace["cos"]), "cos_min": float(np.min(trace["cos"])), "cos_max": float(np.max(trace["cos"])),
         "rho_median": med(trace["rho"]), "grad_ratio_median": med(rec["grad_ratio"]),
         "lagrange_median": med(trace["lagrange"]), "lambda_eff_median": med(rec["lambda_eff"]),
@@ -100,31 +110,32 @@ def pool(traces: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     return {k: np.concatenate([t[k] for t in traces]) for k in traces[0]}
 
 
-# a regime is named when this share of the logged batches is in it; below, the batches are called mixed
-BINDING_SHARE = 0.9
+
 # ||g_c|| / ||g_r|| below this: the cost gradient says next to nothing (a cost critic near zero)
 VANISHING_RATIO = 0.01
 
 
 def step_regime(summary: dict[str, float]) -> str:
-    """What the harmonic step reduced to, in words, from :func:`summarise`'s figures: the direction (a* = 0: the
-    Lagrangian step plus a push of size rho ||g_hat|| along g_c / ||g_c||; a* = 1: along g_r / ||g_r||; a*
-    interior: the Lagrangian direction, lengthened) and the effective multiplier against the learned one."""
-    a0, a1 = summary["alpha0_share"], summary["alpha1_share"]
-    if a0 >= BINDING_SHARE:
-        direction = "fixed-size push along g_c (a* = 0)"
-    elif a1 >= BINDING_SHARE:
-        direction = "fixed-size push along g_r (a* = 1)"
-    elif a0 + a1 <= 1 - BINDING_SHARE:
-        direction = "Lagrangian direction (a* interior)"
+    """What the harmonic step reduced to, in words, from :func:`summarise`'s figures: the direction of its push
+    (h = g_hat + rho ||g_hat|| d / ||d||, d = a* g_r + (1 - a*) g_c; along g_c, whatever ||g_c|| is, when d is
+    g_c's but for :data:`NEAR_END` of it, along g_r likewise, else a balanced push: a* interior, both
+    first-order improvements equal), the effective multiplier against the learned one (λ_eff ≈ λ: h along
+    g_hat, the Lagrangian step lengthened), and whether the cost gradient vanishes."""
+    c, r = summary["push_c_share"], summary["push_r_share"]
+    if c >= BINDING_SHARE:
+        direction = "fixed-size push along g_c"
+    elif r >= BINDING_SHARE:
+        direction = "fixed-size push along g_r"
+    elif c + r <= 1 - BINDING_SHARE:
+        direction = "balanced push (a* interior)"
     else:
-        shares = [f"a* = {a} in {share:.0%}" for a, share in ((0, a0), (1, a1)) if share > 0]
-        direction = f"mixed ({', '.join(shares)} of batches, else interior)"
+        shares = [f"along {g} in {share:.0%}" for g, share in (("g_c", c), ("g_r", r)) if share > 0]
+        direction = f"mixed (push {', '.join(shares)} of batches, else balanced)"
     lam, lam_eff = summary["lagrange_median"], summary["lambda_eff_median"]
     if not (math.isfinite(lam) and math.isfinite(lam_eff)) or lam <= 0:
         weight = "λ_eff unknown"
     elif 2 / 3 <= lam_eff / lam < 3 / 2:
-        weight = "λ_eff ≈ λ"
+        weight = "λ_eff ≈ λ (h along g_hat)"
     else:
         k = lam_eff / lam
         weight = f"λ_eff ≈ {k:,.0f}× λ" if k >= 10 else f"λ_eff ≈ {k:.2g}× λ"

@@ -23,23 +23,25 @@ def _per_task(runs: list[dict], traced: list) -> list[str]:
         groups.setdefault((run["env"], method_name(run, shown)), []).append((run, trace))
     lines = ["", "## What the harmonic step reduced to, per task", "",
              "Each HLag method's seeds on a task, their logged batches pooled (the per-run table below has each "
-             "run): a* = 0 in most batches is the Lagrangian step plus a push of fixed size rho ||g_hat|| along "
-             "g_c / ||g_c||, whatever ||g_c|| is; a* interior is the Lagrangian direction, lengthened; λ_eff / λ is "
-             "the cost weight of h's direction against the multiplier the run learned. Beside it, the final TAR / "
-             "cost (mean over seeds) of the method and of its Lagrangian twin (same algorithm and settings, "
-             "constraint lag).", "",
-             "| task | method | seeds | the step reduced to | a* = 0 | ‖g_c‖/‖g_r‖ | λ_eff / λ | TAR / cost | "
-             "Lag twin: TAR / cost |", "|---|---|---:|---|---:|---:|---:|---|---|"]
+             "run). h = g_hat + rho ||g_hat|| d / ||d|| with d = a* g_r + (1 - a*) g_c: a batch pushes along g_c "
+             "when d is g_c's but for 5% of it ((1 - a*) ||g_c|| against a* ||g_r||: a* = 0, or near it with a "
+             "comparable g_c), whatever ||g_c|| is; along g_r likewise; else the push is balanced (a* interior: "
+             "both first-order improvements equal). λ_eff / λ is the cost weight of h's direction against the "
+             "multiplier the run learned. Beside it, the final TAR / cost (mean over seeds) of the method and of "
+             "its Lagrangian twin (same algorithm and settings, constraint lag).", "",
+             "| task | method | seeds | the step reduced to | push along g_c | push along g_r | ‖g_c‖/‖g_r‖ | "
+             "λ_eff / λ | TAR / cost | Lag twin: TAR / cost |", "|---|---|---:|---|---:|---:|---:|---:|---|---|"]
     for (env, name), members in sorted(groups.items()):
         s = summarise(pool([trace for _, trace in members]))
         own = cell_row(env, name, cells[(env, name)], None)
         twin_name = method_name({**members[0][0], "constraint": "lag"}, shown)
         twin = cells.get((env, twin_name))
-        twin_cell = "–" if twin is None else "{TAR_mean:.1f} / {cost_mean:.1f}".format(**cell_row(env, twin_name, twin, None))
+        twin_cell = "–" if twin is None else \
+            "{TAR_mean:.1f} / {cost_mean:.1f}".format(**cell_row(env, twin_name, twin, None))
         ratio = s["lambda_eff_median"] / s["lagrange_median"] if s["lagrange_median"] > 0 else float("nan")
-        lines.append(f"| {env} | {name} | {len(members)} | {step_regime(s)} | {s['alpha0_share']:.0%} | "
-                     f"{s['grad_ratio_median']:.3f} | {ratio:,.1f} | {own['TAR_mean']:.1f} / {own['cost_mean']:.1f} | "
-                     f"{twin_cell} |")
+        lines.append(f"| {env} | {name} | {len(members)} | {step_regime(s)} | {s['push_c_share']:.0%} | "
+                     f"{s['push_r_share']:.0%} | {s['grad_ratio_median']:.3f} | {ratio:,.1f} | "
+                     f"{own['TAR_mean']:.1f} / {own['cost_mean']:.1f} | {twin_cell} |")
     return lines
 
 
@@ -65,20 +67,41 @@ def harmonic_step(runs: list[dict], path: Path) -> list[str]:
                      f"{s['alpha1_share']:.0%} | {s['cos_median']:.2f} [{s['cos_min']:.2f}, {s['cos_max']:.2f}] | "
                      f"{s['rho_median']:.2f} | {s['grad_ratio_median']:.3f} | {s['lagrange_median']:.3f} | "
                      f"{s['lambda_eff_median']:.1f} | {s['fit_error_median']:.1%} |")
-    fig, axes = plt.subplots(1, 5, figsize=(20, 3.4))
-    for run, trace, _, rec in traced:
-        label = f"{run['env'].replace('Safety', '')} {Path(run['run_dir']).name}"
-        for ax, (values, title) in zip(axes, ((trace["alpha"], "a*"), (trace["cos"], "cos(g_r, g_c)"),
-                                              (trace["rho"], "rho (adaptive: rho0 sin(phi / 2))"),
-                                              (rec["grad_ratio"], "‖g_c‖ / ‖g_r‖"),
-                                              (rec["lambda_eff"], "λ_eff = w_c / w_r"))):
-            ax.plot(trace["frames"], values, lw=1, label=label)
-            ax.set_title(title, fontsize=9)
-            ax.set_xlabel("env steps")
-    for ax in axes[3:]:
-        ax.set_yscale("log")
-    axes[0].legend(fontsize=6)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _figure(runs, traced, path)
     return lines
+
+
+_PANELS = (("alpha", "a*"), ("cos", "cos(g_r, g_c)"), ("rho", "rho (adaptive: rho0 sin(phi / 2))"),
+           ("grad_ratio", "‖g_c‖ / ‖g_r‖"), ("lambda_eff", "λ_eff = w_c / w_r (dotted: the learned λ)"))
+
+
+def _figure(runs: list[dict], traced: list, path: Path) -> None:
+    """harmonic.png: one row per task, one panel per statistic against env steps; a colour per method, a line
+    style per seed."""
+    shown = shown_settings(runs)
+    envs = sorted({run["env"] for run, *_ in traced})
+    names = sorted({method_name(run, shown) for run, *_ in traced})
+    colour = {name: f"C{i % 10}" for i, name in enumerate(names)}
+    styles = ("-", "--", ":", "-.")
+    fig, axes = plt.subplots(len(envs), len(_PANELS), figsize=(20, 2.3 * len(envs) + 0.6), squeeze=False)
+    for run, trace, _, rec in traced:
+        row, name = envs.index(run["env"]), method_name(run, shown)
+        values = {**trace, **rec}
+        for ax, (key, _) in zip(axes[row], _PANELS):
+            ax.plot(trace["frames"], values[key], lw=1, color=colour[name], ls=styles[int(run["seed"]) % len(styles)],
+                    label=f"{name}, seed {run['seed']}")
+        axes[row][-1].plot(trace["frames"], trace["lagrange"], lw=0.8, color=colour[name], ls=":")
+    for row, env in enumerate(envs):
+        for col, (key, title) in enumerate(_PANELS):
+            ax = axes[row][col]
+            ax.set_title(f"{env.removeprefix('Safety')}: {title}" if col == 0 else title, fontsize=8)
+            ax.tick_params(labelsize=7)
+            if key in ("grad_ratio", "lambda_eff"):
+                ax.set_yscale("log")
+        axes[row][0].legend(fontsize=6, loc="best")
+    for ax in axes[-1]:
+        ax.set_xlabel("env steps", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
