@@ -94,10 +94,11 @@ def summarise(trace: dict[str, np.ndarray]) -> dict[str, float]:
     alpha = trace["alpha"]
     n = len(alpha)
     med = lambda v: float(np.nanmedian(v)) if np.isfinite(v).any() else math.nan  # noqa: E731
+    known = np.isfinite(rec["cost_share"])  # the batches whose ||g_c|| / ||g_r|| was reconstructed
+    share = lambda hit: float(np.mean(hit[known])) if known.any() else math.nan  # noqa: E731
     return {
         "batches": n, "alpha0_share": float(np.mean(alpha <= 1e-6)), "alpha1_share": float(np.mean(alpha >= 1 - 1e-6)),
-        "push_c_share": float(np.mean(rec["cost_share"] >= 1 - NEAR_END)),
-        "push_r_share": float(np.mean(rec["cost_share"] <= NEAR_END)),
+        "push_c_share": share(rec["cost_share"] >= 1 - NEAR_END), "push_r_share": share(rec["cost_share"] <= NEAR_END),
         "cos_median": med(trace["cos"]), "cos_min": float(np.min(trace["cos"])), "cos_max": float(np.max(trace["cos"])),
         "rho_median": med(trace["rho"]), "grad_ratio_median": med(rec["grad_ratio"]),
         "lagrange_median": med(trace["lagrange"]), "lambda_eff_median": med(rec["lambda_eff"]),
@@ -108,7 +109,6 @@ def summarise(trace: dict[str, np.ndarray]) -> dict[str, float]:
 def pool(traces: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     """The logged batches of several runs (a method's seeds on one task) as one trace, for :func:`summarise`."""
     return {k: np.concatenate([t[k] for t in traces]) for k in traces[0]}
-
 
 
 # ||g_c|| / ||g_r|| below this: the cost gradient says next to nothing (a cost critic near zero)
@@ -122,7 +122,9 @@ def step_regime(summary: dict[str, float]) -> str:
     first-order improvements equal), the effective multiplier against the learned one (λ_eff ≈ λ: h along
     g_hat, the Lagrangian step lengthened), and whether the cost gradient vanishes."""
     c, r = summary["push_c_share"], summary["push_r_share"]
-    if c >= BINDING_SHARE:
+    if not (math.isfinite(c) and math.isfinite(r)):
+        direction = "direction unknown (no batch reconstructed)"
+    elif c >= BINDING_SHARE:
         direction = "fixed-size push along g_c"
     elif r >= BINDING_SHARE:
         direction = "fixed-size push along g_r"
