@@ -8,7 +8,7 @@ import matplotlib.pyplot as plt
 
 from ..mechanism import harmonic_trace, pool, reconstruct, step_regime, summarise
 from .runs import method_name, shown_settings
-from .tables import cell_row, method_cells
+from .tables import cell_row, method_cells, n_cell
 
 __all__ = ["harmonic_step"]
 
@@ -39,7 +39,7 @@ def _per_task(runs: list[dict], traced: list) -> list[str]:
         twin_cell = "–" if twin is None else \
             "{TAR_mean:.1f} / {cost_mean:.1f}".format(**cell_row(env, twin_name, twin, None))
         ratio = s["lambda_eff_median"] / s["lagrange_median"] if s["lagrange_median"] > 0 else float("nan")
-        lines.append(f"| {env} | {name} | {len(members)} | {step_regime(s)} | {s['push_c_share']:.0%} | "
+        lines.append(f"| {env} | {name} | {n_cell(own)} | {step_regime(s)} | {s['push_c_share']:.0%} | "
                      f"{s['push_r_share']:.0%} | {s['grad_ratio_median']:.3f} | {ratio:,.1f} | "
                      f"{own['TAR_mean']:.1f} / {own['cost_mean']:.1f} | {twin_cell} |")
     return lines
