@@ -86,11 +86,12 @@ def reconstruct(trace: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     return out
 
 
-def summarise(trace: dict[str, np.ndarray]) -> dict[str, float]:
+def summarise(trace: dict[str, np.ndarray], rec: dict[str, np.ndarray] | None = None) -> dict[str, float]:
     """The run's step in a few numbers: the share of logged batches at a* = 0 (the cost binding), at a* = 1 (the
     reward binding) and in between; medians (and ranges) of cos, rho, the norm ratio and the multiplier; and the
-    median effective multiplier against the logged one."""
-    rec = reconstruct(trace)
+    median effective multiplier against the logged one. ``rec``: the trace's :func:`reconstruct`, when already
+    computed."""
+    rec = reconstruct(trace) if rec is None else rec
     alpha = trace["alpha"]
     n = len(alpha)
     med = lambda v: float(np.nanmedian(v)) if np.isfinite(v).any() else math.nan  # noqa: E731

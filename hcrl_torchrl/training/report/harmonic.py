@@ -1,4 +1,5 @@
-"""The harmonic step of the runs that logged it (hcrl_torchrl.training.mechanism): a table and harmonic.png."""
+"""The harmonic step of the runs that logged it (hcrl_torchrl.training.mechanism): what it reduced to per task
+and HLag method, the statistics per run, and harmonic.png."""
 
 from __future__ import annotations
 
@@ -13,14 +14,13 @@ from .tables import cell_row, method_cells, n_cell
 __all__ = ["harmonic_step"]
 
 
-def _per_task(runs: list[dict], traced: list) -> list[str]:
+def _per_task(runs: list[dict], traced: list, shown: set[str]) -> list[str]:
     """One row per task and HLag method (its seeds' logged batches pooled): what the step reduced to, beside
     the method's final TAR / cost and its Lagrangian twin's (the same method with constraint lag)."""
-    shown = shown_settings(runs)
     cells, _, _ = method_cells(runs)
     groups: dict[tuple[str, str], list] = {}
-    for run, trace, _, _ in traced:
-        groups.setdefault((run["env"], method_name(run, shown)), []).append((run, trace))
+    for run, trace, rec, _ in traced:
+        groups.setdefault((run["env"], method_name(run, shown)), []).append((run, trace, rec))
     lines = ["", "## What the harmonic step reduced to, per task", "",
              "Each HLag method's seeds on a task, their logged batches pooled (the per-run table below has each "
              "run). h = g_hat + rho ||g_hat|| d / ||d|| with d = a* g_r + (1 - a*) g_c: a batch pushes along g_c "
@@ -32,7 +32,7 @@ def _per_task(runs: list[dict], traced: list) -> list[str]:
              "| task | method | seeds | the step reduced to | push along g_c | push along g_r | ‖g_c‖/‖g_r‖ | "
              "λ_eff / λ | TAR / cost | Lag twin: TAR / cost |", "|---|---|---:|---|---:|---:|---:|---:|---|---|"]
     for (env, name), members in sorted(groups.items()):
-        s = summarise(pool([trace for _, trace in members]))
+        s = summarise(pool([trace for _, trace, _ in members]), pool([rec for _, _, rec in members]))
         own = cell_row(env, name, cells[(env, name)], None)
         twin_name = method_name({**members[0][0], "constraint": "lag"}, shown)
         twin = cells.get((env, twin_name))
@@ -52,22 +52,24 @@ def harmonic_step(runs: list[dict], path: Path) -> list[str]:
     for run in runs:
         trace = harmonic_trace(run["run_dir"])
         if trace is not None:
-            traced.append((run, trace, summarise(trace), reconstruct(trace)))
+            rec = reconstruct(trace)
+            traced.append((run, trace, rec, summarise(trace, rec)))
     if not traced:
         return []
-    lines = _per_task(runs, traced) + ["", "## The harmonic step (runs that logged it)", "",
+    shown = shown_settings(runs)
+    lines = _per_task(runs, traced, shown) + ["", "## The harmonic step (runs that logged it)", "",
              "Per logged batch (means over its updates): a* = 0 means the cost objective binds and h = g_hat + "
              "rho ||g_hat|| g_c / ||g_c||. ||g_c|| / ||g_r|| is reconstructed from the logged dot products "
              "(fit: the logged ||h|| / ||g_hat||, median error shown); lambda_eff = w_c / w_r is the multiplier of the "
              "Lagrangian step with h's direction, beside the multiplier lambda the run learned.", "",
              "| task | run | batches | a* = 0 | a* = 1 | cos(g_r, g_c) median [min, max] | rho | "
              "‖g_c‖/‖g_r‖ | λ | λ_eff | fit error |", "|---|---|---:|---:|---:|---|---:|---:|---:|---:|---:|"]
-    for run, _, s, _ in traced:
+    for run, _, _, s in traced:
         lines.append(f"| {run['env']} | {Path(run['run_dir']).name} | {s['batches']} | {s['alpha0_share']:.0%} | "
                      f"{s['alpha1_share']:.0%} | {s['cos_median']:.2f} [{s['cos_min']:.2f}, {s['cos_max']:.2f}] | "
                      f"{s['rho_median']:.2f} | {s['grad_ratio_median']:.3f} | {s['lagrange_median']:.3f} | "
                      f"{s['lambda_eff_median']:.1f} | {s['fit_error_median']:.1%} |")
-    _figure(runs, traced, path)
+    _figure(traced, shown, path)
     return lines
 
 
@@ -75,16 +77,15 @@ _PANELS = (("alpha", "a*"), ("cos", "cos(g_r, g_c)"), ("rho", "rho (adaptive: rh
            ("grad_ratio", "‖g_c‖ / ‖g_r‖"), ("lambda_eff", "λ_eff = w_c / w_r (dotted: the learned λ)"))
 
 
-def _figure(runs: list[dict], traced: list, path: Path) -> None:
+def _figure(traced: list, shown: set[str], path: Path) -> None:
     """harmonic.png: one row per task, one panel per statistic against env steps; a colour per method, a line
     style per seed."""
-    shown = shown_settings(runs)
     envs = sorted({run["env"] for run, *_ in traced})
     names = sorted({method_name(run, shown) for run, *_ in traced})
     colour = {name: f"C{i % 10}" for i, name in enumerate(names)}
     styles = ("-", "--", ":", "-.")
     fig, axes = plt.subplots(len(envs), len(_PANELS), figsize=(20, 2.3 * len(envs) + 0.6), squeeze=False)
-    for run, trace, _, rec in traced:
+    for run, trace, rec, _ in traced:
         row, name = envs.index(run["env"]), method_name(run, shown)
         values = {**trace, **rec}
         for ax, (key, _) in zip(axes[row], _PANELS):
