@@ -66,7 +66,7 @@ def write_report(paths, out_dir) -> dict:
     plane([r for r in rows if r["method"] != RANDOM_NAME], trained, out_dir / "tar_cost.png")
     curves(cells, envs, methods, out_dir / "curves.png", by_updates=False)
     curves(cells, envs, methods, out_dir / "curves_updates.png", by_updates=True)
-    extra = replay_ratio(runs, out_dir / "replay_ratio.png") + harmonic_step(runs, out_dir / "harmonic.png")
+    extra = replay_ratio(runs, out_dir / "replay_ratio.png") + harmonic_step(runs, rows, out_dir / "harmonic.png")
     if extra:
         with open(out_dir / "report.md", "a") as f:
             f.write("\n".join(extra) + "\n")

@@ -9,15 +9,14 @@ import matplotlib.pyplot as plt
 
 from ..mechanism import harmonic_trace, pool, reconstruct, step_regime, summarise
 from .runs import method_name, shown_settings
-from .tables import cell_row, method_cells, n_cell
+from .tables import n_cell
 
 __all__ = ["harmonic_step"]
 
 
-def _per_task(runs: list[dict], traced: list, shown: set[str]) -> list[str]:
+def _per_task(by_cell: dict[tuple[str, str], dict], traced: list, shown: set[str]) -> list[str]:
     """One row per task and HLag method (its seeds' logged batches pooled): what the step reduced to, beside
     the method's final TAR / cost and its Lagrangian twin's (the same method with constraint lag)."""
-    cells, _, _ = method_cells(runs)
     groups: dict[tuple[str, str], list] = {}
     for run, trace, rec, _ in traced:
         groups.setdefault((run["env"], method_name(run, shown)), []).append((run, trace, rec))
@@ -33,11 +32,9 @@ def _per_task(runs: list[dict], traced: list, shown: set[str]) -> list[str]:
              "λ_eff / λ | TAR / cost | Lag twin: TAR / cost |", "|---|---|---:|---|---:|---:|---:|---:|---|---|"]
     for (env, name), members in sorted(groups.items()):
         s = summarise(pool([trace for _, trace, _ in members]), pool([rec for _, _, rec in members]))
-        own = cell_row(env, name, cells[(env, name)], None)
-        twin_name = method_name({**members[0][0], "constraint": "lag"}, shown)
-        twin = cells.get((env, twin_name))
-        twin_cell = "–" if twin is None else \
-            "{TAR_mean:.1f} / {cost_mean:.1f}".format(**cell_row(env, twin_name, twin, None))
+        own = by_cell[(env, name)]
+        twin = by_cell.get((env, method_name({**members[0][0], "constraint": "lag"}, shown)))
+        twin_cell = "–" if twin is None else f"{twin['TAR_mean']:.1f} / {twin['cost_mean']:.1f}"
         ratio = s["lambda_eff_median"] / s["lagrange_median"] if s["lagrange_median"] > 0 else float("nan")
         lines.append(f"| {env} | {name} | {n_cell(own)} | {step_regime(s)} | {s['push_c_share']:.0%} | "
                      f"{s['push_r_share']:.0%} | {s['grad_ratio_median']:.3f} | {ratio:,.1f} | "
@@ -45,9 +42,10 @@ def _per_task(runs: list[dict], traced: list, shown: set[str]) -> list[str]:
     return lines
 
 
-def harmonic_step(runs: list[dict], path: Path) -> list[str]:
+def harmonic_step(runs: list[dict], rows: list[dict], path: Path) -> list[str]:
     """The harmonic step of each run that logged its statistics (hcrl_torchrl.training.mechanism): a table and
-    harmonic.png (a*, cos(g_r, g_c), rho, ||g_c|| / ||g_r|| and the effective multiplier against env steps)."""
+    harmonic.png (a*, cos(g_r, g_c), rho, ||g_c|| / ||g_r|| and the effective multiplier against env steps);
+    ``rows``: the report's cells (:func:`~.tables.cell_row`), for each method's and its twin's TAR / cost."""
     traced = []
     for run in runs:
         trace = harmonic_trace(run["run_dir"])
@@ -57,7 +55,7 @@ def harmonic_step(runs: list[dict], path: Path) -> list[str]:
     if not traced:
         return []
     shown = shown_settings(runs)
-    lines = _per_task(runs, traced, shown) + ["", "## The harmonic step (runs that logged it)", "",
+    lines = _per_task({(r["task"], r["method"]): r for r in rows}, traced, shown) + ["", "## The harmonic step (runs that logged it)", "",
              "Per logged batch (means over its updates): a* = 0 means the cost objective binds and h = g_hat + "
              "rho ||g_hat|| g_c / ||g_c||. ||g_c|| / ||g_r|| is reconstructed from the logged dot products "
              "(fit: the logged ||h|| / ||g_hat||, median error shown); lambda_eff = w_c / w_r is the multiplier of the "
