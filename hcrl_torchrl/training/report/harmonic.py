@@ -81,7 +81,7 @@ def _figure(traced: list, shown: set[str], path: Path) -> None:
     envs = sorted({run["env"] for run, *_ in traced})
     names = sorted({method_name(run, shown) for run, *_ in traced})
     colour = {name: f"C{i % 10}" for i, name in enumerate(names)}
-    styles = ("-", "--", ":", "-.")
+    styles = ("-", "--", "-.", (0, (6, 2, 1, 2, 1, 2)))  # no dotted style: dotted is the learned λ
     fig, axes = plt.subplots(len(envs), len(_PANELS), figsize=(20, 2.3 * len(envs) + 0.6), squeeze=False)
     for run, trace, rec, _ in traced:
         row, name = envs.index(run["env"]), method_name(run, shown)
