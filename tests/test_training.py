@@ -1,10 +1,12 @@
 """The training entry points end to end on tiny configs: runs, sweep, resume, report, bad input."""
 
+import importlib.util
 import json
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from hcrl_torchrl.training.run import has_checkpoint
@@ -132,6 +134,27 @@ def test_sweep_launchers(tmp_path, launcher, extra):
                       f"hydra.sweep.dir={sweep}")
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert len(list(sweep.rglob("eval.json"))) == 2
+
+
+def test_examine_navigation_averages_the_training_episodes_per_window(tmp_path):
+    """tools/examine_navigation.py's training_windows: the logged training TAR / cost averaged over (end - W, end],
+    against a direct numpy computation on uneven frames; windows without a value are left out."""
+    spec = importlib.util.spec_from_file_location("examine_navigation", ROOT / "tools" / "examine_navigation.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    train = tmp_path / "logs" / "scalars" / "train"
+    train.mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    frames = np.array([1000, 2000, 10000, 10001, 19000, 20000, 41000])
+    logged = {"TAR": rng.normal(size=frames.size), "cost": rng.integers(0, 50, size=frames.size).astype(float)}
+    for name, values in logged.items():
+        (train / f"{name}.csv").write_text("".join(f"{f},{float(v)!r}\n" for f, v in zip(frames, values)))
+    means = tool.training_windows(tmp_path, 10_000)
+    for name, values in logged.items():
+        expected = [(end, values[(frames > end - 10_000) & (frames <= end)].mean()) for end in (10_000, 20_000, 50_000)]
+        assert [end for end, _ in means[name]] == [end for end, _ in expected]
+        np.testing.assert_allclose([m for _, m in means[name]], [m for _, m in expected], rtol=1e-12)
+    assert tool.training_windows(tmp_path / "none", 10_000) == {}
 
 
 @pytest.mark.parametrize("budget, evaluations", [((400, 200), [200, 400]), ((600, 400), [400, 600])])

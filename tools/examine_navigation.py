@@ -24,7 +24,9 @@ per goal reached), so a policy that stands still shows about 0 whatever its TAR;
 
     python tools/examine_navigation.py [--env SafetyPointGoal1-v0] [--seeds 0 1 2] [--run RUN_DIR] [--detail]
 
-``--detail`` adds a line per episode: return, cost, goals reached, moved, and the stays in hazards.
+``--detail`` adds a line per episode: return, cost, goals reached, moved, and the stays in hazards. With
+``--run``, a line per logged training statistic (``logs/scalars/train/TAR.csv`` and ``cost.csv``, the
+stochastic policy's training episodes) gives its mean over each ``--window`` env steps (default 10,000).
 
 The last line is a JSON object: per policy, mean TAR, cost, moved and length over the seeds.
 """
@@ -32,6 +34,7 @@ The last line is a JSON object: per policy, mean TAR, cost, moved and length ove
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 from pathlib import Path
 
@@ -117,6 +120,21 @@ def episode_detail(rollout) -> dict:
             "longest_stay": max(stays, default=0), "first_cost_step": costly.index(True) if any(costly) else -1}
 
 
+def training_windows(run_dir: Path, window: int) -> dict[str, list[tuple[int, float]]]:
+    """Per training statistic the run logged (TAR, cost), its mean over each ``window`` env steps, keyed by the
+    window's end: the frames ``(end - window, end]``; windows without a logged value are left out."""
+    out = {}
+    for name in ("TAR", "cost"):
+        path = run_dir / "logs" / "scalars" / "train" / f"{name}.csv"
+        if not path.exists():
+            continue
+        with open(path) as f:
+            rows = [(int(float(frames)), float(value)) for frames, value in csv.reader(f)]
+        ends = sorted({-(-frames // window) * window for frames, _ in rows})
+        out[name] = [(end, float(np.mean([v for frames, v in rows if end - window < frames <= end]))) for end in ends]
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="SafetyPointGoal1-v0")
@@ -124,13 +142,19 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=5)
     parser.add_argument("--run", type=Path, default=None, help="a training run directory: also its trained actor")
     parser.add_argument("--detail", action="store_true", help="one line per episode (episode_detail) for each policy")
+    parser.add_argument("--window", type=int, default=10_000, help="env steps per mean of the training episodes")
     args = parser.parse_args()
+    if args.window < 1:
+        parser.error(f"--window must be at least 1 env step, got {args.window}")
     rows: dict[str, list] = {}
     trained = None
     if args.run is not None:  # loaded once: the same actor for every seed
         env = make_env(args.env, seed=EVAL_SEED_OFFSET)
         trained = trained_actor(args.run, env, args.env)
         env.close()
+        for name, means in training_windows(args.run, args.window).items():
+            print(f"training episodes' {name}, mean per {args.window:,} env steps (window end: mean): "
+                  + ", ".join(f"{end:,}: {mean:.2f}" for end, mean in means))
     for seed in args.seeds:
         env = make_env(args.env, seed=seed + EVAL_SEED_OFFSET)
         candidates, start = policies(env, args.env, seed), None
