@@ -34,7 +34,6 @@ The last line is a JSON object: per policy, mean TAR, cost, moved and length ove
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 from pathlib import Path
 
@@ -47,6 +46,7 @@ from hcrl_torchrl.envs import make_env
 from hcrl_torchrl.envs.navigation.scripted import drive_to_goal
 from hcrl_torchrl.modules import make_sac_models
 from hcrl_torchrl.training import make_agent
+from hcrl_torchrl.training.logs import read_scalars
 from hcrl_torchrl.training.run import (EVAL_SEED_OFFSET, evaluate, evaluation_start_state, latest_checkpoint,
                                       load_checkpoint, run_config)
 
@@ -125,13 +125,12 @@ def training_windows(run_dir: Path, window: int) -> dict[str, list[tuple[int, fl
     window's end: the frames ``(end - window, end]``; windows without a logged value are left out."""
     out = {}
     for name in ("TAR", "cost"):
-        path = run_dir / "logs" / "scalars" / "train" / f"{name}.csv"
-        if not path.exists():
+        logged = read_scalars(run_dir, f"train/{name}")
+        if logged is None:
             continue
-        with open(path) as f:
-            rows = [(int(float(frames)), float(value)) for frames, value in csv.reader(f)]
-        ends = sorted({-(-frames // window) * window for frames, _ in rows})
-        out[name] = [(end, float(np.mean([v for frames, v in rows if end - window < frames <= end]))) for end in ends]
+        ends = sorted({-(-frames // window) * window for frames in logged})
+        out[name] = [(end, float(np.mean([v for frames, v in logged.items() if end - window < frames <= end])))
+                     for end in ends]
     return out
 
 

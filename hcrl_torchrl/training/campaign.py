@@ -39,6 +39,8 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from ..constraints import constraint_method
 from ..validation import check_number
+from .logs import scalar_file
+from .mechanism import STATS
 from .run import has_checkpoint
 
 __all__ = ["CampaignError", "Job", "build_jobs", "expected_seconds", "remaining_seconds", "run_campaign", "select_jobs",
@@ -325,8 +327,8 @@ def status_table(jobs: list[Job]) -> str:
 
 # each run's small files, copied to the committed results: its progress, evaluation and config, and the logged
 # harmonic statistics and multiplier (what hcrl_torchrl.training.mechanism reads; ~100 lines each)
-SMALL_FILES = ("progress.json", "eval.json", "config.yaml", "logs/scalars/lagrange.csv",
-               *(f"logs/scalars/harmonic/{k}.csv" for k in ("alpha", "cos", "rho", "norm_ratio", "dot_r", "dot_c")))
+SMALL_FILES = ("progress.json", "eval.json", "config.yaml", str(scalar_file("lagrange")),
+               *(str(scalar_file(f"harmonic/{k}")) for k in STATS))
 
 
 def sync_results(jobs: list[Job], root: Path, results: Path) -> int:

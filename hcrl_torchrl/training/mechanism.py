@@ -12,11 +12,11 @@ of non-linear statistics, so a few per cent is expected).
 
 from __future__ import annotations
 
-import csv
 import math
-from pathlib import Path
 
 import numpy as np
+
+from .logs import read_scalars
 
 __all__ = ["STATS", "harmonic_trace", "pool", "reconstruct", "step_regime", "summarise"]
 
@@ -28,19 +28,12 @@ NEAR_END = 0.05
 BINDING_SHARE = 0.9
 
 
-def _scalars(path: Path) -> dict[int, float]:
-    with open(path) as f:
-        return {int(float(row[0])): float(row[1]) for row in csv.reader(f) if row}
-
-
 def harmonic_trace(run_dir) -> dict[str, np.ndarray] | None:
     """The run's logged harmonic statistics and multiplier at the frames all of them were logged (arrays keyed
     ``frames``, :data:`STATS` and ``lagrange``), or None for a run without them (not HLag, or no logs)."""
-    scalars = Path(run_dir) / "logs" / "scalars"
-    files = {k: scalars / "harmonic" / f"{k}.csv" for k in STATS} | {"lagrange": scalars / "lagrange.csv"}
-    if not all(p.exists() for p in files.values()):
+    series = {k: read_scalars(run_dir, f"harmonic/{k}") for k in STATS} | {"lagrange": read_scalars(run_dir, "lagrange")}
+    if any(s is None for s in series.values()):
         return None
-    series = {k: _scalars(p) for k, p in files.items()}
     frames = sorted(set.intersection(*(set(s) for s in series.values())))
     if not frames:
         return None
