@@ -74,12 +74,20 @@ class WeightedSumUpdate(ActorUpdate):
 
 class HarmonicUpdate(ActorUpdate):
     """The harmonic gradient of the two objectives (:class:`~hcrl_torchrl.HarmonicGradientOptimizerWrapper`
-    around the actor's optimizer), logged as ``harmonic/<stat>``."""
+    around the actor's optimizer), logged as ``harmonic/<stat>``. ``normalize``: both objectives divided by
+    1 + lambda first; the harmonic gradient is positively homogeneous in (g_r, g_c), so that is h / (1 + lambda),
+    the harmonic step of OmniSafe's normalised Lagrangian."""
 
-    def __init__(self, wrapper: HarmonicGradientOptimizerWrapper) -> None:
-        self.wrapper = wrapper
+    def __init__(self, wrapper: HarmonicGradientOptimizerWrapper, normalize: bool = False) -> None:
+        self.wrapper, self.normalize = wrapper, bool(normalize)
 
     def backward(self, loss_td: Mapping) -> dict[str, Tensor]:
+        if self.normalize:
+            keys = self.wrapper.keys
+            scale = 1.0 + loss_td[keys.multiplier]
+            reward = keys.reward if isinstance(keys.reward, list) else [keys.reward]
+            loss_td = {**{k: loss_td[k] for k in (*reward, keys.cost, keys.multiplier)},
+                       **{k: loss_td[k] / scale for k in (*reward, keys.cost)}}
         self.wrapper.backward(loss_td)
         return {f"harmonic/{k}": v for k, v in self.wrapper.last_stats.items() if k != "finite"}
 
@@ -157,9 +165,10 @@ class ConstraintMethod:
         multiplier.lr = linear(rates[0], rates[1], fraction)
 
     def actor_update(self, optimizer: torch.optim.Optimizer, *, reward_keys, cost_key, rho0: float = 0.9,
-                     adaptive_rho: bool = False) -> ActorUpdate:
+                     adaptive_rho: bool = False, normalize: bool = False) -> ActorUpdate:
         """The actor's step, over the actor's ``optimizer``, reading the loss TensorDict's ``reward_keys``
-        (summed) and ``cost_key``."""
+        (summed) and ``cost_key``; ``normalize``: the objectives divided by 1 + lambda (OmniSafe's Lagrangian
+        surrogate, (A_r - lambda A_c) / (1 + lambda), and its SAC-Lag actor loss)."""
         raise NotImplementedError
 
     def penalize(self, data, multiplier_value: Tensor) -> None:
@@ -205,8 +214,9 @@ class WeightedSum(ConstraintMethod):
         super().__init__(name, label, make_multiplier, **kwargs)
         self.rule = rule
 
-    def actor_update(self, optimizer, *, reward_keys, cost_key, rho0=0.9, adaptive_rho=False) -> ActorUpdate:
-        return WeightedSumUpdate(self.rule, reward_keys, cost_key)
+    def actor_update(self, optimizer, *, reward_keys, cost_key, rho0=0.9, adaptive_rho=False,
+                     normalize=False) -> ActorUpdate:
+        return WeightedSumUpdate(_normalized(self.rule) if normalize else self.rule, reward_keys, cost_key)
 
     def direction(self, grad_f, grad_c, lam, *, rho0, adaptive):
         return self.rule(grad_f, grad_c, lam.unsqueeze(-1)), None
@@ -218,9 +228,11 @@ class HarmonicLagrangian(ConstraintMethod):
 
     uses_rho0 = True
 
-    def actor_update(self, optimizer, *, reward_keys, cost_key, rho0=0.9, adaptive_rho=False) -> ActorUpdate:
+    def actor_update(self, optimizer, *, reward_keys, cost_key, rho0=0.9, adaptive_rho=False,
+                     normalize=False) -> ActorUpdate:
         return HarmonicUpdate(HarmonicGradientOptimizerWrapper(optimizer, reward_key=list(reward_keys),
-                                                               cost_key=cost_key, rho0=rho0, adaptive_rho=adaptive_rho))
+                                                               cost_key=cost_key, rho0=rho0, adaptive_rho=adaptive_rho),
+                              normalize=normalize)
 
     def direction(self, grad_f, grad_c, lam, *, rho0, adaptive):
         stats = harmonic_weights(batched_gram(grad_f, grad_c), lam, rho0, adaptive=adaptive)
@@ -253,7 +265,8 @@ class TrustRegion(ConstraintMethod):
     """CPO: the actor is moved by the trust-region step of :class:`~hcrl_torchrl.training.CPOAgent` (the
     critics by minibatches as in PPO); its config holds the step's settings."""
 
-    def actor_update(self, optimizer, *, reward_keys, cost_key, rho0=0.9, adaptive_rho=False) -> ActorUpdate:
+    def actor_update(self, optimizer, *, reward_keys, cost_key, rho0=0.9, adaptive_rho=False,
+                     normalize=False) -> ActorUpdate:
         return _NoGradientUpdate(self.name)
 
 
@@ -314,9 +327,15 @@ def _choice(*choices) -> Check:
 _flag: Check = functools.partial(check_bool, type_error=ValueError)
 DUAL_ASCENT_SCHEMA: dict[str, Check] = {
     "lambda0": _number(low=0.0), "lr": _number(low=0.0, low_open=True), "lr_end": _number(low=0.0),
-    "activation": _choice("softplus", "projection"),
-    "max_value": _number(low=0.0, low_open=True, allow_inf=True)}
-"""The config keys of a multiplier learned by dual ascent (:func:`lagrange_multiplier`)."""
+    "activation": _choice("softplus", "projection"), "optimizer": _choice("sgd", "adam"),
+    "max_value": _number(low=0.0, low_open=True, allow_inf=True), "normalize": _flag}
+"""The config keys of a multiplier learned by dual ascent (:func:`lagrange_multiplier`), with ``normalize`` (the
+actor's objective divided by 1 + lambda)."""
+PID_SCHEMA: dict[str, Check] = {
+    "lambda0": _number(low=0.0), "kp": _number(low=0.0), "ki": _number(low=0.0), "kd": _number(low=0.0),
+    "ema_p": _number(low=0.0, high=1.0), "ema_d": _number(low=0.0, high=1.0), "d_delay": _number(low=1, integer=True),
+    "max_value": _number(low=0.0, low_open=True, allow_inf=True), "normalize": _flag}
+"""The config keys of the PID multiplier."""
 _DUAL_ASCENT = DUAL_ASCENT_SCHEMA  # (0.1 name)
 
 
@@ -324,14 +343,16 @@ _DUAL_ASCENT = DUAL_ASCENT_SCHEMA  # (0.1 name)
 def lagrange_multiplier(p: Mapping, shape=()) -> Multiplier:
     """The dual-ascent multiplier of a config with :data:`DUAL_ASCENT_SCHEMA`'s keys."""
     return LagrangeMultiplier(p["lambda0"], lr=p["lr"], activation=p["activation"], max_value=p["max_value"],
-                              shape=shape)
+                              optimizer=p.get("optimizer", "sgd"), shape=shape)
 
 
 _lagrange = lagrange_multiplier  # (0.1 name)
 
 
 def _pid(p: Mapping, shape=()) -> Multiplier:
-    return PIDLagrangeMultiplier(p["lambda0"], kp=p["kp"], ki=p["ki"], kd=p["kd"], max_value=p["max_value"], shape=shape)
+    return PIDLagrangeMultiplier(p["lambda0"], kp=p["kp"], ki=p["ki"], kd=p["kd"], max_value=p["max_value"],
+                                 ema_p=p.get("ema_p", 0.0), ema_d=p.get("ema_d", 0.0), d_delay=p.get("d_delay", 1),
+                                 shape=shape)
 
 
 def _ipo(p: Mapping, shape=()) -> Multiplier:
@@ -355,14 +376,17 @@ def _normalized_lagrangian(reward, cost, lam):  # IPO / OmniSafe: the barrier's 
     return (reward + lam * cost) / (1.0 + lam)
 
 
+def _normalized(rule: Rule) -> Rule:
+    """``rule``'s objective divided by 1 + lambda (OmniSafe's Lagrangian surrogates)."""
+    return lambda reward, cost, lam: rule(reward, cost, lam) / (1.0 + lam)
+
+
 _RATE = ("lr", "lr_end")
 register_constraint(WeightedSum("none", "", _zero, _reward_only))
 register_constraint(WeightedSum("lag", "-Lag", lagrange_multiplier, _lagrangian, algorithms=("dsac", "ppo", "planar"),
                                 schema=DUAL_ASCENT_SCHEMA, multiplier_rate=_RATE))
-register_constraint(WeightedSum(
-    "pid", "-PIDLag", _pid, _lagrangian, algorithms=("dsac", "ppo", "planar"),
-    schema={"lambda0": _number(low=0.0), "kp": _number(low=0.0), "ki": _number(low=0.0), "kd": _number(low=0.0),
-            "max_value": _number(low=0.0, low_open=True, allow_inf=True)}))
+register_constraint(WeightedSum("pid", "-PIDLag", _pid, _lagrangian, algorithms=("dsac", "ppo", "planar"),
+                                schema=PID_SCHEMA))
 register_constraint(HarmonicLagrangian("hlag", "-HLag", lagrange_multiplier, algorithms=("dsac", "ppo", "planar"),
                                        schema={**DUAL_ASCENT_SCHEMA, "adaptive_rho": _flag}, multiplier_rate=_RATE))
 register_constraint(PenalizedReward("rcpo", "RCPO", lagrange_multiplier, algorithms=("ppo",), schema=DUAL_ASCENT_SCHEMA,

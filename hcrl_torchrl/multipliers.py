@@ -25,13 +25,16 @@ __all__ = ["ConstantMultiplier", "IPOBarrier", "LagrangeMultiplier", "Multiplier
            "log_barrier"]
 
 _ACTIVATIONS = ("softplus", "projection")
+_OPTIMIZERS = ("sgd", "adam")
 
 
-def _violation(cost_estimate, cost_limit, like: Tensor) -> Tensor:
-    """J_c - d as a float tensor of the multiplier's shape; rejects non-finite costs and negative limits."""
+def _violation(cost_estimate, cost_limit, like: Tensor, validate: bool = True) -> Tensor:
+    """J_c - d as a float tensor of the multiplier's shape; rejects non-finite costs and negative limits.
+    ``validate=False`` skips the finiteness check (a host read): for a J_c already checked where it was made,
+    as :class:`~hcrl_torchrl.cadence.EpisodeCostWindow` checks each episode cost it takes in."""
     cost_limit = check_number("cost_limit", cost_limit, low=0.0)
     cost = torch.as_tensor(cost_estimate, dtype=like.dtype, device=like.device)
-    if not bool(torch.isfinite(cost).all()):  # one read per update: a NaN here would poison lambda for good
+    if validate and not bool(torch.isfinite(cost).all()):  # one read per update: a NaN here would poison lambda for good
         raise ValueError(
             f"cost_estimate must be finite, got {cost.tolist() if cost.numel() <= 8 else 'non-finite values'}; "
             "lambda was not changed (no episode finished? check the cost pipeline)"
@@ -48,7 +51,8 @@ def _violation(cost_estimate, cost_limit, like: Tensor) -> Tensor:
 class Multiplier(nn.Module):
     """The multiplier interface the losses, agents and solvers use.
 
-    ``update(J_c, cost_limit)`` takes one step on the constraint J_c <= d and returns the new lambda;
+    ``update(J_c, cost_limit, validate=True)`` takes one step on the constraint J_c <= d and returns the new
+    lambda (``validate=False``: J_c is known finite, no host read);
     ``value`` is the current lambda (detached, the multiplier's batch shape); ``forward()`` returns it too;
     the state (buffers) goes through ``state_dict``. Subclasses implement ``update`` and ``value``.
     """
@@ -57,7 +61,7 @@ class Multiplier(nn.Module):
     def value(self) -> Tensor:
         raise NotImplementedError
 
-    def update(self, cost_estimate, cost_limit: float = 0.0) -> Tensor:
+    def update(self, cost_estimate, cost_limit: float = 0.0, *, validate: bool = True) -> Tensor:
         raise NotImplementedError
 
     def forward(self) -> Tensor:
@@ -68,7 +72,7 @@ class LagrangeMultiplier(Multiplier):
     """lambda >= 0 updated by dual ascent on J_c - d (the naive Lagrangian).
 
     Args:
-        initial_value: lambda_0 (paper Table 8: 0.1).
+        initial_value: lambda_0 (paper Table 8: 0.1; OmniSafe 0.5: 0.001).
         max_value: upper clip of lambda (paper: 20; ``math.inf`` for none).
         lr: dual step size beta_1 (paper: 1e-5, scheduled to 1e-6; assign ``.lr`` to schedule it).
         activation: ``"softplus"`` (paper): lambda = softplus(raw) and the ascent step is taken on the
@@ -77,6 +81,10 @@ class LagrangeMultiplier(Multiplier):
             sigmoid(raw), would give), so a satisfied constraint releases its multiplier quickly; ``"projection"``:
             lambda += lr (J_c - d), then clipped to [0, max_value] (exactly the paper's update formula,
             reaches 0).
+        optimizer: ``"sgd"`` (the step above, the paper's) or ``"adam"``: the step is Adam's (betas 0.9 / 0.999,
+            eps 1e-8, as ``torch.optim.Adam``'s defaults) on the loss -lambda (J_c - d), then the same clip:
+            OmniSafe 0.5's ``Lagrange`` with ``lambda_optimizer: Adam``. Adam moves lambda by about ``lr`` per
+            step whatever the size of the violation (its sign decides the direction).
         shape: batch shape of independent multipliers.
 
     Example:
@@ -85,6 +93,8 @@ class LagrangeMultiplier(Multiplier):
         1.1
     """
 
+    _BETAS, _EPS = (0.9, 0.999), 1e-8
+
     def __init__(
         self,
         initial_value: float = 0.1,
@@ -92,6 +102,7 @@ class LagrangeMultiplier(Multiplier):
         max_value: float = 20.0,
         lr: float = 1e-5,
         activation: str = "softplus",
+        optimizer: str = "sgd",
         shape: tuple[int, ...] | torch.Size = (),
     ) -> None:
         super().__init__()
@@ -99,6 +110,7 @@ class LagrangeMultiplier(Multiplier):
         initial_value = check_number("initial_value", initial_value, low=0.0, high=self.max_value)
         self.lr = check_number("lr", lr, low=0.0, low_open=True)
         check_choice("activation", activation, _ACTIVATIONS)
+        self.optimizer = check_choice("optimizer", optimizer, _OPTIMIZERS)
         if activation == "softplus" and initial_value <= 0.0:
             raise ValueError("initial_value must be > 0 with activation='softplus' (softplus never reaches 0)")
         self.activation = activation
@@ -106,6 +118,10 @@ class LagrangeMultiplier(Multiplier):
         # raw = softplus^{-1}(lambda_0) = log(expm1(lambda_0)), computed stably in float64
         raw = init.double().expm1().log().float() if activation == "softplus" else init
         self.register_buffer("raw", raw)
+        if optimizer == "adam":  # Adam's moments and step count, per multiplier
+            self.register_buffer("exp_avg", torch.zeros_like(raw))
+            self.register_buffer("exp_avg_sq", torch.zeros_like(raw))
+            self.register_buffer("steps", torch.zeros((), dtype=torch.float32))
 
     @property
     def value(self) -> Tensor:
@@ -114,20 +130,34 @@ class LagrangeMultiplier(Multiplier):
             return torch.clamp(nn.functional.softplus(self.raw), max=self.max_value)
         return self.raw.clone()
 
+    def _ascent(self, violation: Tensor) -> Tensor:
+        """The increment of ``raw``: lr (J_c - d), or Adam's step on the gradient -(J_c - d) of the dual loss."""
+        if self.optimizer == "sgd":
+            return self.lr * violation
+        (beta1, beta2), grad = self._BETAS, -violation
+        self.steps.add_(1.0)
+        self.exp_avg.lerp_(grad, 1.0 - beta1)
+        self.exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1.0 - beta2)
+        # torch.optim.Adam's (non-fused) arithmetic: lr / bias1 * m / (sqrt(v) / sqrt(bias2) + eps)
+        bias1, bias2 = 1.0 - beta1 ** self.steps, 1.0 - beta2 ** self.steps
+        denom = self.exp_avg_sq.sqrt() / bias2.sqrt() + self._EPS
+        return -(self.lr / bias1) * self.exp_avg / denom
+
     @torch.no_grad()
-    def update(self, cost_estimate, cost_limit: float = 0.0) -> Tensor:
+    def update(self, cost_estimate, cost_limit: float = 0.0, *, validate: bool = True) -> Tensor:
         """One dual-ascent step on J_c - d; returns the new lambda."""
-        violation = _violation(cost_estimate, cost_limit, self.raw)
+        violation = _violation(cost_estimate, cost_limit, self.raw, validate)
         if self.activation == "softplus":
-            self.raw.add_(self.lr * violation)
+            self.raw.add_(self._ascent(violation))
             raw_max = math.log(math.expm1(self.max_value)) if self.max_value < 50 else self.max_value
             self.raw.clamp_(max=raw_max)
         else:
-            self.raw.add_(self.lr * violation).clamp_(0.0, self.max_value)
+            self.raw.add_(self._ascent(violation)).clamp_(0.0, self.max_value)
         return self.value
 
     def extra_repr(self) -> str:
-        return f"activation={self.activation!r}, lr={self.lr}, max_value={self.max_value}, shape={tuple(self.raw.shape)}"
+        return (f"activation={self.activation!r}, optimizer={self.optimizer!r}, lr={self.lr}, "
+                f"max_value={self.max_value}, shape={tuple(self.raw.shape)}")
 
 
 class ConstantMultiplier(Multiplier):
@@ -151,8 +181,8 @@ class ConstantMultiplier(Multiplier):
         return self.lam.clone()
 
     @torch.no_grad()
-    def update(self, cost_estimate, cost_limit: float = 0.0) -> Tensor:
-        _violation(cost_estimate, cost_limit, self.lam)  # the same input checks as a moving multiplier
+    def update(self, cost_estimate, cost_limit: float = 0.0, *, validate: bool = True) -> Tensor:
+        _violation(cost_estimate, cost_limit, self.lam, validate)  # the same input checks as a moving multiplier
         return self.value
 
 
@@ -164,11 +194,16 @@ class PIDLagrangeMultiplier(Multiplier):
         I      <- clip(I + k_i e, 0, max_value)          (anti-windup: the integral never exceeds the cap
                                                           and never goes negative)
         P      <- (1 - ema_p) e + ema_p P                (ema_p = 0: no smoothing)
-        D      <- max(0, J_c - J_c_prev)  smoothed with ema_d, 0 at the first update
+        C      <- (1 - ema_d) J_c + ema_d C              (the smoothed cost, from C = 0)
+        D       = max(0, C - C[d_delay updates ago])     (the oldest stored C before ``d_delay`` updates; 0 at
+                                                          the first update)
         lambda  = clip(k_p P + I + k_d D, 0, max_value)
 
-    Defaults are the paper's RL gains (Table 8: k_p 0.1, k_i 0.005, k_d 0.001); its planar experiment uses
-    k_p 1.0. ``initial_value`` seeds the integral, so lambda starts at lambda_0 when the cost is on the limit.
+    Defaults are the paper's RL gains (Table 8: k_p 0.1, k_i 0.005, k_d 0.001, no smoothing, delay 1); its planar
+    experiment uses k_p 1.0. OmniSafe 0.5's CPPOPID is k_p 0.1, k_i 0.01, k_d 0.01, ema_p = ema_d = 0.95,
+    d_delay 10, max_value inf (its ``sum_norm``), lambda_0 0.001; its ``PIDLagrangian`` starts the cost history
+    at 0, so its D is C itself for the first ``d_delay`` updates, where here it compares with the first C.
+    ``initial_value`` seeds the integral, so lambda starts at lambda_0 when the cost is on the limit.
     """
 
     def __init__(
@@ -181,6 +216,7 @@ class PIDLagrangeMultiplier(Multiplier):
         max_value: float = 20.0,
         ema_p: float = 0.0,
         ema_d: float = 0.0,
+        d_delay: int = 1,
         shape: tuple[int, ...] | torch.Size = (),
     ) -> None:
         super().__init__()
@@ -191,11 +227,12 @@ class PIDLagrangeMultiplier(Multiplier):
         self.kd = check_number("kd", kd, low=0.0)
         self.ema_p = check_number("ema_p", ema_p, low=0.0, high=1.0)
         self.ema_d = check_number("ema_d", ema_d, low=0.0, high=1.0)
+        self.d_delay = check_number("d_delay", d_delay, low=1, integer=True)
         shape = tuple(shape)
         self.register_buffer("integral", torch.full(shape, initial_value, dtype=torch.float32))
         self.register_buffer("proportional", torch.zeros(shape))
-        self.register_buffer("derivative", torch.zeros(shape))
-        self.register_buffer("previous_cost", torch.zeros(shape))
+        self.register_buffer("smoothed_cost", torch.zeros(shape))
+        self.register_buffer("cost_history", torch.zeros((self.d_delay, *shape)))  # ring of the last C values
         self.register_buffer("lam", torch.full(shape, initial_value, dtype=torch.float32))
         self.register_buffer("updates", torch.zeros((), dtype=torch.long))
 
@@ -205,22 +242,36 @@ class PIDLagrangeMultiplier(Multiplier):
         return self.lam.clone()
 
     @torch.no_grad()
-    def update(self, cost_estimate, cost_limit: float = 0.0) -> Tensor:
+    def update(self, cost_estimate, cost_limit: float = 0.0, *, validate: bool = True) -> Tensor:
         """One PID step on J_c - d; returns the new lambda."""
-        error = _violation(cost_estimate, cost_limit, self.lam)
+        error = _violation(cost_estimate, cost_limit, self.lam, validate)
         cost = error + float(cost_limit)
         self.integral.add_(self.ki * error).clamp_(0.0, self.max_value)
         self.proportional.mul_(self.ema_p).add_((1.0 - self.ema_p) * error)
-        rise = torch.clamp(cost - self.previous_cost, min=0.0) * (self.updates > 0)
-        self.derivative.mul_(self.ema_d).add_((1.0 - self.ema_d) * rise)
-        self.previous_cost.copy_(cost)
+        first = self.updates == 0
+        self.smoothed_cost.mul_(self.ema_d).add_((1.0 - self.ema_d) * cost)  # from 0, as OmniSafe's
+        # the oldest stored C: slot 0 until the ring is full, then the slot this update overwrites (no host read)
+        slot = torch.where(self.updates < self.d_delay, 0, self.updates % self.d_delay)
+        oldest = torch.where(first, self.smoothed_cost, self.cost_history.index_select(0, slot.reshape(1))[0])
+        derivative = torch.clamp(self.smoothed_cost - oldest, min=0.0)
+        self.cost_history.index_copy_(0, (self.updates % self.d_delay).reshape(1), self.smoothed_cost.unsqueeze(0))
         self.updates.add_(1)
-        self.lam.copy_(torch.clamp(self.kp * self.proportional + self.integral + self.kd * self.derivative,
+        self.lam.copy_(torch.clamp(self.kp * self.proportional + self.integral + self.kd * derivative,
                                    0.0, self.max_value))
         return self.value
 
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # checkpoints of earlier versions: D from the previous J_c (d_delay 1, no smoothing of the cost)
+        if prefix + "previous_cost" in state_dict and prefix + "cost_history" not in state_dict:
+            previous = state_dict.pop(prefix + "previous_cost")
+            state_dict.pop(prefix + "derivative", None)
+            state_dict[prefix + "smoothed_cost"] = previous.clone()
+            state_dict[prefix + "cost_history"] = previous.unsqueeze(0).expand(self.d_delay, *previous.shape).clone()
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
     def extra_repr(self) -> str:
-        return f"kp={self.kp}, ki={self.ki}, kd={self.kd}, max_value={self.max_value}, shape={tuple(self.lam.shape)}"
+        return (f"kp={self.kp}, ki={self.ki}, kd={self.kd}, ema_p={self.ema_p}, ema_d={self.ema_d}, "
+                f"d_delay={self.d_delay}, max_value={self.max_value}, shape={tuple(self.lam.shape)}")
 
 
 def log_barrier(cost: Tensor, limit: float, kappa: float, max_weight: float) -> Tensor:
@@ -258,9 +309,9 @@ class IPOBarrier(Multiplier):
         return self.lam.clone()
 
     @torch.no_grad()
-    def update(self, cost_estimate, cost_limit: float = 0.0) -> Tensor:
+    def update(self, cost_estimate, cost_limit: float = 0.0, *, validate: bool = True) -> Tensor:
         """Set the weight from the current cost estimate J_c (the barrier's slope there)."""
-        gap = -_violation(cost_estimate, cost_limit, self.lam)  # d - J_c, non-finite costs rejected
+        gap = -_violation(cost_estimate, cost_limit, self.lam, validate)  # d - J_c, non-finite costs rejected
         weight = torch.where(gap > self.kappa / self.max_weight, self.kappa / gap.clamp(min=1e-12),
                              torch.full_like(gap, self.max_weight))
         self.lam.copy_(weight.clamp(0.0, self.max_weight))

@@ -13,6 +13,7 @@ defaults:
   - preset: paper
   - _self_
   - preset_values@_global_: ${algorithm}_${preset}
+  - optional constraint_values@constraint: ${algorithm}_${constraint}_${preset}  # a preset's multiplier settings
 
 rho0: 0.9                  # harmonic trust region (paper default 0.9)
 seed: 0
@@ -20,6 +21,10 @@ total_frames: 1000000      # env steps (paper: 1M off-policy)
 schedule_frames: null      # env steps the lr schedules decay over (null: total_frames; e.g. 1M with
                            # total_frames 300k = the first 30% of the paper's run, resumable to 1M)
 cost_limit: 0.0            # d (paper main tables: 0)
+multiplier_cadence: update # when lambda steps: update (every gradient update, the paper's Algorithm 1) or batch
+                           # (once per collected batch); docs/objectives.md, "The multiplier's cadence"
+cost_window: 10            # J_c: mean undiscounted cost of the last 10 finished training episodes (0: of the
+                           # latest batch's, which may end none of a 1,000-step episode)
 device: auto               # cuda when available
 resume: null               # a run dir to continue
 stop_at: null              # Unix time: checkpoint and stop (resumable) at the first batch after it

@@ -10,6 +10,7 @@ defaults:
   - preset: paper
   - _self_
   - preset_values@_global_: ${algorithm}_${preset}
+  - optional constraint_values@constraint: ${algorithm}_${constraint}_${preset}  # a preset's multiplier settings
 
 rho0: 0.9
 seed: 0
@@ -17,6 +18,10 @@ total_frames: 10000000     # env steps (paper: 10M on-policy)
 schedule_frames: null      # env steps the lr schedules decay over (null: total_frames; e.g. 1M with
                            # total_frames 300k = the first 30% of the paper's run, resumable to 1M)
 cost_limit: 0.0
+multiplier_cadence: update # when lambda steps: update (every minibatch update, the paper's Algorithm 1) or batch
+                           # (once per collected batch); docs/objectives.md, "The multiplier's cadence"
+cost_window: 0             # J_c: mean undiscounted cost of the episodes that ended in the latest batch (20 or more
+                           # of the current policy's at 20,000 steps); N: of the last N finished episodes
 device: auto
 resume: null
 stop_at: null              # Unix time: checkpoint and stop (resumable) at the first batch after it

@@ -13,9 +13,19 @@ from .. import stepwatch
 from ..multipliers import Multiplier
 from ..validation import check_number
 
-__all__ = ["LagrangianMixin", "finished_episode_cost"]
+__all__ = ["LagrangianMixin", "finished_episode_cost", "finished_episode_costs"]
 
 _WATCH_EVERY = 4  # the unstepped-parameter watch looks at every 4th loss call
+
+
+def _episode_entries(data: TensorDictBase, episode_cost_key, done_key) -> tuple[Tensor, Tensor]:
+    """(running episode cost, done) of a batch, both with the batch's shape; a KeyError naming the missing key."""
+    for key in (episode_cost_key, done_key):
+        if data.get(key, None) is None:
+            raise KeyError(f"{key!r} is not in the batch: J_c is read from the running episode cost at the end of "
+                           "each episode (add RewardSum(in_keys=['cost'], out_keys=['episode_cost']) to the env)")
+    shape = data.batch_size
+    return data.get(episode_cost_key).reshape(shape), data.get(done_key).reshape(shape)
 
 
 def finished_episode_cost(data: TensorDictBase, episode_cost_key=("next", "episode_cost"),
@@ -27,14 +37,23 @@ def finished_episode_cost(data: TensorDictBase, episode_cost_key=("next", "episo
     Returns ``None`` when no episode ended in ``data`` (skip the multiplier update then: the mean of nothing
     is not a cost).
     """
-    for key in (episode_cost_key, done_key):
-        if data.get(key, None) is None:
-            raise KeyError(f"{key!r} is not in the batch: J_c is read from the running episode cost at the end of "
-                           "each episode (add RewardSum(in_keys=['cost'], out_keys=['episode_cost']) to the env)")
-    done = data.get(done_key).reshape(-1)
+    cost, done = _episode_entries(data, episode_cost_key, done_key)
+    done = done.reshape(-1)
     if not bool(done.any()):
         return None
-    return data.get(episode_cost_key).reshape(-1)[done].mean()
+    return cost.reshape(-1)[done].mean()
+
+
+def finished_episode_costs(data: TensorDictBase, episode_cost_key=("next", "episode_cost"),
+                           done_key=("next", "done")) -> Tensor:
+    """The undiscounted costs of the episodes that ended in ``data``, in the order they ended (the batch's time
+    dimension, named ``"time"`` by TorchRL's collectors, else its last, runs first); empty when none ended."""
+    cost, done = _episode_entries(data, episode_cost_key, done_key)
+    if data.batch_dims > 1:
+        names = data.names if data._has_names() else [None] * data.batch_dims
+        time_dim = names.index("time") if "time" in names else data.batch_dims - 1
+        cost, done = cost.movedim(time_dim, 0), done.movedim(time_dim, 0)
+    return cost.reshape(-1)[done.reshape(-1)]
 
 
 class LagrangianMixin:
@@ -121,14 +140,19 @@ class LagrangianMixin:
     def _lagrange(self, like: Tensor) -> Tensor:
         return self.multiplier.value.detach().reshape(()).to(device=like.device, dtype=like.dtype)
 
-    def update_multiplier(self, episode_cost) -> Tensor:
+    def update_multiplier(self, episode_cost, *, validate: bool = True) -> Tensor:
         """One multiplier step lambda <- lambda + beta (J_c - d); returns the new lambda.
 
         ``episode_cost`` is J_c: the average *undiscounted* episode cost of finished episodes (see
         :func:`finished_episode_cost`), in the units of ``self.cost_limit`` (paper Sec. 3, Alg. 1). It is not
         the loss's ``discounted_cost_estimate`` (a critic's discounted cost-to-go, on another scale).
+        ``validate=False`` skips the finiteness check of ``episode_cost`` (a host read) for a J_c already
+        checked (:class:`~hcrl_torchrl.cadence.EpisodeCostWindow`); a multiplier outside
+        :class:`~hcrl_torchrl.multipliers.Multiplier` is always called without it.
         """
-        return self.multiplier.update(episode_cost, self.cost_limit)
+        if validate or not isinstance(self.multiplier, Multiplier):
+            return self.multiplier.update(episode_cost, self.cost_limit)
+        return self.multiplier.update(episode_cost, self.cost_limit, validate=False)
 
     def lagrangian(self, loss_td: TensorDictBase) -> Tensor:
         """The plain Lagrangian total: the sum of every ``loss_*`` entry (the penalty is lambda x the cost

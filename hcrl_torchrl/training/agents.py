@@ -21,6 +21,7 @@ from tensordict import TensorDictBase
 from torchrl.data import ReplayBuffer
 from torchrl.objectives import SoftUpdate, group_optimizers
 
+from ..cadence import MultiplierCadence
 from ..constraints import ConstraintMethod, TrustRegion, constraint_method, penalized_reward
 from ..cpo import cpo_direction, line_search
 from ..modules import ACTIVATIONS, TanhNormalSampler, make_ppo_models, make_sac_models
@@ -93,7 +94,8 @@ class _Agent:
         self.actor_optim = actor_optim
         self.actor_update = self.method.actor_update(actor_optim, reward_keys=self.reward_keys,
                                                      cost_key=self.loss.cost_objective_key, rho0=rule.rho0,
-                                                     adaptive_rho=rule.adaptive_rho)
+                                                     adaptive_rho=rule.adaptive_rho, normalize=rule.normalize)
+        self.cadence = MultiplierCadence(self.loss, rule.multiplier_cadence, rule.cost_window)
 
     def _group(self, *optimizers) -> None:
         """One optimizer over every param group (the groups are shared: the schedules set their lr)."""
@@ -121,12 +123,10 @@ class _Agent:
         return self.method
 
     def update_multiplier(self, data: TensorDictBase) -> torch.Tensor:
-        """Multiplier step on J_c, the mean cost of the episodes that ended in ``data`` (none when no episode
-        ended); returns lambda after it."""
-        episode_cost = finished_episode_cost(data)
-        if episode_cost is None:
-            return self.loss.multiplier.value
-        return self.loss.update_multiplier(episode_cost)
+        """The cost window takes ``data``'s finished episodes, then one multiplier step on its J_c (none while
+        there is no J_c), whatever the cadence; returns lambda after it."""
+        self.cadence.observe(data)
+        return self.cadence.step()
 
     def schedule(self, fraction: float) -> None:
         """Linear learning-rate decay of the paper's Table 8 (start -> end over the run)."""
@@ -136,10 +136,13 @@ class _Agent:
         self.method.schedule_multiplier(self.loss.multiplier, self.rule.multiplier_lr, fraction)
 
     def state_dict(self) -> dict:
-        return {"loss": self.loss.state_dict(), "optimizer": self.optimizer.state_dict()}
+        return {"loss": self.loss.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "cadence": self.cadence.state_dict()}
 
     def load_state_dict(self, state: dict) -> None:
         self.loss.load_state_dict(state["loss"])
+        if "cadence" in state:  # (checkpoints of earlier versions: per-batch J_c, nothing kept between batches)
+            self.cadence.load_state_dict(state["cadence"])
         # checkpoints of earlier versions hold one state per optimizer, in the order they are grouped here
         optimizer = state["optimizer"] if "optimizer" in state else _grouped_state(state["optimizers"])
         self.optimizer.load_state_dict(optimizer)
@@ -156,20 +159,27 @@ def schedule_horizon(cfg: DictConfig) -> int:
 
 @dataclass(frozen=True)
 class ActorRule:
-    """How the actor steps: the constraint method (a registered name, :func:`~hcrl_torchrl.constraints.constraint_method`,
-    or a :class:`~hcrl_torchrl.constraints.ConstraintMethod` object), the harmonic trust region (methods that use
-    ``rho0``) and the multiplier's step size ``(start, end)`` (methods with a multiplier rate)."""
+    """How the actor and its multiplier step: the constraint method (a registered name,
+    :func:`~hcrl_torchrl.constraints.constraint_method`, or a :class:`~hcrl_torchrl.constraints.ConstraintMethod`
+    object), the harmonic trust region (methods that use ``rho0``), the multiplier's step size ``(start, end)``
+    (methods with a multiplier rate), its cadence and cost window (:mod:`hcrl_torchrl.cadence`: ``"update"``, the
+    paper's Algorithm 1, or ``"batch"``; J_c over the last ``cost_window`` finished episodes, 0: the latest
+    batch's) and ``normalize`` (the actor's objective divided by 1 + lambda, OmniSafe's Lagrangian surrogate)."""
 
     constraint: str | ConstraintMethod = "hlag"
     rho0: float = 0.9
     adaptive_rho: bool = False
     multiplier_lr: tuple[float | None, float | None] = (None, None)  # (start, end)
+    multiplier_cadence: str = "update"
+    cost_window: int = 0
+    normalize: bool = False
 
     @classmethod
     def from_cfg(cls, cfg: DictConfig) -> "ActorRule":
         c = cfg.constraint
         return cls(c.name, float(cfg.rho0), bool(c.get("adaptive_rho", False)),
-                   constraint_method(c.name).multiplier_rates(c))
+                   constraint_method(c.name).multiplier_rates(c), cfg.get("multiplier_cadence", "batch"),
+                   int(cfg.get("cost_window", 0)), bool(c.get("normalize", False)))
 
 
 @dataclass(frozen=True)
@@ -277,11 +287,13 @@ class SACAgent(_Agent):
 
     def train_on_batch(self, data: TensorDictBase, frames: int) -> dict[str, torch.Tensor]:
         """Store the batch; after the warm-up, one gradient step per ``frames_per_update`` frames of it; then
-        the multiplier step (during the warm-up too with ``multiplier_warmup``). ``frames``: the run's total
-        after this batch."""
+        the multiplier step of the ``batch`` cadence (during the warm-up too with ``multiplier_warmup``; the ``update``
+        cadence steps in :meth:`gradient_step`). ``frames``: the run's total after this batch."""
         self.replay_buffer.extend(data.reshape(-1))
         metrics = _Mean()
         warm = frames >= self.init_random_frames
+        if warm or self.multiplier_warmup:  # J_c from the policy's episodes (and the warm-up's, if asked)
+            self.cadence.observe(data)
         if warm:
             self.schedule(frames / self.schedule_frames)
             for _ in range(max(data.numel() // self.frames_per_update, 1)):
@@ -289,7 +301,7 @@ class SACAgent(_Agent):
                 metrics.add(self.gradient_step(batch))
                 if index is not None:  # prioritized replay: the reward critics' TD error after this update
                     self.replay_buffer.update_priority(index, batch.get(self.loss.tensor_keys.priority))
-        lam = self.update_multiplier(data) if warm or self.multiplier_warmup else self.loss.multiplier.value
+        lam = self.cadence.on_batch() if warm or self.multiplier_warmup else self.loss.multiplier.value
         return {**metrics.result(), "lagrange": lam}
 
     def _sample(self) -> tuple[TensorDictBase, torch.Tensor | None]:
@@ -314,6 +326,7 @@ class SACAgent(_Agent):
         """
         loss = self.loss
         actor_turn = self.updates % self.policy_delay == 0
+        self.cadence.on_update()  # Algorithm 1: lambda steps in each iteration, before the losses read it
         self.optimizer.zero_grad(set_to_none=True)
         if actor_turn:
             out = loss(batch)
@@ -399,10 +412,12 @@ class PPOAgent(_Agent):
 
     def train_on_batch(self, data: TensorDictBase, frames: int) -> dict[str, torch.Tensor]:
         """Schedules, then ``epochs`` passes of minibatch updates over the batch (advantages computed once),
-        then the multiplier step."""
+        then the multiplier step of the ``batch`` cadence (the ``update`` cadence steps before each minibatch
+        update of the actor)."""
         self.schedule(frames / self.schedule_frames)
+        self.cadence.observe(data)
         metrics = self.update(data)
-        return {**metrics, "lagrange": self.update_multiplier(data)}
+        return {**metrics, "lagrange": self.cadence.on_batch()}
 
     def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
         """The policy and critic updates of one on-policy batch (no schedule, no multiplier step)."""
@@ -420,6 +435,8 @@ class PPOAgent(_Agent):
         metrics = _Mean()
         for _ in range(self.epochs):
             for idx in torch.randperm(flat.shape[0], device=flat.device).split(self.minibatch):
+                if actor:  # Algorithm 1's iteration: lambda steps, then the minibatch's g_r, g_c and policy step
+                    self.cadence.on_update()
                 self.optimizer.zero_grad(set_to_none=True)
                 # compiled: AOTAutograd's donated buffers off while the graphs are built, the backward included
                 # (built at its first call; with donated buffers a compiled backward may run only once)

@@ -325,9 +325,11 @@ def status_table(jobs: list[Job]) -> str:
     return "\n".join(["| task | run | state | frames |", "|---|---|---|---|", *rows, "", summary])
 
 
-# each run's small files, copied to the committed results: its progress, evaluation and config, and the logged
-# harmonic statistics and multiplier (what hcrl_torchrl.training.mechanism reads; ~100 lines each)
+# each run's small files, copied to the committed results: its progress, evaluation and config, the logged
+# multiplier, training episodes' cost and return (per batch) and harmonic statistics (what
+# hcrl_torchrl.training.mechanism and the report read; ~100 lines each)
 SMALL_FILES = ("progress.json", "eval.json", "config.yaml", str(scalar_file("lagrange")),
+               str(scalar_file("train/cost")), str(scalar_file("train/TAR")),
                *(str(scalar_file(f"harmonic/{k}")) for k in STATS))
 
 

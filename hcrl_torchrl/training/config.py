@@ -6,6 +6,7 @@ import warnings
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from ..cadence import CADENCES
 from ..constraints import constraint_method
 from ..envs import available_envs
 from ..modules import ACTIVATIONS
@@ -66,6 +67,10 @@ def check_config(cfg: DictConfig, algorithm: str | None = None) -> None:
             _number(cfg, key, low=1 if key == "frames_per_update" else 0, integer=True)
     if "multiplier_warmup" in cfg:
         check_bool("multiplier_warmup", cfg.multiplier_warmup, type_error=ValueError)
+    if "multiplier_cadence" in cfg:
+        check_choice("multiplier_cadence", cfg.multiplier_cadence, CADENCES)
+    if "cost_window" in cfg:
+        _number(cfg, "cost_window", low=0, integer=True)
     if cfg.get("stop_at") is not None:
         _number(cfg, "stop_at", low=0)
     check_components(cfg, algorithm)

@@ -42,6 +42,10 @@ _RESUMABLE_CHANGES = ("total_frames", "resume", "stop_at", "progress_bar", "logg
                       "agent.functional")
 
 
+# keys added since 0.1 whose behaviour before them was not their default: the value that reproduces a run of an
+# earlier version (its config.yaml lacks the key), so resuming one with another value is refused as a change
+ADDED_KEYS = {"multiplier_cadence": "batch", "cost_window": 0}
+
 EVAL_SEED_OFFSET = 10_000  # a run with seed s evaluates on an env seeded s + EVAL_SEED_OFFSET
 # a checkpoint's "envs" entry holding the eval env's state as the run's latest evaluation began (native envs):
 # loaded into an eval env, the next evaluation sees exactly that evaluation's episodes
@@ -110,12 +114,16 @@ def _replace_whole(path: Path, data: bytes) -> None:
 
 def _config_changes(old: DictConfig, new: DictConfig) -> list[str]:
     """``key: old -> new`` for every leaf that differs, other than the budget, logging and run control. Keys the
-    run's config does not have (added by a later version of the library) take their defaults and pass, and so
+    run's config does not have (added by a later version of the library) take their defaults and pass, except
+    :data:`ADDED_KEYS`, which count at the value that reproduces the earlier version's behaviour; and so
     do the keys an earlier version carried under ``constraint`` that the method does not take (its spec's
     schema: nothing reads them). Deprecated keys count at their new place (:data:`~hcrl_torchrl.training.config.DEPRECATED_KEYS`)."""
     old, new = migrate_deprecated_keys(old.copy(), warn=False), migrate_deprecated_keys(new.copy(), warn=False)
     flat_old, flat_new = _flatten(OmegaConf.to_container(old)), _flatten(OmegaConf.to_container(new))
     schema = constraint_method(new.constraint.name).schema
+    for key, value in ADDED_KEYS.items():  # a run of an earlier version ran with the behaviour these keys now name
+        if key in flat_new:
+            flat_old.setdefault(key, value)
     changes = []
     for key in sorted(flat_old):
         if any(key == k or (k.endswith(".") and key.startswith(k)) for k in _RESUMABLE_CHANGES):

@@ -5,5 +5,7 @@ lambda0: 0.1
 lr: 1e-5
 lr_end: 1e-6
 activation: softplus
+optimizer: sgd          # sgd: raw += lr (J_c - d) (the paper); adam: Adam on -lambda (J_c - d) (OmniSafe)
 max_value: 20.0
 adaptive_rho: true
+normalize: false        # true: the actor's objective / (1 + lambda) (OmniSafe's Lagrangian surrogate)

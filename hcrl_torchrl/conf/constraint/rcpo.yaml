@@ -6,4 +6,6 @@ lambda0: 0.001
 lr: 1e-3
 lr_end: 1e-3
 activation: projection
+optimizer: sgd          # sgd: raw += lr (J_c - d) (the paper); adam: Adam on -lambda (J_c - d) (OmniSafe)
 max_value: 100.0
+normalize: false        # true: the actor's objective / (1 + lambda) (OmniSafe's Lagrangian surrogate)
