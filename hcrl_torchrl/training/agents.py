@@ -435,26 +435,31 @@ class PPOAgent(_Agent):
         metrics = _Mean()
         for _ in range(self.epochs):
             for idx in torch.randperm(flat.shape[0], device=flat.device).split(self.minibatch):
-                if actor:  # Algorithm 1's iteration: lambda steps, then the minibatch's g_r, g_c and policy step
-                    self.cadence.on_update()
-                self.optimizer.zero_grad(set_to_none=True)
-                # compiled: AOTAutograd's donated buffers off while the graphs are built, the backward included
-                # (built at its first call; with donated buffers a compiled backward may run only once)
-                with _no_donated_buffers() if self.compiled else contextlib.nullcontext():
-                    out = self._loss_forward(flat[idx])
-                    critics = out["loss_critic"] + out["loss_critic_cost"]
-                    objective = self.actor_update.objective(out) if self.compiled and actor else None
-                    if objective is not None:  # one backward through the compiled graph
-                        (critics + objective).backward()
-                        stats = {}
-                    else:  # a compiled graph's saved tensors must outlive the critics' backward for the actor's
-                        critics.backward(retain_graph=self.compiled and actor)
-                        stats = self.actor_update.backward(out) if actor else {}
-                self.optimizer.step()  # after every backward (one grouped Adam step)
-                metrics.add({key: out[key].detach() for key in ("loss_objective", "objective_cost", "loss_critic",
-                                                                "loss_critic_cost", "kl_approx")})
-                metrics.add(stats)
+                metrics.add(self.minibatch_step(flat[idx], actor=actor))
         return metrics.result()
+
+    def minibatch_step(self, minibatch: TensorDictBase, *, actor: bool = True) -> dict[str, torch.Tensor]:
+        """One minibatch update (its advantages already computed): the multiplier step of the ``update`` cadence
+        when ``actor``, both critics, the actor by the constraint rule when ``actor``, one grouped Adam step;
+        returns the update's metrics (tensors, no device sync)."""
+        if actor:  # Algorithm 1's iteration: lambda steps, then the minibatch's g_r, g_c and policy step
+            self.cadence.on_update()
+        self.optimizer.zero_grad(set_to_none=True)
+        # compiled: AOTAutograd's donated buffers off while the graphs are built, the backward included
+        # (built at its first call; with donated buffers a compiled backward may run only once)
+        with _no_donated_buffers() if self.compiled else contextlib.nullcontext():
+            out = self._loss_forward(minibatch)
+            critics = out["loss_critic"] + out["loss_critic_cost"]
+            objective = self.actor_update.objective(out) if self.compiled and actor else None
+            if objective is not None:  # one backward through the compiled graph
+                (critics + objective).backward()
+                stats = {}
+            else:  # a compiled graph's saved tensors must outlive the critics' backward for the actor's
+                critics.backward(retain_graph=self.compiled and actor)
+                stats = self.actor_update.backward(out) if actor else {}
+        self.optimizer.step()  # after every backward (one grouped Adam step)
+        return {**{key: out[key].detach() for key in ("loss_objective", "objective_cost", "loss_critic",
+                                                      "loss_critic_cost", "kl_approx")}, **stats}
 
 
 def _no_donated_buffers():
