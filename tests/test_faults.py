@@ -24,12 +24,14 @@ import torch
 from hcrl_torchrl.training.run import latest_checkpoint, load_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
+# cost_limit 1: lambda moves whatever the episodes cost; both cadences' defaults step it in every update, DSAC on
+# the last 10 finished episodes' cost (its default window), PPO here on the last 3 (the window's state is resumed)
 COMMON = ["env=hopper", "eval_every=400", "eval_episodes=1", "checkpoint_every=200", "agent.num_cells=[16]",
-          "progress_bar=false", "device=cpu", "logger=none"]
+          "progress_bar=false", "device=cpu", "logger=none", "cost_limit=1"]
 CONFIGS = {
     "dsac": ("dsac_hlag.py", ["frames_per_batch=200", "init_random_frames=200", "replay_buffer.batch_size=32",
                               "replay_buffer.storage.max_size=100000", "frames_per_update=10"]),
-    "ppo": ("ppo_hlag.py", ["frames_per_batch=200", "agent.epochs=2", "agent.minibatch_size=50"]),
+    "ppo": ("ppo_hlag.py", ["frames_per_batch=200", "agent.epochs=2", "agent.minibatch_size=50", "cost_window=3"]),
 }
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}  # one thread: deterministic kernels
 
@@ -121,6 +123,11 @@ def assert_same_outcome(reference: Path, killed: Path, algorithm: str, total: in
     different = [k for k in ref_loss if not torch.equal(ref_loss[k], got_loss[k])]
     assert not different, f"parameters / buffers that differ from the uninterrupted run: {different}"
     assert any("multiplier" in k for k in ref_loss)  # the multiplier is among what was compared
+    assert float(torch.nn.functional.softplus(ref_loss["multiplier.raw"])) != pytest.approx(0.1)  # lambda0: it moved
+    ref_cadence, got_cadence = ref["agent"]["cadence"], got["agent"]["cadence"]  # the episode-cost window too
+    assert ref_cadence["steps"] == got_cadence["steps"] > 0
+    assert torch.equal(ref_cadence["window"]["costs"], got_cadence["window"]["costs"])
+    assert ref_cadence["window"]["_extra_state"] == got_cadence["window"]["_extra_state"]
     ref_opt, got_opt = ref["agent"]["optimizer"]["state"], got["agent"]["optimizer"]["state"]
     assert all(torch.equal(ref_opt[i][k], got_opt[i][k]) for i in ref_opt for k in ref_opt[i])
     ref_eval, got_eval = json.loads((reference / "eval.json").read_text()), json.loads((killed / "eval.json").read_text())
