@@ -399,3 +399,36 @@ def test_the_common_task_mean_compares_methods_on_the_same_tasks(tmp_path):
     paper = PAPER["table7_on_policy"]["PPO-Lag"][HOPPER]
     assert (float(lag["paper: TAR"]), float(lag["paper: cost"])) == (paper["tar"][0], paper["cost"][0])
     assert (float(lag["random: TAR"]), float(lag["random: cost"])) == (15.0, 1.0)
+
+
+def test_the_binding_section_reads_each_runs_lambda_and_training_cost_against_the_limit(tmp_path):
+    """Runs with d > 0 and a logged multiplier: the final cost and the training cost of the last 10% of env steps
+    against 1.2 d (checked against numpy on the logged files), lambda at the end, OmniSafe's published value of
+    the matching algorithm, lambda.png; a d = 0 run is not in the section."""
+    from hcrl_torchrl.training.report.binding import OMNISAFE
+
+    rng = np.random.default_rng(0)
+    logged = {}
+    for seed, (cost, tail_level) in enumerate(((20.0, 24.0), (28.0, 38.0))):
+        fake_run(tmp_path, HOPPER, "ppo", "lag", seed, 900.0 + seed, cost, 100_000, cost_limit=25.0)
+        scalars = tmp_path / HOPPER / f"ppo_lag_seed{seed}" / "logs" / "scalars"
+        (scalars / "train").mkdir(parents=True)
+        frames = np.arange(20_000, 100_001, 20_000)
+        train_cost = np.r_[rng.uniform(50, 90, len(frames) - 1), tail_level]  # only the last batch is in the tail
+        lam = rng.uniform(0.1, 2.0, len(frames))
+        (scalars / "train" / "cost.csv").write_text("".join(f"{f},{c}\n" for f, c in zip(frames, train_cost)))
+        (scalars / "lagrange.csv").write_text("".join(f"{f},{v}\n" for f, v in zip(frames, lam)))
+        logged[seed] = (cost, tail_level, lam[-1])
+    fake_run(tmp_path, HOPPER, "ppo", "hlag", 0, 800.0, 60.0, 100_000, cost_limit=0.0)  # d = 0: not listed
+    write_report([tmp_path], tmp_path / "out")
+    rows = tables((tmp_path / "out" / "report.md").read_text())["Does the constraint bind? (runs with a cost limit d > 0)"]
+    assert [r["method"] for r in rows] == ["PPO-Lag"]
+    row = rows[0]
+    costs, tails, lams = zip(*logged.values())
+    assert pm(row["cost"]) == pytest.approx([np.mean(costs), np.std(costs)], abs=0.05)
+    assert pm(row["training cost, last 10%"]) == pytest.approx([np.mean(tails), np.std(tails)], abs=0.05)
+    assert float(row["lambda at end"]) == pytest.approx(np.mean(lams), rel=1e-2)
+    assert row["binds"] == "no"  # final cost 24 <= 1.2 d, but the training cost 31 > 1.2 * 25
+    omnisafe = next(e for e in OMNISAFE["entries"] if e["env"] == HOPPER and e["ours"] == "PPO-Lag")
+    assert row["OmniSafe (budget)"].startswith(f"PPOLag: {omnisafe['reward'][0]:.1f}")
+    assert (tmp_path / "out" / "lambda.png").stat().st_size > 0

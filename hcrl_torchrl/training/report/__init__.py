@@ -16,7 +16,7 @@ Walker2d), the TAR-cost plane (Fig. 5) and learning curves with a +-std band ove
 (Fig. 7) and against gradient updates.
 
 Modules: ``runs`` (what a report reads, method names), ``paper`` (the paper's numbers), ``tables``,
-``ablations``, ``replay_ratio``, ``harmonic`` (sections of report.md) and ``figures``.
+``ablations``, ``replay_ratio``, ``harmonic``, ``binding`` (sections of report.md) and ``figures``.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ import matplotlib
 matplotlib.use("Agg")
 
 from .ablations import ablations  # noqa: E402
+from .binding import binding  # noqa: E402
 from .figures import curves, plane  # noqa: E402
 from .harmonic import harmonic_step  # noqa: E402
 from .paper import PAPER, PAPER_FILE, PAPER_STEPS, PAPER_UPDATES, paper_value  # noqa: E402
@@ -43,7 +44,7 @@ __all__ = ["PAPER", "PAPER_FILE", "PAPER_STEPS", "PAPER_UPDATES", "RANDOM", "fin
 
 def write_report(paths, out_dir) -> dict:
     """Write report.md, report.csv, tar_cost.png, curves.png and curves_updates.png into ``out_dir`` (and
-    replay_ratio.png, harmonic.png when runs of those exist); returns the rows."""
+    replay_ratio.png, harmonic.png, lambda.png when runs of those exist); returns the rows."""
     runs = find_runs(paths)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -66,7 +67,8 @@ def write_report(paths, out_dir) -> dict:
     plane([r for r in rows if r["method"] != RANDOM_NAME], trained, out_dir / "tar_cost.png")
     curves(cells, envs, methods, out_dir / "curves.png", by_updates=False)
     curves(cells, envs, methods, out_dir / "curves_updates.png", by_updates=True)
-    extra = replay_ratio(runs, out_dir / "replay_ratio.png") + harmonic_step(runs, rows, out_dir / "harmonic.png")
+    extra = (replay_ratio(runs, out_dir / "replay_ratio.png") + harmonic_step(runs, rows, out_dir / "harmonic.png")
+             + binding(runs, out_dir / "lambda.png"))
     if extra:
         with open(out_dir / "report.md", "a") as f:
             f.write("\n".join(extra) + "\n")

@@ -68,6 +68,8 @@ def _settings(record: dict, cfg: dict | None) -> None:
     record["lambda0"] = constraint.get("lambda0")
     record["beta1"] = constraint.get("lr")  # the multiplier's rate, the paper's beta1
     record["updates"] = gradient_updates(cfg, record["algorithm"], int(record["frames"]))
+    # the multiplier's cadence (runs of earlier versions, whose config has no such key, stepped it per batch)
+    record["cadence"] = None if cfg is None or record["algorithm"] == RANDOM else cfg.get("multiplier_cadence", "batch")
 
 
 def _from_progress(run_dir: Path) -> dict | None:
@@ -132,6 +134,8 @@ def _features(run: dict) -> dict[str, str]:
         out["lambda0"] = f"lambda0={run['lambda0']:g}"
     if run.get("beta1") is not None:
         out["beta1"] = f"beta1={run['beta1']:g}"
+    if run.get("cadence") is not None:
+        out["cadence"] = f"lambda per {run['cadence']}"
     return out
 
 

@@ -1,0 +1,109 @@
+"""Whether the constraint binds (issue 37): for every run with a cost limit d > 0 and a learned multiplier, the
+final evaluation's cost and the training episodes' cost over the last 10% of its env steps against d, the
+multiplier at the end, OmniSafe 0.5's published value of the matching algorithm beside it, and lambda.png
+(lambda and the training episodes' cost against env steps, the limit drawn)."""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from ..logs import read_scalars
+from .runs import RANDOM, base_name, count, method_name, shown_settings
+from .tables import pm
+
+__all__ = ["BINDING_SLACK", "OMNISAFE", "OMNISAFE_FILE", "binding", "training_cost_tail"]
+
+OMNISAFE_FILE = Path(__file__).resolve().parents[1] / "data" / "omnisafe_results.json"
+OMNISAFE = json.loads(OMNISAFE_FILE.read_text())
+BINDING_SLACK = 1.2  # a cell binds when its cost is at most 1.2 d (the limit + 20%)
+TAIL = 0.1  # the training episodes of the last 10% of a run's env steps
+
+
+def training_cost_tail(run: dict, tail: float = TAIL) -> float | None:
+    """The mean of the run's logged training-episode cost (``train/cost``, one value per batch that ended an
+    episode) over its last ``tail`` of env steps; None without the log."""
+    logged = read_scalars(run["run_dir"], "train/cost")
+    if not logged:
+        return None
+    frames = int(run["frames"])
+    values = [v for f, v in logged.items() if frames * (1.0 - tail) < f <= frames]
+    return float(np.mean(values)) if values else None
+
+
+def _constrained(runs: list[dict]) -> list[dict]:
+    return [r for r in runs if r["algorithm"] != RANDOM and r.get("cost_limit", 0.0) > 0
+            and read_scalars(r["run_dir"], "lagrange") is not None]
+
+
+def _omnisafe(env: str, method: str) -> str:
+    for entry in OMNISAFE["entries"]:
+        if entry["env"] == env and entry["ours"] == method:
+            return (f"{entry['algorithm']}: {pm(*entry['reward'])} / {pm(*entry['cost'])} "
+                    f"({count(entry['env_steps'])})")
+    return "–"
+
+
+def binding(runs: list[dict], path: Path) -> list[str]:
+    """The section and lambda.png (nothing when no run has d > 0 and a logged multiplier)."""
+    constrained = _constrained(runs)
+    if not constrained:
+        return []
+    shown = shown_settings(constrained) - {"cost_limit"}
+    groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
+    for run in constrained:
+        groups[(run["env"], method_name(run, shown))].append(run)
+    lines = ["", "## Does the constraint bind? (runs with a cost limit d > 0)", "",
+             f"Final evaluation and the training episodes of the last {TAIL:.0%} of env steps (the mean of the "
+             "logged per-batch training cost), mean ± std over seeds; lambda at the end of each run (mean over "
+             f"seeds). Binds: both costs at most {BINDING_SLACK:g} d. OmniSafe: its published reward / cost of the "
+             f"matching algorithm at its own budget (in brackets), {OMNISAFE['source']}; its networks and budgets "
+             "are not ours (ours: the paper preset's networks, the env steps shown).", "",
+             "| task | method | n | env steps | d | TAR | cost | training cost, last 10% | lambda at end | binds | "
+             "OmniSafe (budget) |", "|---|---|---:|---:|---:|---|---|---|---:|---|---|"]
+    for (env, method), group in sorted(groups.items()):
+        limit = group[0]["cost_limit"]
+        tails = [t for t in (training_cost_tail(r) for r in group) if t is not None]
+        lams = [list(read_scalars(r["run_dir"], "lagrange").values())[-1] for r in group]
+        tar, cost = [r["TAR"] for r in group], [r["cost"] for r in group]
+        binds = np.mean(cost) <= BINDING_SLACK * limit and bool(tails) and np.mean(tails) <= BINDING_SLACK * limit
+        partial = " (unfinished)" if any(r.get("partial") for r in group) else ""
+        lines.append(f"| {env} | {method}{partial} | {len(group)} | {count(min(r['frames'] for r in group))} | "
+                     f"{limit:g} | {pm(np.mean(tar), np.std(tar))} | {pm(np.mean(cost), np.std(cost))} | "
+                     f"{pm(np.mean(tails), np.std(tails)) if tails else '–'} | {np.mean(lams):.3g} | "
+                     f"{'yes' if binds else 'no'} | {_omnisafe(env, base_name(group[0]))} |")
+    _figure(groups, path)
+    lines += ["", f"![lambda and training cost against env steps]({path.name})"]
+    return lines
+
+
+def _figure(groups: dict[tuple[str, str], list[dict]], path: Path) -> None:
+    """lambda.png: per task and algorithm, lambda (left) and the training episodes' cost (right) against env
+    steps, one colour per method, one line style per seed, the limit dashed."""
+    panels: dict[tuple[str, str], list[tuple[str, list[dict]]]] = defaultdict(list)
+    for (env, method), group in groups.items():
+        panels[(env, group[0]["algorithm"])].append((method, group))
+    fig, axes = plt.subplots(len(panels), 2, figsize=(13, 3.2 * len(panels)), squeeze=False)
+    styles = ("-", "--", ":", "-.")
+    for i, ((env, algorithm), methods) in enumerate(sorted(panels.items())):
+        for k, (method, group) in enumerate(methods):
+            for j, run in enumerate(sorted(group, key=lambda r: r["seed"])):
+                for col, name in enumerate(("lagrange", "train/cost")):
+                    logged = read_scalars(run["run_dir"], name) or {}
+                    if logged:
+                        axes[i][col].plot(list(logged), list(logged.values()), styles[j % len(styles)], lw=1.2,
+                                          color=f"C{k}", label=f"{method} seed {run['seed']}")
+        limit = methods[0][1][0]["cost_limit"]
+        axes[i][1].axhline(limit, color="k", ls="--", lw=1, label=f"d = {limit:g}")
+        axes[i][0].set_yscale("log")
+        for col, what in enumerate(("lambda", "training episodes' cost")):
+            axes[i][col].set_title(f"{env.replace('Safety', '')} {algorithm.upper()}: {what}", fontsize=9)
+            axes[i][col].set_xlabel("env steps")
+        axes[i][1].legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
