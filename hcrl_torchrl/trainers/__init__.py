@@ -5,21 +5,25 @@ installed, through the ``hydra_plugins.hcrl_torchrl_searchpath`` plugin) name th
 their ``_target_``; ``docs/torchrl_trainer.md`` lists them.
 """
 
-from .components import make_harmonic_optimizer, qvalue_model, tanh_normal_actor, value_model
+from .components import (env_dims, make_harmonic_optimizer, prioritized_sampler, qvalue_model, seed_everything,
+                         tanh_normal_actor, value_model)
 from .hooks import MultiplierUpdateHook
-from .stepper import HarmonicOptimizationStepper
+from .stepper import AgentOptimizationStepper
 from .trainers import (LagrangianPPOTrainer, LagrangianSACTrainer, make_lagrangian_ppo_trainer,
                        make_lagrangian_sac_trainer)
 
 __all__ = [
-    "HarmonicOptimizationStepper",
+    "AgentOptimizationStepper",
     "LagrangianPPOTrainer",
     "LagrangianSACTrainer",
     "MultiplierUpdateHook",
+    "env_dims",
     "make_harmonic_optimizer",
     "make_lagrangian_ppo_trainer",
     "make_lagrangian_sac_trainer",
+    "prioritized_sampler",
     "qvalue_model",
+    "seed_everything",
     "tanh_normal_actor",
     "value_model",
 ]

@@ -1,4 +1,4 @@
-"""``MultiplierUpdateHook``: the multiplier's dual step in TorchRL's Trainer, fed by finished episodes' cost."""
+"""``MultiplierUpdateHook``: the agent's multiplier cadence driven from TorchRL's Trainer."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ from typing import Any
 from tensordict import TensorDictBase
 from torchrl.trainers import TrainerHookBase
 
-from ..objectives.common import finished_episode_cost
+from ..cadence import CADENCES, EpisodeCostWindow, MultiplierCadence
+from ..validation import check_bool, check_choice, check_number
 
 __all__ = ["MultiplierUpdateHook"]
 
@@ -19,67 +20,89 @@ def _key(key):
 
 
 class MultiplierUpdateHook(TrainerHookBase):
-    """``loss.update_multiplier(J_c)`` once per collected batch, J_c the mean undiscounted cost of the episodes that
-    ended in it (:func:`~hcrl_torchrl.finished_episode_cost`; no step when none ended).
+    """The multiplier's cadence (:class:`~hcrl_torchrl.cadence.MultiplierCadence`) on TorchRL's Trainer, the SAME
+    object as the trainer's agent's, so lambda moves exactly as in the scripts:
 
-    Registered at ``batch_process`` (the update, before the batch's optimisation steps) and ``pre_steps_log``
-    (``lagrange`` and, when an episode ended, ``episode_cost``, through the trainer's logger). Batches of the
-    collector's random warm-up (``init_random_frames``) do not move the multiplier unless ``warmup=True``
-    (paper Alg. 1 updates it from the policy's episodes only).
+    * each collected batch, before its updates (``pre_steps_log``, once the batch's frames are counted), the
+      episode-cost window takes the batch's finished episodes (``observe``);
+    * ``multiplier_cadence: update`` (the paper's Algorithm 1): lambda steps inside each of the agent's updates
+      (``gradient_step`` / ``minibatch_step``), nothing here; ``batch``: one step after the batch's updates
+      (``post_steps``, ``on_batch``);
+    * DSAC's random warm-up batches (the run's frames, this batch's included, below ``init_random_frames``)
+      neither feed the window nor step lambda unless ``warmup: true`` (paper Alg. 1: the policy's episodes only).
+
+    ``lagrange`` (after the batch's updates) and ``episode_cost`` (J_c, while the window has one) are logged
+    through the trainer's logger.
 
     Args:
         episode_cost_key: the running episode cost (``make_env`` envs write ``episode_cost``; elsewhere a
             ``RewardSum(in_keys=["cost"], out_keys=["episode_cost"])`` transform, the ``transform: episode_cost``
             entry).
         done_key: where episodes end.
-        warmup: also update on the random warm-up's batches.
+        warmup: also feed the window and step on the random warm-up's batches.
+        multiplier_cadence: ``update`` or ``batch``.
+        cost_window: J_c over the last N finished episodes (0: the latest batch's episodes); null: the scripts'
+            default, 10 for DSAC (conf/dsac_hlag.yaml), 0 for PPO (conf/ppo_hlag.yaml).
     """
 
     def __init__(self, episode_cost_key=("next", "episode_cost"), done_key=("next", "done"), *,
-                 warmup: bool = False) -> None:
+                 warmup: bool = False, multiplier_cadence: str = "update", cost_window: int | None = None) -> None:
         self.episode_cost_key = _key(episode_cost_key)
         self.done_key = _key(done_key)
-        self.warmup = bool(warmup)
-        self.updates = 0
+        self.warmup = check_bool("warmup", warmup)
+        self.multiplier_cadence = check_choice("multiplier_cadence", multiplier_cadence, CADENCES)
+        self.cost_window = None if cost_window is None else check_number("cost_window", cost_window, low=0,
+                                                                         integer=True)
+        self.cadence: MultiplierCadence | None = None
         self._trainer = None
-        self._last: dict[str, float] = {}
+        self._observed = False
+
+    def make_cadence(self, loss, default_window: int) -> MultiplierCadence:
+        """The cadence the trainer's agent and this hook share (built by the trainer with its agent)."""
+        size = default_window if self.cost_window is None else self.cost_window
+        window = EpisodeCostWindow(size, episode_cost_key=self.episode_cost_key, done_key=self.done_key)
+        self.cadence = MultiplierCadence(loss, self.multiplier_cadence, window)
+        return self.cadence
 
     def register(self, trainer, name: str = "multiplier_update") -> None:
-        if not hasattr(trainer.loss_module, "update_multiplier"):
-            raise TypeError(f"MultiplierUpdateHook needs a loss with update_multiplier (a Lagrangian loss), got "
-                            f"{type(trainer.loss_module).__name__}")
+        agent = getattr(trainer, "agent", None)
+        if self.cadence is None or getattr(agent, "cadence", None) is not self.cadence:
+            raise TypeError("MultiplierUpdateHook drives the multiplier cadence of a trainer's agent: register it "
+                            "through trainer: lagrangian_sac / lagrangian_ppo (their `hooks`), got "
+                            f"{type(trainer).__name__}")
         self._trainer = trainer
-        trainer.register_op("batch_process", self.update)
-        trainer.register_op("pre_steps_log", self.log)
+        trainer.register_op("pre_steps_log", self.observe)
+        trainer.register_op("post_steps", self.on_batch)
+        trainer.register_op("post_steps_log", self.log)
         trainer.register_module(name, self)
 
-    def _in_warmup(self) -> bool:
+    def _active(self) -> bool:
         trainer = self._trainer
         random_frames = getattr(trainer.collector, "init_random_frames", None) or 0
-        return trainer.collected_frames < random_frames  # frames counted before this batch
+        return self.warmup or trainer.collected_frames >= random_frames  # frames counted with this batch
 
-    def update(self, batch: TensorDictBase | None) -> None:
-        """The multiplier step on ``batch`` (returns None: the batch goes on unchanged)."""
-        self._last = {}
-        if batch is None or (self._in_warmup() and not self.warmup):
+    def observe(self, batch: TensorDictBase | None) -> dict[str, float] | None:
+        """The window takes the batch's finished episodes (returns the new J_c to log, if any)."""
+        self._observed = batch is not None and self._active()
+        if not self._observed:
             return None
-        episode_cost = finished_episode_cost(batch, self.episode_cost_key, self.done_key)
-        if episode_cost is None:
-            return None
-        self._trainer.loss_module.update_multiplier(episode_cost)
-        self.updates += 1
-        self._last = {"episode_cost": float(episode_cost)}
+        if self.cadence.observe(batch) and self.cadence.window.value is not None:
+            return {"episode_cost": float(self.cadence.window.value)}
         return None
 
-    def log(self, batch: TensorDictBase | None) -> dict[str, float]:
-        lagrange = float(self._trainer.loss_module.multiplier.value.reshape(-1)[0])
-        return {"lagrange": lagrange, **self._last}
+    def on_batch(self) -> None:
+        """The ``batch`` cadence's step after the batch's updates."""
+        if self._observed:
+            self.cadence.on_batch()
 
-    def __call__(self, batch: TensorDictBase | None) -> None:
-        return self.update(batch)
+    def log(self, batch: TensorDictBase | None) -> dict[str, float]:
+        return {"lagrange": float(self.cadence.loss.multiplier.value.reshape(-1)[0])}
+
+    def __call__(self, batch: TensorDictBase | None) -> dict[str, float] | None:
+        return self.observe(batch)
 
     def state_dict(self) -> dict[str, Any]:
-        return {"updates": self.updates}  # the multiplier itself is in the loss module's state
+        return {}  # the window and the step count are the agent's (its checkpoint holds the cadence)
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        self.updates = int(state_dict.get("updates", 0))
+        return None

@@ -1,3 +1,0 @@
-# Lag: the plain Lagrangian step, the sum of every loss_* entry (TorchRL's DefaultOptimizationStepper's)
-name: lag
-harmonic: false
