@@ -146,6 +146,11 @@ class MultiplierCadence:
         self.steps += 1
         return self.loss.update_multiplier(cost, validate=False)  # J_c was checked as the window took it
 
+    def constraint_active(self) -> bool:
+        """Whether the constraint is active: J_c > d, or no J_c yet (one host read; call once per batch)."""
+        cost = self.window.value
+        return cost is None or float(cost) > float(self.loss.cost_limit)
+
     def on_update(self) -> None:
         """Before a gradient update: the step of the ``update`` cadence."""
         if self.cadence == "update":

@@ -55,6 +55,9 @@ class ActorUpdate:
     def objective(self, loss_td: Mapping) -> Tensor | None:
         return None
 
+    def set_constraint_active(self, active: bool) -> None:
+        """Told once per collected batch whether the constraint is active (J_c > d); most steps ignore it."""
+
 
 class WeightedSumUpdate(ActorUpdate):
     """The gradient of ``rule(reward, cost, lambda)``: the summed reward losses, the unscaled cost loss and the
@@ -76,12 +79,35 @@ class HarmonicUpdate(ActorUpdate):
     """The harmonic gradient of the two objectives (:class:`~hcrl_torchrl.HarmonicGradientOptimizerWrapper`
     around the actor's optimizer), logged as ``harmonic/<stat>``. ``normalize``: both objectives divided by
     1 + lambda first; the harmonic gradient is positively homogeneous in (g_r, g_c), so that is h / (1 + lambda),
-    the harmonic step of OmniSafe's normalised Lagrangian."""
+    the harmonic step of OmniSafe's normalised Lagrangian.
 
-    def __init__(self, wrapper: HarmonicGradientOptimizerWrapper, normalize: bool = False) -> None:
+    ``inactive_step``: ``"harmonic"`` (the paper's rule: the harmonic step whatever J_c) or ``"lagrangian"``: while
+    the latest J_c is within the limit (J_c <= d, :meth:`set_constraint_active`), the Lagrangian direction
+    g_r + lambda g_c instead, logged as ``harmonic/inactive`` = 1 (there is nothing to trade off then, and the
+    harmonic step's push of size rho ||g_hat|| along a g_c that carries no signal only costs return).
+    """
+
+    def __init__(self, wrapper: HarmonicGradientOptimizerWrapper, normalize: bool = False,
+                 inactive_step: str = "harmonic") -> None:
         self.wrapper, self.normalize = wrapper, bool(normalize)
+        self.inactive_step = check_choice("inactive_step", inactive_step, INACTIVE_STEPS)
+        self.constraint_active = True
+
+    def set_constraint_active(self, active: bool) -> None:
+        self.constraint_active = bool(active)
 
     def backward(self, loss_td: Mapping) -> dict[str, Tensor]:
+        if self.inactive_step == "lagrangian":
+            keys = self.wrapper.keys
+            if not self.constraint_active:
+                reward, cost, lam = keys.read(loss_td)
+                objective = reward + lam * cost
+                (objective / (1.0 + lam) if self.normalize else objective).backward()
+                return {"harmonic/inactive": torch.ones((), device=lam.device)}
+            return {**self._harmonic(loss_td), "harmonic/inactive": torch.zeros(())}
+        return self._harmonic(loss_td)
+
+    def _harmonic(self, loss_td: Mapping) -> dict[str, Tensor]:
         if self.normalize:
             keys = self.wrapper.keys
             scale = 1.0 + loss_td[keys.multiplier]
@@ -165,10 +191,11 @@ class ConstraintMethod:
         multiplier.lr = linear(rates[0], rates[1], fraction)
 
     def actor_update(self, optimizer: torch.optim.Optimizer, *, reward_keys, cost_key, rho0: float = 0.9,
-                     adaptive_rho: bool = False, normalize: bool = False) -> ActorUpdate:
+                     adaptive_rho: bool = False, normalize: bool = False, inactive_step: str = "harmonic") -> ActorUpdate:
         """The actor's step, over the actor's ``optimizer``, reading the loss TensorDict's ``reward_keys``
         (summed) and ``cost_key``; ``normalize``: the objectives divided by 1 + lambda (OmniSafe's Lagrangian
-        surrogate, (A_r - lambda A_c) / (1 + lambda), and its SAC-Lag actor loss)."""
+        surrogate, (A_r - lambda A_c) / (1 + lambda), and its SAC-Lag actor loss); ``inactive_step``: the harmonic
+        step's rule while the constraint is satisfied (:class:`HarmonicUpdate`)."""
         raise NotImplementedError
 
     def penalize(self, data, multiplier_value: Tensor) -> None:
@@ -215,7 +242,7 @@ class WeightedSum(ConstraintMethod):
         self.rule = rule
 
     def actor_update(self, optimizer, *, reward_keys, cost_key, rho0=0.9, adaptive_rho=False,
-                     normalize=False) -> ActorUpdate:
+                     normalize=False, inactive_step="harmonic") -> ActorUpdate:
         return WeightedSumUpdate(_normalized(self.rule) if normalize else self.rule, reward_keys, cost_key)
 
     def direction(self, grad_f, grad_c, lam, *, rho0, adaptive):
@@ -229,10 +256,10 @@ class HarmonicLagrangian(ConstraintMethod):
     uses_rho0 = True
 
     def actor_update(self, optimizer, *, reward_keys, cost_key, rho0=0.9, adaptive_rho=False,
-                     normalize=False) -> ActorUpdate:
+                     normalize=False, inactive_step="harmonic") -> ActorUpdate:
         return HarmonicUpdate(HarmonicGradientOptimizerWrapper(optimizer, reward_key=list(reward_keys),
                                                                cost_key=cost_key, rho0=rho0, adaptive_rho=adaptive_rho),
-                              normalize=normalize)
+                              normalize=normalize, inactive_step=inactive_step)
 
     def direction(self, grad_f, grad_c, lam, *, rho0, adaptive):
         stats = harmonic_weights(batched_gram(grad_f, grad_c), lam, rho0, adaptive=adaptive)
@@ -240,6 +267,7 @@ class HarmonicLagrangian(ConstraintMethod):
 
 
 PENALIZED_REWARD = "penalized_reward"
+INACTIVE_STEPS = ("harmonic", "lagrangian")  # HarmonicUpdate's step while the constraint is satisfied
 
 
 def penalized_reward(data, lam: Tensor) -> Tensor:
@@ -266,7 +294,7 @@ class TrustRegion(ConstraintMethod):
     critics by minibatches as in PPO); its config holds the step's settings."""
 
     def actor_update(self, optimizer, *, reward_keys, cost_key, rho0=0.9, adaptive_rho=False,
-                     normalize=False) -> ActorUpdate:
+                     normalize=False, inactive_step="harmonic") -> ActorUpdate:
         return _NoGradientUpdate(self.name)
 
 
@@ -388,7 +416,8 @@ register_constraint(WeightedSum("lag", "-Lag", lagrange_multiplier, _lagrangian,
 register_constraint(WeightedSum("pid", "-PIDLag", _pid, _lagrangian, algorithms=("dsac", "ppo", "planar"),
                                 schema=PID_SCHEMA))
 register_constraint(HarmonicLagrangian("hlag", "-HLag", lagrange_multiplier, algorithms=("dsac", "ppo", "planar"),
-                                       schema={**DUAL_ASCENT_SCHEMA, "adaptive_rho": _flag}, multiplier_rate=_RATE))
+                                       schema={**DUAL_ASCENT_SCHEMA, "adaptive_rho": _flag,
+                                               "inactive_step": _choice(*INACTIVE_STEPS)}, multiplier_rate=_RATE))
 register_constraint(PenalizedReward("rcpo", "RCPO", lagrange_multiplier, algorithms=("ppo",), schema=DUAL_ASCENT_SCHEMA,
                                     multiplier_rate=_RATE))
 register_constraint(WeightedSum(

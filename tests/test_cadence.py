@@ -271,3 +271,45 @@ def test_resuming_a_run_of_an_earlier_version_needs_its_per_batch_cadence():
         from hcrl_torchrl.training.config import check_config
 
         check_config(_compose("ppo_hlag", ["cost_window=-1"]), "ppo")
+
+
+def test_the_inactive_step_variant_takes_the_lagrangian_direction_while_the_constraint_is_satisfied():
+    """inactive_step='lagrangian': g_r + lambda g_c while J_c <= d, the harmonic step otherwise (and always with the
+    paper's 'harmonic'); the agents tell the step from their cost window once per batch."""
+    from hcrl_torchrl.backward import harmonic_backward
+
+    torch.manual_seed(0)
+    net, x = torch.nn.Linear(3, 1), torch.randn(16, 3)
+    lam = torch.tensor(0.5)
+    update = constraint_method("hlag").actor_update(torch.optim.SGD(net.parameters(), lr=0.1),
+                                                    reward_keys=["loss_actor"], cost_key="actor_cost",
+                                                    inactive_step="lagrangian")
+
+    def step(active):
+        net.zero_grad()
+        update.set_constraint_active(active)
+        stats = update.backward({"loss_actor": net(x).mean(), "actor_cost": (net(x) ** 2).mean(), "lagrange": lam})
+        return net.weight.grad.clone(), float(stats["harmonic/inactive"])
+
+    lagrangian = torch.autograd.grad(net(x).mean() + 0.5 * (net(x) ** 2).mean(), net.weight)[0]
+    net.zero_grad()
+    harmonic_backward(net(x).mean(), (net(x) ** 2).mean(), lam, [net.weight, net.bias], rho0=0.9, adaptive=False)
+    harmonic = net.weight.grad.clone()
+    grad, inactive = step(False)
+    torch.testing.assert_close(grad, lagrangian)
+    assert inactive == 1.0
+    grad, inactive = step(True)
+    torch.testing.assert_close(grad, harmonic)
+    assert inactive == 0.0 and not torch.allclose(harmonic, lagrangian)
+    with pytest.raises(ValueError, match="inactive_step must be one of \\('harmonic', 'lagrangian'\\), got 'off'"):
+        constraint_method("hlag").actor_update(torch.optim.SGD(net.parameters(), lr=0.1), reward_keys=["loss_actor"],
+                                               cost_key="actor_cost", inactive_step="off")
+
+    class Loss:
+        cost_limit = 25.0
+    cadence = MultiplierCadence(Loss(), "update", 2)
+    assert cadence.constraint_active()  # no J_c yet: the paper's step
+    cadence.observe(batch([True, True], [10.0, 30.0]))
+    assert not cadence.constraint_active()  # J_c = 20 <= 25
+    cadence.observe(batch([True], [60.0]))
+    assert cadence.constraint_active()  # J_c = 45

@@ -94,7 +94,8 @@ class _Agent:
         self.actor_optim = actor_optim
         self.actor_update = self.method.actor_update(actor_optim, reward_keys=self.reward_keys,
                                                      cost_key=self.loss.cost_objective_key, rho0=rule.rho0,
-                                                     adaptive_rho=rule.adaptive_rho, normalize=rule.normalize)
+                                                     adaptive_rho=rule.adaptive_rho, normalize=rule.normalize,
+                                                     inactive_step=rule.inactive_step)
         self.cadence = MultiplierCadence(self.loss, rule.multiplier_cadence, rule.cost_window)
 
     def _group(self, *optimizers) -> None:
@@ -122,10 +123,15 @@ class _Agent:
         """Deprecated (0.1 name): the constraint method, :attr:`method`."""
         return self.method
 
+    def _observe(self, data: TensorDictBase) -> None:
+        """The cost window takes the batch's finished episodes; the actor's step hears whether J_c > d."""
+        self.cadence.observe(data)
+        self.actor_update.set_constraint_active(self.cadence.constraint_active())
+
     def update_multiplier(self, data: TensorDictBase) -> torch.Tensor:
         """The cost window takes ``data``'s finished episodes, then one multiplier step on its J_c (none while
         there is no J_c), whatever the cadence; returns lambda after it."""
-        self.cadence.observe(data)
+        self._observe(data)
         return self.cadence.step()
 
     def schedule(self, fraction: float) -> None:
@@ -173,13 +179,15 @@ class ActorRule:
     multiplier_cadence: str = "update"
     cost_window: int = 0
     normalize: bool = False
+    inactive_step: str = "harmonic"  # the harmonic step's rule while J_c <= d (constraints.HarmonicUpdate)
 
     @classmethod
     def from_cfg(cls, cfg: DictConfig) -> "ActorRule":
         c = cfg.constraint
         return cls(c.name, float(cfg.rho0), bool(c.get("adaptive_rho", False)),
                    constraint_method(c.name).multiplier_rates(c), cfg.get("multiplier_cadence", "batch"),
-                   int(cfg.get("cost_window", 0)), bool(c.get("normalize", False)))
+                   int(cfg.get("cost_window", 0)), bool(c.get("normalize", False)),
+                   c.get("inactive_step", "harmonic"))
 
 
 @dataclass(frozen=True)
@@ -293,7 +301,7 @@ class SACAgent(_Agent):
         metrics = _Mean()
         warm = frames >= self.init_random_frames
         if warm or self.multiplier_warmup:  # J_c from the policy's episodes (and the warm-up's, if asked)
-            self.cadence.observe(data)
+            self._observe(data)
         if warm:
             self.schedule(frames / self.schedule_frames)
             for _ in range(max(data.numel() // self.frames_per_update, 1)):
@@ -415,7 +423,7 @@ class PPOAgent(_Agent):
         then the multiplier step of the ``batch`` cadence (the ``update`` cadence steps before each minibatch
         update of the actor)."""
         self.schedule(frames / self.schedule_frames)
-        self.cadence.observe(data)
+        self._observe(data)
         metrics = self.update(data)
         return {**metrics, "lagrange": self.cadence.on_batch()}
 

@@ -9,6 +9,9 @@
 #   4. PointGoal1, DSAC-Lag / DSAC-HLag, 100k env steps, 2 seeds
 #   5. the controls: PPO-Lag and DSAC-Lag on both tasks with the per-batch cadence (0.1's), same limit, seed 0
 #   6. the paper's own setting (d = 0) with the per-update cadence: DSAC-Lag / DSAC-HLag on Hopper, 2 seeds
+#   7. the harmonic step where the constraint does not bind: HalfCheetah (cost 0 in every all_tasks run), d = 0,
+#      PPO-HLag with the paper's step against the variant that takes the Lagrangian direction while J_c <= d
+#      (constraint.inactive_step=lagrangian), and PPO-Lag, 300k env steps, 2 seeds
 # As in all_tasks, the lr and multiplier-rate schedules decay over the paper's budgets (schedule_frames).
 #   python sota-implementations/campaign.py campaign=constraints status=true
 #   OMP_NUM_THREADS=1 python sota-implementations/campaign.py campaign=constraints hours=2 jobs=1 threads=1
@@ -73,3 +76,20 @@ grids:
     total_frames: 100000
     schedule_frames: 1000000
     overrides: [frames_per_update=1, checkpoint_every=25000]
+  - algorithm: ppo         # 7: the harmonic step while the constraint is inactive
+    envs: [halfcheetah]
+    constraints: [hlag]
+    variants:
+      paper_step: [constraint.inactive_step=harmonic]
+      lag_when_inactive: [constraint.inactive_step=lagrangian]
+    seeds: [0, 1]
+    total_frames: 300000
+    schedule_frames: 10000000
+    overrides: [eval_every=50000, checkpoint_every=100000]
+  - algorithm: ppo         # 7: PPO-Lag beside them, same cadence
+    envs: [halfcheetah]
+    constraints: [lag]
+    seeds: [0, 1]
+    total_frames: 300000
+    schedule_frames: 10000000
+    overrides: [eval_every=50000, checkpoint_every=100000]
