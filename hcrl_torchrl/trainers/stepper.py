@@ -25,14 +25,17 @@ class AgentOptimizationStepper(OptimizationStepper):
 
     Once per collected batch (``pre_optim_steps``) the agent's learning-rate and multiplier-rate schedules are set at
     ``trainer.collected_frames / trainer.schedule_frames``, as the scripts set them before a batch's updates.
-    The returned metrics are the update's (``harmonic/cos`` logged as ``harmonic_cos``); a DSAC iteration without
-    the actor repeats the latest actor metrics, so that every step returns the same keys.
+    The returned metrics are the update's (``harmonic/cos`` logged as ``harmonic_cos``). DSAC's actor metrics
+    (``loss_actor``, ``actor_cost``, ``loss_alpha``, ``alpha``, the harmonic statistics) exist on the actor's
+    iterations only: their means over a batch's actor iterations are logged once per batch
+    (``post_optim_complete_log``), the critics' with TorchRL's per-batch average of the returned losses.
     """
 
     updates_replay_priority = True
 
     def __init__(self) -> None:
-        self._actor_metrics: dict[str, torch.Tensor] = {}
+        self._actor_sums: dict[str, torch.Tensor] = {}
+        self._actor_count = 0
 
     def register(self, trainer, name: str = "optimization_stepper") -> None:
         agent = getattr(trainer, "agent", None)
@@ -41,6 +44,8 @@ class AgentOptimizationStepper(OptimizationStepper):
                             f"lagrangian_ppo), got a {type(trainer).__name__} with agent={type(agent).__name__}")
         super().register(trainer, name)
         trainer.register_op("pre_optim_steps", self.schedule)
+        if isinstance(agent, SACAgent):
+            trainer.register_op("post_optim_complete_log", self.actor_metrics)
 
     def schedule(self) -> None:
         """The agent's schedules at the run's fraction (frames collected so far over the schedule's horizon)."""
@@ -54,13 +59,23 @@ class AgentOptimizationStepper(OptimizationStepper):
             metrics = agent.gradient_step(sub_batch)
             if index is not None:  # SACAgent.train_on_batch's priority update, after the same step
                 agent.replay_buffer.update_priority(index, sub_batch.get(agent.loss.tensor_keys.priority))
-            actor = {k: v for k, v in metrics.items() if not k.startswith("loss_qvalue")}
+            actor = {k: v.detach() for k, v in metrics.items() if not k.startswith("loss_qvalue")}
             if actor:
-                self._actor_metrics = actor
-            metrics = {**self._actor_metrics, **metrics}
+                for key, value in actor.items():
+                    self._actor_sums[key] = self._actor_sums.get(key, 0.0) + value
+                self._actor_count += 1
+            metrics = {k: v for k, v in metrics.items() if k.startswith("loss_qvalue")}
         else:
             metrics = agent.minibatch_step(sub_batch, actor=True)
         return TensorDict({k.replace("/", "_"): torch.as_tensor(v).detach().float() for k, v in metrics.items()}, [])
+
+    def actor_metrics(self, optim_steps, average_losses):
+        """The means of DSAC's actor metrics over the batch's actor iterations (None when it had none)."""
+        if not self._actor_count:
+            return None
+        out = {k.replace("/", "_"): float(v) / self._actor_count for k, v in self._actor_sums.items()}
+        self._actor_sums, self._actor_count = {}, 0
+        return out
 
     def state_dict(self) -> dict[str, Any]:
         return {}
