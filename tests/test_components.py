@@ -164,7 +164,7 @@ def test_the_agent_feeds_td_errors_to_a_prioritized_buffer_and_weights_its_criti
     agent.train_on_batch(data, 100)
     priority = agent.replay_buffer.sampler._priority[:100]
     assert (priority != 1.0).any() and (priority > 0).all()  # the sampled transitions got their TD errors
-    batch, index = agent._sample()
+    batch, index = agent.sample()
     weights = batch.get(agent.loss.tensor_keys.priority_weight)
     assert index.shape == weights.shape == (16,)
     weighted, _, _ = agent.loss.qvalue_loss(batch)

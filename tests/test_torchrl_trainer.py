@@ -220,7 +220,7 @@ def test_sac_trainer_step_is_the_agents_gradient_step(tmp_path):
         reference.schedule(200 / 300)
         torch.manual_seed(7)
         for _ in range(3):
-            sample, _ = reference._sample()
+            sample, _ = reference.sample()
             reference.gradient_step(sample)
         _assert_same(trainer.agent.loss, reference.loss)
         steps = [state["step"] for state in trainer.agent.optimizer.state_dict()["state"].values()]

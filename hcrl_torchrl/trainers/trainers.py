@@ -72,7 +72,7 @@ class LagrangianSACTrainer(_AgentTrainerMixin, SACTrainer):
 
     * every collected batch goes into the agent's replay buffer (``batch_process``), the random warm-up's too, so
       the first update samples from all ``init_random_frames`` frames as in the scripts;
-    * each optimization step samples as :meth:`SACAgent._sample` (importance weights with a prioritized sampler)
+    * each optimization step samples as :meth:`SACAgent.sample` (importance weights with a prioritized sampler)
       and is :meth:`SACAgent.gradient_step`; priorities are updated after it (:class:`AgentOptimizationStepper`);
     * the agent's own SoftUpdate moves the targets (every ``policy_delay``-th update), not TorchRL's hook.
     """
@@ -91,7 +91,7 @@ class LagrangianSACTrainer(_AgentTrainerMixin, SACTrainer):
         self.replay_buffer.extend(batch.reshape(-1))
 
     def _sample(self, batch: TensorDictBase) -> TensorDictBase:
-        sample, index = self.agent._sample()
+        sample, index = self.agent.sample()
         if index is not None:
             sample.set("index", torch.as_tensor(index))
         return sample
@@ -116,7 +116,7 @@ class LagrangianPPOTrainer(_AgentTrainerMixin, PPOTrainer):
         self._finish_init(agent, optimization_stepper, hooks, resume)
 
     def _advantages(self, batch: TensorDictBase) -> None:
-        self.agent._advantages(batch)
+        self.agent.advantages(batch)
 
 
 def _normalize_key(key):

@@ -305,14 +305,14 @@ class SACAgent(_Agent):
         if warm:
             self.schedule(frames / self.schedule_frames)
             for _ in range(max(data.numel() // self.frames_per_update, 1)):
-                batch, index = self._sample()
+                batch, index = self.sample()
                 metrics.add(self.gradient_step(batch))
                 if index is not None:  # prioritized replay: the reward critics' TD error after this update
                     self.replay_buffer.update_priority(index, batch.get(self.loss.tensor_keys.priority))
         lam = self.cadence.on_batch() if warm or self.multiplier_warmup else self.loss.multiplier.value
         return {**metrics.result(), "lagrange": lam}
 
-    def _sample(self) -> tuple[TensorDictBase, torch.Tensor | None]:
+    def sample(self) -> tuple[TensorDictBase, torch.Tensor | None]:
         """A batch on the agent's device, with (prioritized sampler) the importance weights the critics' losses
         read and the indices whose priorities the update sets; index None for a uniform sampler."""
         index = None
@@ -429,11 +429,11 @@ class PPOAgent(_Agent):
 
     def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
         """The policy and critic updates of one on-policy batch (no schedule, no multiplier step)."""
-        self._advantages(data)
+        self.advantages(data)
         return self._fit(data.reshape(-1), actor=True)  # CPOAgent overrides update: critics only, then its step
 
     @torch.no_grad()
-    def _advantages(self, data: TensorDictBase) -> None:
+    def advantages(self, data: TensorDictBase) -> None:
         """Reward and cost GAE on the whole batch (RCPO: the reward is the penalised one)."""
         self.method.penalize(data, self.loss.multiplier.value)
         self.loss.compute_advantages(data)
@@ -506,7 +506,7 @@ class CPOAgent(PPOAgent):
         return self.loss.network_parameters("actor_network")
 
     def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
-        self._advantages(data)
+        self.advantages(data)
         metrics = self._fit(data.reshape(-1), actor=False)  # critics over epochs of minibatches
         episode_cost = finished_episode_cost(data)
         if episode_cost is not None:

@@ -1,6 +1,6 @@
 # HarmonicGradientOptimizerWrapper (hcrl_torchrl) around a nested inner optimizer (any optimizer entry, default
 # TorchRL's adam). The trainer calls it with the loss's parameters; the harmonic step acts on the actor's
-# (trainer lagrangian_sac / lagrangian_ppo with the HarmonicOptimizationStepper), one inner step moves all.
+# (trainer lagrangian_sac / lagrangian_ppo with the AgentOptimizationStepper), one inner step moves all.
 defaults:
   - /optimizer@optimizer: adam
   - _self_
