@@ -99,7 +99,7 @@ class LagrangianSACTrainer(_AgentTrainerMixin, SACTrainer):
 
 class LagrangianPPOTrainer(_AgentTrainerMixin, PPOTrainer):
     """TorchRL's :class:`~torchrl.trainers.algorithms.PPOTrainer` around a :class:`~hcrl_torchrl.training.PPOAgent`:
-    the reward and cost GAE once per collected batch, on the whole batch (``PPOAgent._advantages``, as
+    the reward and cost GAE once per collected batch, on the whole batch (``PPOAgent.advantages``, as
     ``PPOAgent.update``), before it goes into the buffer the minibatches are drawn from; each optimization step is
     :meth:`PPOAgent.minibatch_step`. ``gamma`` / ``lmbda`` set the loss's reward GAE."""
 
