@@ -41,16 +41,24 @@ from .validation import check_bool, check_scalar
 
 __all__ = [
     "DEGENERATE_TOL",
+    "PIVOT_TOL",
     "HarmonicStats",
+    "HarmonicStatsK",
     "adaptive_rho",
+    "adaptive_rho_k",
     "batched_gram",
+    "batched_gram_matrix",
     "check_rho",
     "combination_weights",
     "combine",
+    "combine_k",
     "gram",
+    "gram_matrix",
+    "gram_matrix_sum",
     "gram_sum",
     "harmonic_gradient",
     "harmonic_weights",
+    "harmonic_weights_k",
 ]
 
 #: Relative size of ``||d(a*)||`` (against ``||g_r|| + ||g_c||``) below which the harmonic correction has no
@@ -404,15 +412,19 @@ def harmonic_gradient(
     adaptive: bool = False,
     return_stats: bool = False,
 ) -> Tensor | tuple[Tensor, HarmonicStats]:
-    """The harmonic gradient ``h`` of paper Eq. (1) for two flat gradients of equal shape.
+    """The harmonic gradient ``h`` of paper Eq. (1) for two gradients of equal shape, or for K cost gradients.
 
     Args:
         g_r: gradient of the reward loss.
-        g_c: gradient of the (unscaled) cost loss, same shape, dtype and device as ``g_r``.
-        multiplier: the Lagrange multiplier ``lambda >= 0`` (float or scalar tensor).
+        g_c: gradient of the (unscaled) cost loss, same shape, dtype and device as ``g_r``; or K cost gradients
+            stacked, shape ``(K, *g_r.shape)``, for the K-constraint step max_h min_i <g_i, h> over the same trust
+            region around ``g_hat = g_r + sum_k lambda_k g_k`` (:func:`harmonic_weights_k`, exact face enumeration).
+        multiplier: the Lagrange multiplier ``lambda >= 0`` (float or scalar tensor); with stacked ``g_c``, a
+            tensor or sequence of shape ``(K,)`` (a number is used for every cost).
         rho: trust-region factor in ``[0, 1)`` (float or scalar tensor, e.g. from :func:`adaptive_rho`).
         adaptive: read ``rho`` as rho0 and use ``rho0 * sin(phi / 2)`` (paper App. B.4), from the same Gram.
-        return_stats: also return the :class:`HarmonicStats` diagnostics.
+        return_stats: also return the :class:`HarmonicStats` diagnostics (:class:`HarmonicStatsK` with stacked
+            ``g_c``).
 
     Returns:
         ``h`` with the dtype of the inputs (and the stats when asked). ``rho = 0`` gives ``g_r + lambda g_c``.
@@ -427,6 +439,14 @@ def harmonic_gradient(
         >>> bool((g_r @ h > 0) and (g_c @ h > 0))
         True
     """
+    if isinstance(g_r, Tensor) and isinstance(g_c, Tensor) and g_c.dim() == g_r.dim() + 1:
+        k = _check_stack(g_r, g_c)
+        lam = _multipliers(multiplier, k, g_r.device)
+        check_bool("adaptive", adaptive)
+        check_rho(rho, "rho0" if adaptive else "rho")
+        stats_k = harmonic_weights_k(gram_matrix(g_r, g_c), lam, rho, adaptive=adaptive)
+        h = combine_k(stats_k.weights, g_r, g_c)
+        return (h, stats_k) if return_stats else h
     _check_pair(g_r, g_c)
     _check_multiplier(multiplier)
     check_bool("adaptive", adaptive)
@@ -434,3 +454,305 @@ def harmonic_gradient(
     stats = harmonic_weights(gram(g_r, g_c), multiplier, rho, adaptive=adaptive)
     h = combine(stats.w_r, stats.w_c, g_r, g_c)
     return (h, stats) if return_stats else h
+
+
+# --- K cost objectives ---------------------------------------------------------------------------------------
+#
+# The step for a reward gradient g_r and K cost gradients g_1..g_K (docs/harmonic_gradient.md, "K cost
+# objectives"): alpha* = argmin over the (K+1)-simplex of F(a) = <d(a), g_hat> + R ||d(a)||, d(a) = sum_i a_i g_i,
+# found by enumerating the 2^(K+1) - 1 faces of the simplex, each with a closed-form minimiser on its affine hull,
+# and keeping the candidate with the lowest F. Everything is batched 0-d/small-matrix float64 tensor arithmetic
+# on the Gram's device: no host read, no Python branch on a tensor value (torch.compile(fullgraph=True) traces
+# it, tests/test_harmonic_k.py checks).
+
+#: Pivot threshold of the per-face solves, relative to the largest squared gradient norm: a face whose gradients
+#: are affinely dependent to this precision is solved on the subspace its independent gradients span (its
+#: subfaces hold an optimum then; docs/harmonic_gradient.md section 7).
+PIVOT_TOL = 1e-13
+
+
+class HarmonicStatsK(NamedTuple):
+    """Diagnostics of a K-cost harmonic solve: float64 tensors on the Gram's device (bool for the flags), with the
+    batch shape ``...`` of the Gram ``[..., K+1, K+1]``; index 0 of an objective axis is the reward, 1..K the costs.
+
+    ``weights`` ``[..., K+1]``: ``h = w_r g_r + sum_k w_k g_k``; ``alpha`` ``[..., K+1]``: the dual weights a* on
+    the simplex (its support is the active face); ``dots`` ``[..., K+1]``: ``<g_i, h>``, the first-order decrease
+    of each loss along ``-h``; ``value``: their minimum, the worst-case decrease; ``lambda_eff`` ``[..., K]``:
+    ``w_k / w_r``, the multipliers of a Lagrangian step with the direction of ``h`` (``w_r >= 1`` always);
+    ``cos`` ``[..., K]``: cos(g_r, g_k) (0 when either is zero); ``rho``: the radius factor used; ``norm_ratio``:
+    ``||h|| / ||g_hat||`` (1 when ``g_hat = 0``); ``degenerate``: ``||d(a*)||`` below ``DEGENERATE_TOL`` (no
+    direction improves every objective, section 7 of the doc); ``finite``: False when any input was non-finite
+    (every float field is then NaN, ``rho`` too unless it was given rather than adaptive).
+
+    ``w_r``, ``w_c``, ``dot_r``, ``dot_c`` name the reward's entry and the costs' entries ``[..., K]`` (for K = 1,
+    ``w_c[..., 0]`` is :class:`HarmonicStats`'s ``w_c``).
+    """
+
+    weights: Tensor
+    alpha: Tensor
+    dots: Tensor
+    value: Tensor
+    lambda_eff: Tensor
+    cos: Tensor
+    rho: Tensor
+    norm_ratio: Tensor
+    degenerate: Tensor
+    finite: Tensor
+
+    @property
+    def w_r(self) -> Tensor:
+        return self.weights[..., 0]
+
+    @property
+    def w_c(self) -> Tensor:
+        return self.weights[..., 1:]
+
+    @property
+    def dot_r(self) -> Tensor:
+        return self.dots[..., 0]
+
+    @property
+    def dot_c(self) -> Tensor:
+        return self.dots[..., 1:]
+
+
+def _check_stack(g_r: Tensor, g_c: Tensor) -> int:
+    """``g_c`` stacks K cost gradients of ``g_r``'s shape along a new leading dimension; returns K."""
+    if not isinstance(g_r, Tensor) or not isinstance(g_c, Tensor):
+        raise TypeError(f"g_r and g_c must be tensors, got {type(g_r).__name__} and {type(g_c).__name__}")
+    if g_c.dim() != g_r.dim() + 1 or g_c.shape[1:] != g_r.shape or g_c.shape[0] < 1:
+        raise ValueError(f"g_c must have g_r's shape or be K >= 1 of them stacked (K, *g_r.shape), got g_r "
+                         f"{tuple(g_r.shape)} and g_c {tuple(g_c.shape)}")
+    if g_r.dtype != g_c.dtype or g_r.device != g_c.device:
+        raise ValueError(f"g_r and g_c must share dtype and device, got {g_r.dtype}/{g_r.device} and "
+                         f"{g_c.dtype}/{g_c.device}")
+    if not g_r.is_floating_point():
+        raise ValueError(f"g_r and g_c must be floating point, got {g_r.dtype}")
+    return g_c.shape[0]
+
+
+def _multipliers(multiplier, k: int, device) -> Tensor:
+    """The K multipliers as a float64 tensor ``[K]`` (a number or a one-element tensor is used for every cost).
+    Negative values are refused where they can be read without a sync; NaN and +inf go to the NaN policy."""
+    if isinstance(multiplier, (list, tuple)):
+        multiplier = torch.tensor([float(x) for x in multiplier], dtype=torch.float64)
+    if isinstance(multiplier, bool) or not isinstance(multiplier, (int, float, Tensor)):
+        raise TypeError(f"multiplier must be a number >= 0, a sequence of K of them or a tensor of shape (K,), got "
+                        f"{type(multiplier).__name__} {multiplier!r}")
+    lam = torch.as_tensor(multiplier, dtype=torch.float64, device=device)
+    if lam.numel() == 1:
+        lam = lam.reshape(()).expand(k)
+    elif lam.shape != (k,):
+        raise ValueError(f"multiplier must be a scalar or have shape ({k},) (one lambda per cost), got a tensor of "
+                         f"shape {tuple(lam.shape)}")
+    if _is_concrete_cpu(lam):
+        bad = [float(x) for x in lam.tolist() if x < 0]  # NaN compares False: left to the NaN policy
+        if bad:
+            raise ValueError(f"multiplier must be >= 0 (the Lagrange multipliers lambda_k), got {bad[0]!r}")
+    return lam
+
+
+def gram_matrix(g_r: Tensor, g_c: Tensor) -> Tensor:
+    """The float64 Gram matrix ``[K+1, K+1]`` of ``(g_r, g_c[0], ..., g_c[K-1])`` for ``g_c`` of shape
+    ``(K, *g_r.shape)``; inputs are flattened, products accumulated in float64 (see :func:`gram`)."""
+    _check_stack(g_r, g_c)
+    return gram_matrix_sum([torch.cat((g_r.unsqueeze(0), g_c))])
+
+
+def gram_matrix_sum(stacks) -> Tensor:
+    """``sum_p G_p G_p^T`` in float64 for a sequence of stacked gradients ``G_p`` of shape ``(K+1, *shape_p)``
+    (one parameter tensor's reward and cost gradients, row 0 the reward): the Gram of the concatenated
+    gradients without concatenating them, shape ``[K+1, K+1]``. Each stack is cast to float64 once."""
+    parts = [s.reshape(s.shape[0], -1).to(torch.float64) for s in stacks]
+    parts = [p for p in parts if p.shape[1]] or parts[:1]
+    total = parts[0] @ parts[0].mT
+    for p in parts[1:]:
+        total = total + p @ p.mT
+    return total
+
+
+def batched_gram_matrix(grads: Tensor) -> Tensor:
+    """Gram matrices over the last dimension of ``grads`` ``[..., K+1, n]`` (row 0 the reward), shape
+    ``[..., K+1, K+1]`` in float64: many independent K-cost solves at once."""
+    g = grads.to(torch.float64)
+    return g @ g.mT
+
+
+def _faces(m: int, device) -> tuple[Tensor, Tensor, Tensor]:
+    """The ``2^m - 1`` nonempty faces of the m-simplex as a membership mask ``[F, m]``, the one-hot of each face's
+    first member ``[F, m]`` and the basis ``N [F, m, m]`` of its directions: column j is ``e_j - e_first`` for the
+    other members j, zero otherwise. Built on ``device`` by arithmetic (no host-to-device copy)."""
+    codes = torch.arange(1, 2 ** m, device=device)
+    bits = torch.arange(m, device=device)
+    mask = ((codes[:, None] >> bits) & 1).bool()
+    first = mask & (mask.cumsum(-1) == 1)
+    others = (mask & ~first).to(torch.float64)
+    basis = torch.diag_embed(others) - first.to(torch.float64)[:, :, None] * others[:, None, :]
+    return mask, first.to(torch.float64), basis
+
+
+def _guarded_solve(a: Tensor, y: Tensor, tol: Tensor) -> Tensor:
+    """A solution of ``a x = y`` for batched symmetric positive semidefinite ``a [..., n, n]`` and ``y [..., n, r]``
+    by Gaussian elimination without pivoting (a PSD matrix's pivots are its Schur complements, >= 0). A pivot at
+    or below ``tol`` (broadcast against ``a[..., 0, 0]``) marks a dependent column: its unknown is set to 0 and
+    its row is not used, so a consistent singular system (``y`` in the range of ``a``) gets a basic solution and
+    nothing divides by a vanishing number. The loop runs over the (Python int) size only."""
+    a, y = a.clone(), y.clone()
+    n = a.shape[-1]
+    inverses = []
+    for j in range(n):
+        pivot = a[..., j, j]
+        ok = pivot > tol
+        inv = torch.where(ok, 1.0 / torch.where(ok, pivot, 1.0), 0.0)
+        inverses.append(inv)
+        if j + 1 < n:
+            factor = (a[..., j + 1:, j] * inv[..., None])[..., None]
+            a[..., j + 1:, :] -= factor * a[..., j:j + 1, :]
+            y[..., j + 1:, :] -= factor * y[..., j:j + 1, :]
+    x = torch.zeros_like(y)
+    for j in reversed(range(n)):
+        rest = y[..., j, :] - (a[..., j, j + 1:, None] * x[..., j + 1:, :]).sum(-2)
+        x[..., j, :] = rest * inverses[j][..., None]
+    return x
+
+
+def _quad(x: Tensor, m: Tensor) -> Tensor:
+    """``x^T M x`` over the last dimension for candidates ``x [..., F, m]`` and ``M [..., m, m]``, clamped at 0."""
+    return ((x @ m) * x).sum(-1).clamp(min=0.0)
+
+
+def _quad1(x: Tensor, m: Tensor) -> Tensor:
+    """``x^T M x`` for one vector ``x [..., m]`` per Gram ``M [..., m, m]``."""
+    return _quad(x[..., None, :], m)[..., 0]
+
+
+def harmonic_weights_k(gram: Tensor, multiplier, rho0, *, adaptive: bool = False) -> HarmonicStatsK:
+    """Solve the K-cost harmonic step exactly from the Gram matrix ``gram [..., K+1, K+1]`` (row/column 0 the
+    reward gradient, 1..K the cost gradients, e.g. from :func:`gram_matrix`, :func:`gram_matrix_sum` or
+    :func:`batched_gram_matrix`).
+
+    ``multiplier`` broadcasts to ``[..., K]`` (a number, ``[K]``, or per batch entry), ``rho0`` to ``[...]``.
+    With ``adaptive=True`` the radius factor is ``rho0 * sin(phi_max / 2)``, phi_max the largest angle between
+    ``g_r`` and any ``g_k`` (the paper's App. B.4 rule for K = 1). Returns :class:`HarmonicStatsK`; the step is
+    ``h = weights[..., 0] g_r + sum_k weights[..., k] g_k`` (:func:`combine_k`, per parameter tensor). All
+    arithmetic is float64 tensor arithmetic on ``gram``'s device, with no host synchronisation; each batch entry
+    is an independent solve. Arguments are not validated here (see :func:`harmonic_gradient`).
+
+    Example:
+        >>> g_r = torch.tensor([1.0, 0.0]); g_c = torch.tensor([[-0.2, 1.0], [-0.2, -1.0]])
+        >>> stats = harmonic_weights_k(gram_matrix(g_r, g_c), [0.5, 0.2], 0.5)
+        >>> lagrangian = g_c @ (g_r + 0.5 * g_c[0] + 0.2 * g_c[1])  # <g_k, g_hat>: the second cost gets worse
+        >>> bool(stats.value > lagrangian.min()), stats.weights.shape  # the worst case is lifted
+        (True, torch.Size([3]))
+    """
+    m_full = gram.to(torch.float64)
+    m = m_full.shape[-1]
+    batch = m_full.shape[:-2]
+    dev = m_full.device
+    lam = torch.as_tensor(multiplier, dtype=torch.float64, device=dev).expand(*batch, m - 1)
+    rho0 = torch.as_tensor(rho0, dtype=torch.float64, device=dev).expand(batch)
+    finite = torch.isfinite(m_full).all(-1).all(-1) & torch.isfinite(lam).all(-1) & torch.isfinite(rho0)
+    # non-finite entries are zeroed so that the arithmetic below stays finite; their outputs become NaN at the end
+    mat = torch.where(finite[..., None, None], m_full, 0.0)
+    lam = torch.where(finite[..., None], lam, 0.0)
+    rho_in = torch.where(finite, rho0, 0.0)
+
+    coef = torch.cat((torch.ones_like(lam[..., :1]), lam), -1)  # g_hat = sum_i coef_i g_i
+    b = (mat @ coef[..., None])[..., 0]  # <g_i, g_hat>
+    sq = torch.diagonal(mat, dim1=-2, dim2=-1).clamp(min=0.0)
+    norms = sq.sqrt()
+    ghat_sq = (coef * b).sum(-1).clamp(min=0.0)
+    norm_prod = (sq[..., :1] * sq[..., 1:]).sqrt()
+    cos = torch.where(norm_prod > 0, (mat[..., 0, 1:] / torch.where(norm_prod > 0, norm_prod, 1.0)).clamp(-1.0, 1.0),
+                      0.0)
+    rho = rho_in * ((1.0 - cos.amin(-1)) * 0.5).clamp(min=0.0).sqrt() if adaptive else rho_in
+    radius = rho * ghat_sq.sqrt()
+
+    # every face S at once: alpha = e_first + N z on its affine hull, min_z q^T z + R ||A z + a|| (section 7)
+    mask, first, basis = _faces(m, dev)
+    n_faces = mask.shape[0]
+    mat_f = mat[..., None, :, :]
+    hull = basis.mT @ mat_f @ basis  # N^T M N = A^T A
+    q = (basis.mT @ b[..., None, :, None])[..., 0]  # N^T b = A^T g_hat
+    m_first = (mat_f @ first[..., None])[..., 0]  # M e_first
+    v = (basis.mT @ m_first[..., None])[..., 0]  # N^T M e_first = A^T a
+    a_sq = (first * m_first).sum(-1)  # ||a||^2 = ||g_first||^2
+    # the projection of g_hat on the cone {h: <g_i, h> >= 0}, for the degenerate case: min_{mu >= 0} mu^T M mu / 2
+    # + b^T mu, face by face: M_SS mu_S = -b_S
+    pair = (mask[:, :, None] & mask[:, None, :]).to(torch.float64)
+    proj = mat_f * pair
+    systems = torch.cat((hull, proj.expand_as(hull)), -3)
+    rhs_face = torch.stack((q, v), -1)
+    rhs_proj = torch.stack((-(mask * b[..., None, :]), torch.zeros_like(q)), -1)
+    rhs = torch.cat((rhs_face, rhs_proj.expand_as(rhs_face)), -3)
+    tol = (PIVOT_TOL * sq.amax(-1))[..., None]
+    sol = _guarded_solve(systems, rhs, tol)
+    x_q, x_v, mu = sol[..., :n_faces, :, 0], sol[..., :n_faces, :, 1], sol[..., n_faces:, :, 0]
+
+    kappa = (q * x_q).sum(-1).clamp(min=0.0)  # q^T (A^T A)^+ q
+    e = (a_sq - (v * x_v).sum(-1)).clamp(min=0.0).sqrt()  # distance from 0 to the affine hull of the face's g_i
+    disc = radius[..., None] ** 2 - kappa  # > 0: the minimum on the hull is attained
+    pos = disc > 0
+    scale = torch.where(pos, e / torch.where(pos, disc, 1.0).sqrt(), 0.0)
+    z = -scale[..., None] * x_q - x_v
+    cand = first + (basis @ z[..., None])[..., 0]
+    # candidates outside the simplex are pulled into it: any simplex point with its exact F is a valid upper
+    # bound, and the optimum's own face gives it exactly, so the lowest evaluated F is the minimum
+    cand = cand.clamp(min=0.0) * mask
+    total = cand.sum(-1, keepdim=True)
+    good = torch.isfinite(total) & (total > 0)
+    cand = torch.where(good, cand / torch.where(good, total, 1.0), first)
+    f_val = (cand * b[..., None, :]).sum(-1) + radius[..., None] * _quad(cand, mat).sqrt()
+    best = f_val.argmin(-1, keepdim=True)
+    alpha = torch.take_along_dim(cand, best[..., None], -2)[..., 0, :]
+
+    d_norm = _quad1(alpha, mat).sqrt()
+    total_norm = norms.sum(-1)
+    degenerate = d_norm <= DEGENERATE_TOL * total_norm
+    step = torch.where(degenerate, 0.0, radius / torch.where(degenerate, 1.0, d_norm))
+    # degenerate: 0 is (nearly) a convex combination of the gradients, the best worst-case decrease is 0, and h
+    # is g_hat if it already improves every objective (to DEGENERATE_TOL), else g_hat + G mu*, the point of the
+    # cone {<g_i, h> >= 0} closest to g_hat, kept inside the trust region
+    mu = torch.cat((mu.clamp(min=0.0) * mask, torch.zeros_like(mu[..., :1, :])), -2)
+    obj = 0.5 * _quad(mu, mat) + (mu * b[..., None, :]).sum(-1)
+    mu = torch.take_along_dim(mu, obj.argmin(-1, keepdim=True)[..., None], -2)[..., 0, :]
+    mu_norm = _quad1(mu, mat).sqrt()
+    shrink = torch.where(mu_norm > radius, radius / torch.where(mu_norm > 0, mu_norm, 1.0), 1.0)
+    spread = DEGENERATE_TOL * total_norm * (total_norm + (coef * norms).sum(-1))
+    project = degenerate & (b.amin(-1) < -spread)
+    weights = coef + torch.where(project[..., None], shrink[..., None] * mu, step[..., None] * alpha)
+
+    dots = (mat @ weights[..., None])[..., 0]
+    h_norm = _quad1(weights, mat).sqrt()
+    ghat_pos = ghat_sq > 0
+    norm_ratio = torch.where(ghat_pos, h_norm / torch.where(ghat_pos, ghat_sq, 1.0).sqrt(), 1.0)
+    lambda_eff = weights[..., 1:] / weights[..., :1]
+    finite = finite & torch.isfinite(weights).all(-1)
+    nan = math.nan
+
+    def nan_out(x: Tensor) -> Tensor:
+        return torch.where(finite.reshape(finite.shape + (1,) * (x.dim() - finite.dim())), x, nan)
+
+    return HarmonicStatsK(weights=nan_out(weights), alpha=nan_out(alpha), dots=nan_out(dots),
+                          value=nan_out(dots.amin(-1)), lambda_eff=nan_out(lambda_eff), cos=nan_out(cos),
+                          rho=nan_out(rho) if adaptive else rho0.clone(), norm_ratio=nan_out(norm_ratio),
+                          degenerate=degenerate & finite, finite=finite)
+
+
+def combine_k(weights: Tensor, g_r: Tensor, g_c: Tensor) -> Tensor:
+    """``weights[0] g_r + sum_k weights[1 + k] g_c[k]`` for ``g_c`` of shape ``(K, *g_r.shape)`` (one parameter
+    tensor's gradients, any shape), computed in at least float32 and returned in ``g_r``'s dtype; the weights stay
+    on their device (no host read)."""
+    work = torch.promote_types(g_r.dtype, torch.float32)
+    w = weights.to(device=g_r.device, dtype=work)
+    h = g_r.to(work) * w[0]
+    h += torch.tensordot(w[1:], g_c.to(work), dims=1)
+    return h.to(g_r.dtype)
+
+
+def adaptive_rho_k(g_r: Tensor, g_c: Tensor, rho0) -> Tensor:
+    """``rho0 * sin(phi_max / 2)``, phi_max the largest angle between ``g_r`` and any row of ``g_c``
+    ``(K, *g_r.shape)``, a float64 0-d tensor; :func:`adaptive_rho` for K = 1."""
+    k = _check_stack(g_r, g_c)
+    check_rho(rho0, "rho0")
+    return harmonic_weights_k(gram_matrix(g_r, g_c), torch.zeros(k, dtype=torch.float64), rho0, adaptive=True).rho
