@@ -636,7 +636,9 @@ def harmonic_weights_k(gram: Tensor, multiplier, rho0, *, adaptive: bool = False
     ``g_r`` and any ``g_k`` (the paper's App. B.4 rule for K = 1). Returns :class:`HarmonicStatsK`; the step is
     ``h = weights[..., 0] g_r + sum_k weights[..., k] g_k`` (:func:`combine_k`, per parameter tensor). All
     arithmetic is float64 tensor arithmetic on ``gram``'s device, with no host synchronisation; each batch entry
-    is an independent solve. Arguments are not validated here (see :func:`harmonic_gradient`).
+    is an independent solve. The solve is not differentiated: the Gram is detached, so an ``h`` assembled from the
+    weights carries gradients to the ``g_i`` with the weights held constant. Arguments are not validated here
+    (see :func:`harmonic_gradient`).
 
     Example:
         >>> g_r = torch.tensor([1.0, 0.0]); g_c = torch.tensor([[-0.2, 1.0], [-0.2, -1.0]])
@@ -645,7 +647,7 @@ def harmonic_weights_k(gram: Tensor, multiplier, rho0, *, adaptive: bool = False
         >>> bool(stats.value > lagrangian.min()), stats.weights.shape  # the worst case is lifted
         (True, torch.Size([3]))
     """
-    m_full = gram.to(torch.float64)
+    m_full = gram.detach().to(torch.float64)  # the weights are constants of autograd (as on today's host path)
     m = m_full.shape[-1]
     batch = m_full.shape[:-2]
     dev = m_full.device

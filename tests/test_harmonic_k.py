@@ -412,3 +412,11 @@ def test_bad_input(kwargs, error, match):
     args.update(kwargs)
     with pytest.raises(error, match=match):
         harmonic_gradient(**args)
+
+
+def test_the_step_is_differentiable_with_constant_weights():
+    """The solve runs on the detached Gram: h = sum_i w_i g_i carries gradients to the g_i with w held constant."""
+    g = torch.randn(3, 6, dtype=torch.float64, requires_grad=True)
+    h, stats = harmonic_gradient(g[0], g[1:], [0.5, 1.0], 0.6, return_stats=True)
+    h.sum().backward()
+    torch.testing.assert_close(g.grad, stats.weights[:, None].expand(3, 6))
