@@ -42,7 +42,8 @@ class EpisodeCostWindow(nn.Module):
     ended in the latest batch).
 
     :meth:`observe` takes each collected batch (episode costs are read where ``done`` is set, in the order the
-    episodes ended); :attr:`value` is J_c, a 0-d tensor, or None while no episode counts. A non-finite episode
+    episodes ended); :attr:`value` is J_c, a 0-d tensor (``num_costs`` > 1: one mean per component, shape (K,)),
+    or None while no episode counts. A non-finite episode
     cost is refused, naming it, before anything is stored, so J_c is finite whenever it exists.
 
     Example:
@@ -54,11 +55,14 @@ class EpisodeCostWindow(nn.Module):
         (2, 6.0)
     """
 
-    def __init__(self, size: int = 0, *, episode_cost_key=("next", "episode_cost"), done_key=("next", "done")) -> None:
+    def __init__(self, size: int = 0, *, num_costs: int = 1, episode_cost_key=("next", "episode_cost"),
+                 done_key=("next", "done")) -> None:
         super().__init__()
         self.size = check_number("cost_window", size, low=0, integer=True)
+        self.num_costs = check_number("num_costs", num_costs, low=1, integer=True)
         self.episode_cost_key, self.done_key = episode_cost_key, done_key
-        self.register_buffer("costs", torch.zeros(max(self.size, 1)))  # oldest first, the last `count` valid
+        # oldest first, the last `count` valid; one column per cost component when there are several
+        self.register_buffer("costs", torch.zeros(max(self.size, 1), *(() if num_costs == 1 else (num_costs,))))
         self.count = 0
         self._value: Tensor | None = None
 
@@ -74,18 +78,18 @@ class EpisodeCostWindow(nn.Module):
             if mean is None:
                 self.count, self._value = 0, None
                 return 0
-            self._check_finite(mean.reshape(1))
+            self._check_finite(mean.reshape(-1))
             self.costs[0] = mean
             self.count = 1
             self._value = self.costs[0]
             return int((data.get(self.done_key)).sum())
         ended = finished_episode_costs(data, self.episode_cost_key, self.done_key).to(self.costs)
-        if ended.numel():
+        if len(ended):
             self._check_finite(ended)
             self.costs.copy_(torch.cat([self.costs, ended])[-self.size:])
-            self.count = min(self.count + ended.numel(), self.size)
+            self.count = min(self.count + len(ended), self.size)
             self._refresh()
-        return ended.numel()
+        return len(ended)
 
     def _check_finite(self, costs: Tensor) -> None:
         if not bool(torch.isfinite(costs).all()):
@@ -93,7 +97,7 @@ class EpisodeCostWindow(nn.Module):
                              "and lambda were not changed (check the cost pipeline)")
 
     def _refresh(self) -> None:
-        self._value = self.costs[-self.count:].mean() if self.count else None
+        self._value = self.costs[-self.count:].mean(0) if self.count else None
 
     def get_extra_state(self) -> dict[str, Any]:
         return {"count": self.count, "size": self.size}
@@ -127,7 +131,8 @@ class MultiplierCadence:
     def __init__(self, loss, cadence: str = "batch", window: EpisodeCostWindow | int = 0) -> None:
         self.loss = loss
         self.cadence = check_choice("multiplier_cadence", cadence, CADENCES)
-        self.window = window if isinstance(window, EpisodeCostWindow) else EpisodeCostWindow(window)
+        self.window = window if isinstance(window, EpisodeCostWindow) else \
+            EpisodeCostWindow(window, num_costs=getattr(loss, "num_costs", 1))
         multiplier = getattr(loss, "multiplier", None)
         if multiplier is not None:
             device = multiplier.value.device
@@ -147,9 +152,13 @@ class MultiplierCadence:
         return self.loss.update_multiplier(cost, validate=False)  # J_c was checked as the window took it
 
     def constraint_active(self) -> bool:
-        """Whether the constraint is active: J_c > d, or no J_c yet (one host read; call once per batch)."""
+        """Whether the constraint is active: J_c > d (for any of K constraints), or no J_c yet (one host read;
+        call once per batch)."""
         cost = self.window.value
-        return cost is None or float(cost) > float(self.loss.cost_limit)
+        if cost is None:
+            return True
+        limit = torch.as_tensor(self.loss.cost_limit, dtype=cost.dtype, device=cost.device)
+        return bool((cost > limit).any())
 
     def on_update(self) -> None:
         """Before a gradient update: the step of the ``update`` cadence."""

@@ -101,8 +101,8 @@ class HarmonicUpdate(ActorUpdate):
             keys = self.wrapper.keys
             if not self.constraint_active:
                 reward, cost, lam = keys.read(loss_td)
-                objective = reward + lam * cost
-                (objective / (1.0 + lam) if self.normalize else objective).backward()
+                objective = reward + _penalty(cost, lam)
+                (objective / (1.0 + lam.sum()) if self.normalize else objective).backward()
                 return {"harmonic/inactive": torch.ones((), device=lam.device)}
             return {**self._harmonic(loss_td), "harmonic/inactive": torch.zeros(())}
         return self._harmonic(loss_td)
@@ -110,7 +110,7 @@ class HarmonicUpdate(ActorUpdate):
     def _harmonic(self, loss_td: Mapping) -> dict[str, Tensor]:
         if self.normalize:
             keys = self.wrapper.keys
-            scale = 1.0 + loss_td[keys.multiplier]
+            scale = 1.0 + loss_td[keys.multiplier].sum()
             reward = keys.reward if isinstance(keys.reward, list) else [keys.reward]
             loss_td = {**{k: loss_td[k] for k in (*reward, keys.cost, keys.multiplier)},
                        **{k: loss_td[k] / scale for k in (*reward, keys.cost)}}
@@ -396,8 +396,13 @@ def _reward_only(reward, cost, lam):
     return reward
 
 
+def _penalty(cost, lam):
+    """lambda x cost, summed over K cost objectives (vectors of shape (K,))."""
+    return lam * cost if lam.dim() == 0 else (lam * cost).sum()
+
+
 def _lagrangian(reward, cost, lam):
-    return reward + lam * cost
+    return reward + _penalty(cost, lam)
 
 
 def _normalized_lagrangian(reward, cost, lam):  # IPO / OmniSafe: the barrier's weight, normalised
@@ -405,8 +410,9 @@ def _normalized_lagrangian(reward, cost, lam):  # IPO / OmniSafe: the barrier's 
 
 
 def _normalized(rule: Rule) -> Rule:
-    """``rule``'s objective divided by 1 + lambda (OmniSafe's Lagrangian surrogates)."""
-    return lambda reward, cost, lam: rule(reward, cost, lam) / (1.0 + lam)
+    """``rule``'s objective divided by 1 + lambda (1 + sum_k lambda_k for K costs: OmniSafe's Lagrangian
+    surrogates)."""
+    return lambda reward, cost, lam: rule(reward, cost, lam) / (1.0 + lam.sum())
 
 
 _RATE = ("lr", "lr_end")

@@ -86,14 +86,15 @@ def make_sac_models(obs_dim: int, action_dim: int, *, num_cells: Sequence[int] =
 
 
 def make_ppo_models(obs_dim: int, action_dim: int, *, num_cells: Sequence[int] = (256, 256, 256),
-                    activation=nn.GELU, low: float = -1.0, high: float = 1.0, obs_key="observation"):
-    """(actor, reward value critic, cost value critic) for :class:`~hcrl_torchrl.objectives.LagrangianPPOLoss`."""
+                    activation=nn.GELU, low: float = -1.0, high: float = 1.0, obs_key="observation", num_costs: int = 1):
+    """(actor, reward value critic, cost value critic) for :class:`~hcrl_torchrl.objectives.LagrangianPPOLoss`; the
+    cost critic has ``num_costs`` outputs (one value per cost)."""
 
-    def critic(out_key: str):
-        return ValueOperator(_mlp(obs_dim, 1, num_cells, activation), in_keys=[obs_key], out_keys=[out_key])
+    def critic(out_key: str, outputs: int = 1):
+        return ValueOperator(_mlp(obs_dim, outputs, num_cells, activation), in_keys=[obs_key], out_keys=[out_key])
 
     return (_actor(obs_dim, action_dim, num_cells, activation, low, high, obs_key),
-            critic("state_value"), critic("state_cost_value"))
+            critic("state_value"), critic("state_cost_value", num_costs))
 
 
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))

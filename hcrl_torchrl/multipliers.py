@@ -32,7 +32,11 @@ def _violation(cost_estimate, cost_limit, like: Tensor, validate: bool = True) -
     """J_c - d as a float tensor of the multiplier's shape; rejects non-finite costs and negative limits.
     ``validate=False`` skips the finiteness check (a host read): for a J_c already checked where it was made,
     as :class:`~hcrl_torchrl.cadence.EpisodeCostWindow` checks each episode cost it takes in."""
-    cost_limit = check_number("cost_limit", cost_limit, low=0.0)
+    if isinstance(cost_limit, (int, float)):
+        cost_limit = check_number("cost_limit", cost_limit, low=0.0)
+    else:  # one limit per constraint (a multiplier of shape (K,))
+        cost_limit = torch.as_tensor([check_number(f"cost_limit[{k}]", d, low=0.0) for k, d in enumerate(cost_limit)],
+                                     dtype=like.dtype, device=like.device)
     cost = torch.as_tensor(cost_estimate, dtype=like.dtype, device=like.device)
     if validate and not bool(torch.isfinite(cost).all()):  # one read per update: a NaN here would poison lambda for good
         raise ValueError(
@@ -245,7 +249,8 @@ class PIDLagrangeMultiplier(Multiplier):
     def update(self, cost_estimate, cost_limit: float = 0.0, *, validate: bool = True) -> Tensor:
         """One PID step on J_c - d; returns the new lambda."""
         error = _violation(cost_estimate, cost_limit, self.lam, validate)
-        cost = error + float(cost_limit)
+        cost = error + (float(cost_limit) if isinstance(cost_limit, (int, float)) else
+                        torch.as_tensor(cost_limit, dtype=error.dtype, device=error.device))
         self.integral.add_(self.ki * error).clamp_(0.0, self.max_value)
         self.proportional.mul_(self.ema_p).add_((1.0 - self.ema_p) * error)
         first = self.updates == 0

@@ -3,11 +3,12 @@
 from .navigation import NAVIGATION_TASKS, GoalEnv, NavigationTask, make_navigation_env
 from .registry import available_envs, make_env, register_env, resolve_device
 from .safety_gymnasium import safety_gymnasium_available, wrap_safety_gymnasium
-from .transforms import CostToReward, VelocityCost, episode_totals
+from .transforms import ActionEnergyCost, CostToReward, VelocityCost, episode_totals
 from .velocity import VELOCITY_TASKS, VelocityTask, make_velocity_env
 from .worlds import BatchedGymnasiumEnv, WorldsEnv
 
 __all__ = [
+    "ActionEnergyCost",
     "CostToReward",
     "GoalEnv",
     "NAVIGATION_TASKS",

@@ -1,4 +1,5 @@
-"""Cost-aware TorchRL transforms: the velocity cost, cost normalisation and episode totals."""
+"""Cost-aware TorchRL transforms: the velocity cost, a second cost component (actuation energy), cost
+normalisation and episode totals."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from torchrl.envs import Compose, RewardSum, Transform
 
 from ..validation import check_number
 
-__all__ = ["CostToReward", "VelocityCost", "episode_totals"]
+__all__ = ["ActionEnergyCost", "CostToReward", "VelocityCost", "episode_totals"]
 
 COST_KEY = "cost"
 
@@ -84,6 +85,61 @@ class CostToReward(Transform):
 
     def transform_reward_spec(self, reward_spec: Composite) -> Composite:
         return _add_cost_to_reward_spec(reward_spec, self.out_keys[0])
+
+
+class ActionEnergyCost(Transform):
+    """Appends a cost component to the env's: the step's actuation energy ``scale * sum(action ** 2)``, so that
+    ``cost`` becomes ``[..., K + 1]`` (K the env's components, 1 for every hcrl_torchrl task) and the running
+    ``episode_cost`` does too (its new column summed here, 0 after a reset, like the env's own). Both specs say
+    the new shape, so the losses, the multipliers (shape ``(K + 1,)``) and GAE take one constraint per column;
+    ``finished_episode_costs`` reads each episode's total per component.
+
+    Example:
+        >>> from hcrl_torchrl.envs import make_env
+        >>> env = make_env("SafetyHopperVelocity-v1", seed=0).append_transform(ActionEnergyCost(scale=0.5))
+        >>> env.reward_spec["cost"].shape, env.rollout(3)["next", "episode_cost"].shape
+        (torch.Size([2]), torch.Size([3, 2]))
+    """
+
+    def __init__(self, scale: float = 1.0, *, action_key="action", cost_key=COST_KEY,
+                 episode_cost_key="episode_cost") -> None:
+        self.scale = check_number("scale", scale, low=0.0, low_open=True, type_error=ValueError)
+        super().__init__(in_keys=[action_key], out_keys=[cost_key, episode_cost_key])
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        cost_key, total_key = self.out_keys
+        energy = tensordict.get(self.in_keys[0]).pow(2).sum(-1, keepdim=True).mul(self.scale).to(torch.float32)
+        cost = next_tensordict.get(cost_key)
+        next_tensordict.set(cost_key, torch.cat([cost, energy.reshape(*cost.shape[:-1], 1)], -1))
+        total = next_tensordict.get(total_key, None)
+        if total is not None:  # the env's own running totals, then this column's (0 from a reset)
+            before = tensordict.get(total_key, None)
+            extra = energy.reshape(*total.shape[:-1], 1)
+            if before is not None and before.shape[-1] == total.shape[-1] + 1:
+                extra = extra + before[..., -1:]
+            next_tensordict.set(total_key, torch.cat([total, extra], -1))
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        total = tensordict_reset.get(self.out_keys[1], None)
+        if total is not None:  # a fresh episode's totals: 0 for the new column too
+            tensordict_reset.set(self.out_keys[1], torch.cat([total, torch.zeros_like(total[..., -1:])], -1))
+        return tensordict_reset
+
+    def _widened(self, spec):
+        return Unbounded(shape=(*spec.shape[:-1], spec.shape[-1] + 1), dtype=spec.dtype, device=spec.device)
+
+    def transform_reward_spec(self, reward_spec: Composite) -> Composite:
+        reward_spec[self.out_keys[0]] = self._widened(reward_spec[self.out_keys[0]])
+        return reward_spec
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        if self.out_keys[1] in observation_spec.keys(True):
+            observation_spec[self.out_keys[1]] = self._widened(observation_spec[self.out_keys[1]])
+        return observation_spec
+
+    def extra_repr(self) -> str:
+        return f"scale={self.scale}"
 
 
 def episode_totals(reward_key="reward", cost_key=COST_KEY) -> Compose:

@@ -19,18 +19,20 @@ _WATCH_EVERY = 4  # the unstepped-parameter watch looks at every 4th loss call
 
 
 def _episode_entries(data: TensorDictBase, episode_cost_key, done_key) -> tuple[Tensor, Tensor]:
-    """(running episode cost, done) of a batch, both with the batch's shape; a KeyError naming the missing key."""
+    """(running episode cost [*batch, K], done [*batch]) of a batch (K = 1 for one cost); a KeyError naming the
+    missing key."""
     for key in (episode_cost_key, done_key):
         if data.get(key, None) is None:
             raise KeyError(f"{key!r} is not in the batch: J_c is read from the running episode cost at the end of "
                            "each episode (add RewardSum(in_keys=['cost'], out_keys=['episode_cost']) to the env)")
     shape = data.batch_size
-    return data.get(episode_cost_key).reshape(shape), data.get(done_key).reshape(shape)
+    return data.get(episode_cost_key).reshape(*shape, -1), data.get(done_key).reshape(shape)
 
 
 def finished_episode_cost(data: TensorDictBase, episode_cost_key=("next", "episode_cost"),
                           done_key=("next", "done")) -> Tensor | None:
-    """J_c of a collected batch: the mean undiscounted cost of the episodes that ended in ``data``.
+    """J_c of a collected batch: the mean undiscounted cost of the episodes that ended in ``data`` (0-d; with K
+    cost components, ``episode_cost`` of shape [..., K], one mean per component, shape (K,)).
 
     ``episode_cost`` is the running episode total (``make_env`` writes it; elsewhere a
     ``RewardSum(in_keys=["cost"], out_keys=["episode_cost"])`` transform does), read where ``done`` is set.
@@ -41,19 +43,36 @@ def finished_episode_cost(data: TensorDictBase, episode_cost_key=("next", "episo
     done = done.reshape(-1)
     if not bool(done.any()):
         return None
-    return cost.reshape(-1)[done].mean()
+    if cost.shape[-1] == 1:
+        return cost.reshape(-1)[done].mean()
+    return cost.reshape(-1, cost.shape[-1])[done].mean(0)
 
 
 def finished_episode_costs(data: TensorDictBase, episode_cost_key=("next", "episode_cost"),
                            done_key=("next", "done")) -> Tensor:
     """The undiscounted costs of the episodes that ended in ``data``, in the order they ended (the batch's time
-    dimension, named ``"time"`` by TorchRL's collectors, else its last, runs first); empty when none ended."""
+    dimension, named ``"time"`` by TorchRL's collectors, else its last, runs first): shape (episodes,), or
+    (episodes, K) with K cost components; empty when none ended."""
     cost, done = _episode_entries(data, episode_cost_key, done_key)
     if data.batch_dims > 1:
         names = data.names if data._has_names() else [None] * data.batch_dims
         time_dim = names.index("time") if "time" in names else data.batch_dims - 1
         cost, done = cost.movedim(time_dim, 0), done.movedim(time_dim, 0)
-    return cost.reshape(-1)[done.reshape(-1)]
+    ended = cost.reshape(-1, cost.shape[-1])[done.reshape(-1)]
+    return ended[:, 0] if cost.shape[-1] == 1 else ended
+
+
+def cost_limits(cost_limit, num_costs: int = 1):
+    """The cost limit d of ``num_costs`` constraints: a number >= 0 (one constraint, or the same limit for each of
+    K), or a sequence of K numbers >= 0 (a tuple is returned then); a ValueError names a bad value."""
+    if isinstance(cost_limit, (int, float)) and not isinstance(cost_limit, bool) or num_costs == 1:
+        if not isinstance(cost_limit, (int, float)) and len(cost_limit) == 1:  # [d] for one constraint
+            cost_limit = cost_limit[0]
+        return check_number("cost_limit", cost_limit, low=0.0)
+    limits = tuple(cost_limit)
+    if len(limits) != num_costs:
+        raise ValueError(f"cost_limit must be one number or {num_costs} (one per cost), got {list(limits)}")
+    return tuple(check_number(f"cost_limit[{k}]", d, low=0.0) for k, d in enumerate(limits))
 
 
 class LagrangianMixin:
@@ -125,6 +144,9 @@ class LagrangianMixin:
         replaces their backward; every other ``loss_*`` entry is backpropagated as it is."""
         return [*self.reward_objective_keys, self.penalty_key]
 
+    #: whether the loss carries K cost objectives (a multiplier of shape (K,), costs [..., K]); K = 1 otherwise
+    supports_vector_costs = False
+
     def _init_lagrangian(self, multiplier, cost_limit) -> None:
         if not isinstance(multiplier, Multiplier):
             if not (isinstance(multiplier, nn.Module) and hasattr(multiplier, "update") and hasattr(multiplier, "value")):
@@ -132,13 +154,22 @@ class LagrangianMixin:
                     "multiplier must be a LagrangeMultiplier (any hcrl_torchrl.multipliers.Multiplier) or an "
                     f"nn.Module with update(cost_estimate, cost_limit) and .value, got {type(multiplier).__name__}"
                 )
-        if tuple(multiplier.value.shape) not in ((), (1,)):
-            raise ValueError(f"the loss needs a scalar multiplier, got shape {tuple(multiplier.value.shape)}")
+        shape = tuple(multiplier.value.shape)
+        if shape in ((), (1,)):
+            self.num_costs = 1
+        elif len(shape) == 1 and self.supports_vector_costs:
+            self.num_costs = shape[0]
+        else:
+            what = "a scalar multiplier or one of shape (K,) for K costs" if self.supports_vector_costs else \
+                "a scalar multiplier (one cost objective)"
+            raise ValueError(f"{type(self).__name__} needs {what}, got shape {shape}")
         self.multiplier = multiplier
-        self.cost_limit = check_number("cost_limit", cost_limit, low=0.0)
+        self.cost_limit = cost_limits(cost_limit, self.num_costs)
 
     def _lagrange(self, like: Tensor) -> Tensor:
-        return self.multiplier.value.detach().reshape(()).to(device=like.device, dtype=like.dtype)
+        """lambda (detached, on ``like``'s device and dtype): 0-d for one cost, (K,) for K."""
+        value = self.multiplier.value.detach()
+        return value.reshape(() if self.num_costs == 1 else (self.num_costs,)).to(device=like.device, dtype=like.dtype)
 
     def update_multiplier(self, episode_cost, *, validate: bool = True) -> Tensor:
         """One multiplier step lambda <- lambda + beta (J_c - d); returns the new lambda.

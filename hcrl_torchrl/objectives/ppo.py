@@ -102,6 +102,7 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
+    supports_vector_costs = True
     cost_objective_key = "objective_cost"
     penalty_key = "loss_objective_penalty"
 
@@ -213,8 +214,22 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
 
     @torch.no_grad()
     def _cost_gae(self, tensordict: TensorDictBase) -> None:
-        self.cost_value_estimator(tensordict, params=self._cached_cost_critic_network_params_detached,
-                                  target_params=self.target_cost_critic_network_params)
+        """The cost GAE; with K costs, on each of the K columns (TorchRL's GAE takes done flags of the cost's shape:
+        they are broadcast to K columns in a shallow copy, whose outputs are written back)."""
+        params = dict(params=self._cached_cost_critic_network_params_detached,
+                      target_params=self.target_cost_critic_network_params)
+        if self.num_costs == 1:
+            self.cost_value_estimator(tensordict, **params)
+            return
+        keys, shape = self.tensor_keys, (*tensordict.batch_size, self.num_costs)
+        view = tensordict.copy()  # shallow: the same tensors, entries set here stay in the copy
+        for key in (keys.done, keys.terminated):
+            flag = view.get(("next", key), None)
+            if flag is not None:
+                view.set(("next", key), flag.expand(shape))
+        self.cost_value_estimator(view, **params)
+        for key in (keys.cost_advantage, keys.cost_value_target, keys.cost_value):
+            tensordict.set(key, view.get(key))
 
     @property
     @_cache_values
@@ -239,12 +254,19 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
         return present["advantage"]
 
     def _normalized_cost_advantage(self, tensordict: TensorDictBase) -> Tensor:
+        """The cost advantage centred (or standardised) over the minibatch, per cost with K costs."""
         advantage = tensordict.get(self.tensor_keys.cost_advantage)
-        if self.normalize_cost_advantage == "none" or advantage.numel() < 2:
+        if self.normalize_cost_advantage == "none" or advantage.numel() < 2 * self.num_costs:
             return advantage
-        advantage = advantage - advantage.mean()
+        if self.num_costs == 1:
+            advantage = advantage - advantage.mean()
+            if self.normalize_cost_advantage == "standardize":
+                advantage = advantage / advantage.std().clamp_min(1e-4)
+            return advantage
+        columns = advantage.reshape(-1, self.num_costs)
+        advantage = advantage - columns.mean(0)
         if self.normalize_cost_advantage == "standardize":
-            advantage = advantage / advantage.std().clamp_min(1e-4)
+            advantage = advantage / columns.std(0).clamp_min(1e-4)
         return advantage
 
     # --- the cost side ----------------------------------------------------------------------------------
@@ -299,7 +321,7 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
             log_prob = dist.log_prob(tensordict.get(keys.action))
         if is_tensor_collection(log_prob):
             raise NotImplementedError("LagrangianPPOLoss supports a single action head (not a composite distribution)")
-        log_weight = (log_prob - old_log_prob.detach()).reshape(cost_advantage.shape)
+        log_weight = (log_prob - old_log_prob.detach()).reshape(*cost_advantage.shape[:-1], 1)  # one per sample
         low, high = self._ratio_bounds()
         ratio, ratio_clipped = log_weight.exp(), log_weight.clamp(low, high).exp()
         return torch.maximum(ratio * cost_advantage, ratio_clipped * cost_advantage)
@@ -320,6 +342,11 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
         coeff = self.critic_coeff if self.critic_coeff is not None else 1.0
         return self._reduce_loss(coeff * loss, tensordict).squeeze(-1)
 
+    def _reduce_columns(self, per_sample: Tensor, tensordict: TensorDictBase) -> Tensor:
+        """The K costs' per-sample entries [..., K] reduced over the samples as ``_reduce_loss`` reduces one: (K,)."""
+        return torch.stack([self._reduce_loss(per_sample[..., k:k + 1], tensordict).reshape(())
+                            for k in range(self.num_costs)])
+
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         self._watch_parameters()
@@ -333,13 +360,20 @@ class LagrangianPPOLoss(LagrangianMixin, ClipPPOLoss):
         share = self.policy_sharing and not action.requires_grad
         with self.sharing_policy(tensordict, dist, log_prob) if share else contextlib.nullcontext():
             td_out = super().forward(tensordict)  # TorchRL's ClipPPOLoss: the reward side
-        loss_cost = self._reduce_loss(self.cost_objective(tensordict, dist, log_prob), tensordict).squeeze(-1)
+        surrogate = self.cost_objective(tensordict, dist, log_prob)
         lagrange = self._lagrange(td_out.get("loss_objective"))
-        td_out.set("loss_objective_penalty", lagrange * loss_cost)
+        target = tensordict.get(self.tensor_keys.cost_value_target).detach()
+        if self.num_costs == 1:
+            loss_cost = self._reduce_loss(surrogate, tensordict).squeeze(-1)
+            td_out.set("loss_objective_penalty", lagrange * loss_cost)
+            td_out.set("discounted_cost_estimate", target.mean())
+        else:  # K cost objectives (K,); the penalty is sum_k lambda_k x objective k
+            loss_cost = self._reduce_columns(surrogate, tensordict)
+            td_out.set("loss_objective_penalty", (lagrange * loss_cost).sum())
+            td_out.set("discounted_cost_estimate", target.reshape(-1, self.num_costs).mean(0))
         td_out.set("objective_cost", loss_cost)
         td_out.set("loss_critic_cost", self.loss_critic_cost(tensordict))
         td_out.set("lagrange", lagrange)
-        td_out.set("discounted_cost_estimate", tensordict.get(self.tensor_keys.cost_value_target).detach().mean())
         self._clear_weakrefs(tensordict, td_out, "actor_network_params", "cost_critic_network_params",
                              "target_cost_critic_network_params")
         return td_out

@@ -16,7 +16,7 @@ import functools
 from dataclasses import dataclass
 
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, ListConfig
 from tensordict import TensorDictBase
 from torchrl.data import ReplayBuffer
 from torchrl.objectives import SoftUpdate, group_optimizers
@@ -34,10 +34,26 @@ __all__ = ["ActorRule", "CPOAgent", "PPOAgent", "PPOSettings", "SACAgent", "SACS
            "penalized_reward"]
 
 
-def make_multiplier(cfg: DictConfig) -> Multiplier:
+#: the methods that take K cost components (one multiplier each); the others take the env's one cost
+VECTOR_COST_METHODS = ("lag", "pid", "hlag")
+
+
+def make_multiplier(cfg: DictConfig, num_costs: int = 1) -> Multiplier:
     """The multiplier of ``cfg.constraint``, built by its method (``none`` and ``cpo``: a constant lambda = 0
-    that no update moves; ``ipo``: the barrier weight)."""
-    return constraint_method(cfg.constraint.name).make_multiplier(cfg.constraint, ())
+    that no update moves; ``ipo``: the barrier weight); shape ``(num_costs,)`` for several cost components."""
+    return constraint_method(cfg.constraint.name).make_multiplier(cfg.constraint, () if num_costs == 1 else (num_costs,))
+
+
+def num_costs(cfg: DictConfig, env, algorithm: str) -> int:
+    """K, the env's cost components (the last dimension of its ``cost`` spec: 1 for every task, more with a
+    transform such as ``action_energy_cost``); a ValueError when the method or algorithm takes one cost only."""
+    spec = env.reward_spec["cost"]
+    count = int(spec.shape[-1]) if len(spec.shape) else 1
+    if count > 1 and (algorithm != "ppo" or cfg.constraint.name not in VECTOR_COST_METHODS):
+        raise ValueError(f"the env has {count} cost components (cost spec {tuple(spec.shape)}): "
+                         f"{algorithm} with constraint={cfg.constraint.name} takes one; several costs are taken by "
+                         f"ppo with constraint in {VECTOR_COST_METHODS}")
+    return count
 
 
 class _Mean:
@@ -281,6 +297,7 @@ class SACAgent(_Agent):
         """The agent of the DSAC script's config (``agent.*``, ``constraint``, ``replay_buffer``) for ``env``."""
         a = cfg.agent
         obs_dim, act_dim = _dims(env)
+        num_costs(cfg, env, "dsac")  # one cost (refuses an env with several components)
         actor, critic, cost_critic = make_sac_models(obs_dim, act_dim, num_cells=list(a.num_cells),
                                                      activation=_activation(a),
                                                      distributional=a.critic == "dsac-t")
@@ -398,10 +415,12 @@ class PPOAgent(_Agent):
         """The PPO script's loss module (``agent.*``, ``constraint``, ``cost_limit``) for ``env``."""
         a = cfg.agent
         obs_dim, act_dim = _dims(env)
+        costs = num_costs(cfg, env, "ppo")
         actor, critic, cost_critic = make_ppo_models(obs_dim, act_dim, num_cells=list(a.num_cells),
-                                                     activation=_activation(a))
-        loss = LagrangianPPOLoss(actor, critic, cost_critic, multiplier=make_multiplier(cfg),
-                                 cost_limit=cfg.cost_limit, clip_epsilon=a.clip_epsilon,
+                                                     activation=_activation(a), num_costs=costs)
+        cost_limit = list(cfg.cost_limit) if isinstance(cfg.cost_limit, (list, ListConfig)) else cfg.cost_limit
+        loss = LagrangianPPOLoss(actor, critic, cost_critic, multiplier=make_multiplier(cfg, costs),
+                                 cost_limit=cost_limit, clip_epsilon=a.clip_epsilon,
                                  entropy_coeff=a.entropy_coeff, cost_gamma=a.gamma, cost_lmbda=a.lmbda,
                                  # no bonus at coefficient 0: its Monte-Carlo entropy estimate (a TanhNormal
                                  # has no closed form) would be computed and differentiated for nothing

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import warnings
 
-from omegaconf import DictConfig, OmegaConf, open_dict
+from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
 
 from ..cadence import CADENCES
 from ..constraints import constraint_method
@@ -45,7 +45,11 @@ def _number(cfg, key, *, low=None, high=None, low_open=False, high_open=False, i
 def check_config(cfg: DictConfig, algorithm: str | None = None) -> None:
     """Validate the keys every training script shares (raises ValueError naming the key)."""
     _number(cfg, "rho0", low=0.0, high=1.0, high_open=True)
-    _number(cfg, "cost_limit", low=0.0)
+    if isinstance(cfg.cost_limit, ListConfig):  # one limit per cost component
+        for k, limit in enumerate(cfg.cost_limit):
+            check_number(f"cost_limit[{k}]", limit, low=0.0, type_error=ValueError)
+    else:
+        _number(cfg, "cost_limit", low=0.0)
     _number(cfg, "seed", low=0, integer=True)
     _number(cfg, "total_frames", low=0, low_open=True, integer=True)
     if cfg.get("schedule_frames") is not None:

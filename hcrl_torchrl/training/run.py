@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from ..constraints import constraint_method
 from ..envs import make_env, resolve_device
+from ..objectives.common import finished_episode_cost
 from ..state import global_rng_state, set_global_rng_state
 from .components import (collects_in_workers, eval_transforms, make_training_env, sync_eval_transforms,
                          worker_env_factory)
@@ -135,6 +136,18 @@ def _config_changes(old: DictConfig, new: DictConfig) -> list[str]:
     return changes
 
 
+def _scalars(metrics: dict) -> dict:
+    """The metrics with each vector entry (one value per cost component: ``lagrange``, ``objective_cost``) as
+    ``<key>/<k>`` scalars."""
+    out = {}
+    for key, value in metrics.items():
+        if isinstance(value, torch.Tensor) and value.numel() > 1:
+            out.update({f"{key}/{k}": v for k, v in enumerate(value.detach().reshape(-1))})
+        else:
+            out[key] = value
+    return out
+
+
 def _flatten(node, prefix: str = "") -> dict:
     if isinstance(node, dict):
         out = {}
@@ -156,9 +169,13 @@ def evaluate(policy, env, episodes: int, max_steps: int = 1000, rollouts: list |
             if rollouts is not None:
                 rollouts.append(rollout)
             rewards.append(float(rollout["next", "episode_reward"][-1]))
-            costs.append(float(rollout["next", "episode_cost"][-1]))
-    return {"TAR": float(np.mean(rewards)), "cost": float(np.mean(costs)), "episodes": episodes,
-            "TAR_std": float(np.std(rewards)), "cost_std": float(np.std(costs))}
+            costs.append(rollout["next", "episode_cost"][-1].reshape(-1).tolist())  # one total per cost component
+    costs = np.asarray(costs)
+    out = {"TAR": float(np.mean(rewards)), "cost": float(np.mean(costs[:, 0])), "episodes": episodes,
+           "TAR_std": float(np.std(rewards)), "cost_std": float(np.std(costs[:, 0]))}
+    if costs.shape[1] > 1:  # extra cost components (e.g. ActionEnergyCost): "cost" stays the env's own
+        out["costs"] = costs.mean(0).tolist()
+    return out
 
 
 def _numpy_array_globals() -> list:
@@ -331,12 +348,15 @@ class Run:
 
     def log(self, metrics: dict[str, float], data: TensorDictBase | None = None) -> None:
         """Log scalars at the current frame count (with train TAR / cost of episodes finished in ``data``)."""
-        metrics = dict(metrics)
+        metrics = _scalars(metrics)
         if data is not None:
             done = data["next", "done"].squeeze(-1)
             if bool(done.any()):
                 metrics["train/TAR"] = float(data["next", "episode_reward"].squeeze(-1)[done].mean())
-                metrics["train/cost"] = float(data["next", "episode_cost"].squeeze(-1)[done].mean())
+                cost = finished_episode_cost(data).reshape(-1)  # one mean per cost component
+                metrics["train/cost"] = float(cost[0])  # the env's own cost (the only one, but for extra components)
+                if cost.numel() > 1:
+                    metrics.update({f"train/cost/{k}": float(c) for k, c in enumerate(cost)})
         metrics["frames_per_s"] = (self.frames - self._start_frames) / max(time.perf_counter() - self._start, 1e-9)
         if self.logger is not None:
             for key, value in metrics.items():
@@ -371,7 +391,8 @@ class Run:
             result = self.evaluate(policy, env)
         out = {**result, "algorithm": self.algorithm, "constraint": self.cfg.constraint.name,
                "env": self.cfg.env.id, "num_envs": self.cfg.env.get("num_envs", 1), "seed": self.cfg.seed,
-               "rho0": self.cfg.rho0, "cost_limit": self.cfg.cost_limit, "history": self.history,
+               "rho0": self.cfg.rho0, "cost_limit": OmegaConf.to_object(self.cfg.cost_limit)
+               if isinstance(self.cfg.cost_limit, ListConfig) else self.cfg.cost_limit, "history": self.history,
                "wall_time_s": time.perf_counter() - self._start, "train_time_s": self.train_time_s}
         # whole or not at all: a finished run is recognised by its eval.json (the campaign never reruns it)
         _replace_whole(self.dir / "eval.json", json.dumps(out, indent=2).encode())

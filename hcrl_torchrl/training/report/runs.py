@@ -101,6 +101,10 @@ def find_runs(paths) -> list[dict]:
                 if record is None:
                     continue
             record["run_dir"] = str(run_dir)
+            limit = record.get("cost_limit", 0.0)
+            if isinstance(limit, (list, tuple)) or hasattr(limit, "__len__"):  # one per cost component: the tables
+                record["cost_limits"] = [float(d) for d in limit]  # compare the env's own cost with the first
+                record["cost_limit"] = record["cost_limits"][0]
             _settings(record, _config(run_dir))
             runs.append(record)
     if not runs:
