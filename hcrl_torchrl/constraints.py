@@ -27,7 +27,7 @@ from typing import Any, Callable, Mapping
 import torch
 from torch import Tensor
 
-from .harmonic import batched_gram, harmonic_weights
+from .harmonic import batched_gram, batched_gram_matrix, harmonic_weights, harmonic_weights_k
 from .multipliers import ConstantMultiplier, IPOBarrier, LagrangeMultiplier, Multiplier, PIDLagrangeMultiplier
 from .optim import HarmonicGradientOptimizerWrapper
 from .schedules import linear
@@ -228,8 +228,8 @@ class ConstraintMethod:
         return self._deprecated("combine", getattr(self, "rule", None))
 
     def direction(self, grad_f: Tensor, grad_c: Tensor, lam: Tensor, *, rho0: float, adaptive: bool):
-        """The planar benchmark's primal direction from batched gradients ``[N, 2]`` and ``lam`` ``[N]``;
-        returns ``(direction, ||h|| / ||g_hat||`` or None)``."""
+        """The planar benchmark's primal direction from batched gradients ``[N, 2]`` and ``lam`` ``[N]`` (K
+        constraints: ``grad_c [N, K, 2]``, ``lam [N, K]``); returns ``(direction, ||h|| / ||g_hat||`` or None)``."""
         raise TypeError(f"constraint={self.name} has no planar direction (it applies to {' and '.join(self.algorithms)})")
 
 
@@ -246,6 +246,10 @@ class WeightedSum(ConstraintMethod):
         return WeightedSumUpdate(_normalized(self.rule) if normalize else self.rule, reward_keys, cost_key)
 
     def direction(self, grad_f, grad_c, lam, *, rho0, adaptive):
+        if grad_c.dim() == grad_f.dim() + 1:  # K constraints: grad_c [N, K, 2], lam [N, K]
+            if self.rule is not _lagrangian:
+                raise TypeError(f"constraint={self.name} has no planar direction for several constraints")
+            return grad_f + (lam.unsqueeze(-1) * grad_c).sum(-2), None
         return self.rule(grad_f, grad_c, lam.unsqueeze(-1)), None
 
 
@@ -262,6 +266,10 @@ class HarmonicLagrangian(ConstraintMethod):
                               normalize=normalize, inactive_step=inactive_step)
 
     def direction(self, grad_f, grad_c, lam, *, rho0, adaptive):
+        if grad_c.dim() == grad_f.dim() + 1:  # K constraints: grad_c [N, K, 2], lam [N, K]: the exact K-cost step
+            grads = torch.cat([grad_f.unsqueeze(-2), grad_c], -2)  # [N, K+1, 2], row 0 the objective
+            stats = harmonic_weights_k(batched_gram_matrix(grads), lam, rho0, adaptive=adaptive)
+            return (stats.weights.to(grads.dtype).unsqueeze(-1) * grads).sum(-2), stats.norm_ratio
         stats = harmonic_weights(batched_gram(grad_f, grad_c), lam, rho0, adaptive=adaptive)
         return stats.w_r.unsqueeze(-1) * grad_f + stats.w_c.unsqueeze(-1) * grad_c, stats.norm_ratio
 
@@ -397,8 +405,9 @@ def _reward_only(reward, cost, lam):
 
 
 def _penalty(cost, lam):
-    """lambda x cost, summed over K cost objectives (vectors of shape (K,))."""
-    return lam * cost if lam.dim() == 0 else (lam * cost).sum()
+    """lambda x cost; summed over the K cost objectives of a loss (``lam`` and ``cost`` both of shape (K,)),
+    elementwise otherwise (one cost; the planar benchmark's batched gradients)."""
+    return (lam * cost).sum() if lam.dim() == 1 and cost.dim() == 1 and lam.shape == cost.shape else lam * cost
 
 
 def _lagrangian(reward, cost, lam):
