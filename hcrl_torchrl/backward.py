@@ -19,6 +19,7 @@ function behind the optimizer protocol, reading the three inputs from a loss Ten
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
@@ -26,7 +27,8 @@ from typing import Callable, Sequence
 import torch
 from torch import Tensor
 
-from .harmonic import check_rho, combination_weights, combine, gram_sum, harmonic_weights
+from .harmonic import (check_rho, combination_weights, combine, combine_k, gram_matrix_lists, gram_sum,
+                       harmonic_weights, harmonic_weights_k)
 from .validation import check_bool, check_choice
 
 __all__ = ["DeferToGradScaler", "HarmonicStep", "NonFinitePolicy", "ObjectiveGradients", "RaiseOnNonFinite",
@@ -46,6 +48,9 @@ _FREED_HINT = (
 )
 
 STAT_NAMES = ("alpha", "cos", "rho", "norm_ratio", "dot_r", "dot_c", "finite")
+#: the stats of a K-cost step (K >= 2): vectors over the objectives (``weights``, ``alpha``: K + 1, reward first) or
+#: the costs (``cos``, ``dot_c``, ``lambda_eff``: K), the rest 0-d
+STAT_NAMES_K = ("weights", "alpha", "cos", "rho", "norm_ratio", "dot_r", "dot_c", "lambda_eff", "value", "finite")
 
 
 # --- the two gradients -------------------------------------------------------------------------------------
@@ -109,6 +114,8 @@ class ObjectiveGradients:
             raise
 
     def _gradients(self, loss_r: Tensor, loss_c: Tensor, params: list[Tensor]):
+        if loss_c.dim() == 1:
+            return self._gradients_k(loss_r, loss_c, params)
         if self.batched is None and self.mode == "auto" and loss_r.device.type == "cpu":
             self.batched = False  # on the CPU, two passes beat vmap's batched backward (bench.micro.harmonic)
         if self.batched is not False:
@@ -144,6 +151,44 @@ class ObjectiveGradients:
         grads_r = torch.autograd.grad(loss_r, params, retain_graph=True, allow_unused=True)
         grads_c = torch.autograd.grad((_unseeded(loss_r), loss_c), params, allow_unused=True)
         return list(grads_r), [g if id(p) in reached_c else None for p, g in zip(params, grads_c)]
+
+    def _gradients_k(self, loss_r: Tensor, loss_c: Tensor, params: list[Tensor]):
+        """A vector ``loss_c`` of K cost losses: ``(grads_r, [grads_1, ..., grads_K])``, ``grads_k[j]`` None where no
+        cost loss reaches ``params[j]`` (the cost losses' reach is that of the vector's graph: a parameter one cost
+        does not reach gets that cost's zero gradient, as autograd computes it). K + 1 passes (the last one over both
+        graphs with the reward's seed undefined, which frees them, as for one cost), or one batched backward over the
+        stacked K + 1 losses where the batched mode applies."""
+        k = loss_c.shape[0]
+        if self.batched is None and self.mode == "auto" and loss_r.device.type == "cpu":
+            self.batched = False
+        if self.batched is not False:
+            probing = self.batched is None
+            try:
+                stacked = torch.cat((loss_r.reshape(1), loss_c.to(loss_r.dtype)))
+                eye = torch.eye(k + 1, dtype=stacked.dtype, device=stacked.device)
+                reached_r, reached_c = _reached_leaves(loss_r), _reached_leaves(loss_c)
+                rows = torch.autograd.grad(stacked, params, grad_outputs=eye, is_grads_batched=True,
+                                           allow_unused=True, retain_graph=probing)
+            except RuntimeError as err:
+                if not probing:
+                    raise
+                warnings.warn(f"batched backward failed ({str(err).splitlines()[0]}); using {k + 1} backward passes "
+                              "from now on", stacklevel=5)
+                self.batched = False
+            else:
+                self.batched = True
+                grads_r = [g[0] if g is not None and id(p) in reached_r else None for p, g in zip(params, rows)]
+                grads_c = [[g[1 + i] if g is not None and id(p) in reached_c else None for p, g in zip(params, rows)]
+                           for i in range(k)]
+                return grads_r, grads_c
+        reached_c = _reached_leaves(loss_c)
+        seeds = torch.eye(k, dtype=loss_c.dtype, device=loss_c.device).unbind(0)
+        grads_r = list(torch.autograd.grad(loss_r, params, retain_graph=True, allow_unused=True))
+        passes = [torch.autograd.grad(loss_c, params, grad_outputs=seeds[i], retain_graph=True, allow_unused=True)
+                  for i in range(k - 1)]
+        passes.append(torch.autograd.grad((_unseeded(loss_r), loss_c), params, grad_outputs=(None, seeds[k - 1]),
+                                          allow_unused=True))
+        return grads_r, [[g if id(p) in reached_c else None for p, g in zip(params, grads)] for grads in passes]
 
 
 # --- what a non-finite step does ---------------------------------------------------------------------------
@@ -239,7 +284,8 @@ def harmonic_backward(
     grad_scaler=None,
     names: Names = Names(),
 ) -> HarmonicStep:
-    """Add HCRL's harmonic gradient (paper Eq. 1, Alg. 1) of two scalar losses to ``params``' ``.grad``.
+    """Add HCRL's harmonic gradient (paper Eq. 1, Alg. 1) of a reward loss and one or K cost losses to ``params``'
+    ``.grad``.
 
     Over the parameters both losses reach, ``h = w_r g_r + w_c g_c`` with the weights of the closed-form solve
     of Eq. 1 for ``g_hat = g_r + multiplier g_c`` and radius ``rho0 * sin(phi / 2)`` (``adaptive``, paper App.
@@ -252,6 +298,20 @@ def harmonic_backward(
     ``torch.amp.GradScaler``; the losses are scaled before the backward and ``scaler.step`` unscales the sum
     (a joint scaling of ``(g_r, g_c)`` leaves the harmonic direction unchanged, so this is exact), and the
     scaler's inf check replaces ``nonfinite``.
+
+    **K cost losses**: ``cost_loss`` a tensor of shape ``(K,)`` (K >= 2; e.g. ``LagrangianPPOLoss``'s
+    ``objective_cost`` with K costs) or a sequence of K scalar losses, and ``multiplier`` of shape ``(K,)`` (a
+    scalar is used for every cost; any other shape is a ``ValueError`` naming both shapes). One global solve
+    (:func:`~hcrl_torchrl.harmonic.harmonic_weights_k` on the Gram summed over the shared parameter tensors, the
+    radius ``rho0 * sin(phi_max / 2)`` when ``adaptive``) gives ``h = w_r g_r + sum_k w_k g_k``, written per
+    parameter tensor with the same accumulate semantics. Which parameters it covers is the rule above with the
+    costs as one block: a parameter the reward loss and at least one cost loss reach is in the solve (a cost that
+    does not reach it has a zero gradient there, so it gets the terms of the losses that reach it, with the global
+    weights); one only the reward loss reaches gets ``g_r``; one only cost losses reach gets
+    ``sum_k multiplier_k g_k``. The K + 1 gradients come from K + 1 backward passes, or one batched backward where
+    ``gradients`` batches. ``stats`` then holds vectors (``weights``, ``alpha``: K + 1, ``cos``, ``dot_c``,
+    ``lambda_eff``: K) beside ``rho``, ``norm_ratio``, ``dot_r``, ``value`` (min_i <g_i, h>) and ``finite``. A
+    scalar cost loss with a scalar multiplier takes the one-cost path above unchanged.
 
     Never traced: inside a torch.compile'd update, dynamo would trace the walk of the cost loss's graph and
     the two gradient passes into something else than what runs eagerly. Disabled, it runs on the real
@@ -266,6 +326,11 @@ def harmonic_backward(
     """
     check_rho(rho0, "rho0")
     check_bool("adaptive", adaptive)
+    if _several_costs(cost_loss, multiplier):
+        return _harmonic_backward_k(reward_loss, cost_loss, multiplier, params, rho0, adaptive, gradients, nonfinite,
+                                    grad_scaler, names)
+    if isinstance(cost_loss, (list, tuple)):  # one cost loss in a sequence
+        cost_loss = cost_loss[0]
     for name, loss in ((names.reward, reward_loss), (names.cost, cost_loss)):
         if not isinstance(loss, Tensor) or loss.numel() != 1:
             raise ValueError(f"the {name} must be a scalar tensor, got "
@@ -329,6 +394,148 @@ def _nonfinite_source(loss_r, loss_c, grads_r, grads_c, multiplier: Tensor, name
            if any(g is not None and not bool(torch.isfinite(g).all()) for g in grads)]
     # a batched backward spreads a NaN of one loss's graph to both rows, so several may be named
     return "gradient of " + " and of ".join(bad) if bad else "harmonic solve"
+
+
+# --- K cost losses -----------------------------------------------------------------------------------------
+def _numel(x) -> int:
+    if isinstance(x, Tensor):
+        return x.numel()
+    if isinstance(x, (list, tuple)):
+        return len(x)
+    return 1
+
+
+def _several_costs(cost_loss, multiplier) -> bool:
+    """Whether the call is a K-cost step: a cost loss or a multiplier of more than one element."""
+    return _numel(cost_loss) != 1 or _numel(multiplier) != 1
+
+
+def _shape(x):
+    return tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
+
+
+def _harmonic_backward_k(reward_loss, cost_loss, multiplier, params, rho0, adaptive, gradients, nonfinite,
+                         grad_scaler, names: Names) -> HarmonicStep:
+    if not isinstance(reward_loss, Tensor) or reward_loss.numel() != 1:
+        raise ValueError(f"the {names.reward} must be a scalar tensor, got {_shape(reward_loss)}")
+    if reward_loss.grad_fn is None:
+        raise ValueError(f"the {names.reward} does not require grad: compute it with autograd enabled from the "
+                         "parameters")
+    if isinstance(cost_loss, (list, tuple)):
+        for i, loss in enumerate(cost_loss):
+            if not isinstance(loss, Tensor) or loss.numel() != 1:
+                raise ValueError(f"the {names.cost} {i} must be a scalar tensor, got {_shape(loss)}")
+        cost_loss = torch.stack([loss.reshape(()).to(reward_loss.dtype) for loss in cost_loss])
+    if not isinstance(cost_loss, Tensor) or cost_loss.dim() > 1:
+        raise ValueError(f"the {names.cost} must be a scalar tensor or a vector of K cost losses (shape (K,)), got "
+                         f"{_shape(cost_loss)}")
+    cost = cost_loss.reshape(-1)
+    k = cost.shape[0]
+    lam = torch.as_tensor(multiplier).detach()
+    if lam.numel() == 1:
+        lam = lam.reshape(()).expand(k)
+    if k < 1 or lam.shape != (k,):
+        raise ValueError(f"the {names.cost} has shape {tuple(cost_loss.shape)} (K = {k} cost losses) but the "
+                         f"{names.multiplier} has shape {tuple(lam.shape)}: K cost losses need a multiplier of shape "
+                         f"({k},), one lambda per cost")
+    if cost.grad_fn is None:
+        raise ValueError(f"the {names.cost} does not require grad: compute it with autograd enabled from the "
+                         "parameters")
+    if lam.device.type == "cpu" and not torch.compiler.is_compiling() and bool((lam < 0).any()):
+        raise ValueError(f"the {names.multiplier} must be >= 0, got {lam.tolist()}")
+    engine = gradients if isinstance(gradients, ObjectiveGradients) else ObjectiveGradients(gradients)
+    policy = DeferToGradScaler() if grad_scaler is not None else nonfinite_policy(nonfinite)
+    loss_r = reward_loss.reshape(())
+    if grad_scaler is not None:
+        loss_r, cost = grad_scaler.scale(loss_r), grad_scaler.scale(cost)
+    params = [p for p in params if p.requires_grad]
+    grads_r, grads_c = engine(loss_r, cost, params)
+    with torch.no_grad():
+        return _write_combined_k(params, loss_r, cost, grads_r, grads_c, lam, rho0, adaptive, policy, names)
+
+
+def _write_combined_k(params, loss_r, loss_c, grads_r, grads_c, lam: Tensor, rho0: float, adaptive: bool,
+                      policy: NonFinitePolicy, names: Names) -> HarmonicStep:
+    """:func:`_write_combined` for K cost losses (``grads_c[k][j]``: cost k's gradient of ``params[j]``)."""
+    reach_c = [any(grads[j] is not None for grads in grads_c) for j in range(len(params))]
+    shared = [j for j, g in enumerate(grads_r) if g is not None and reach_c[j]]
+    new_grads: dict[int, Tensor] = {}
+    finite_flags = []
+    stats: dict[str, Tensor] = {}
+    if shared:
+        rows = [[grads_r[j] for j in shared]]
+        rows += [[grads[j] if grads[j] is not None else torch.zeros_like(grads_r[j]) for j in shared]
+                 for grads in grads_c]
+        solved = harmonic_weights_k(gram_matrix_lists(rows), lam, rho0, adaptive=adaptive)
+        stats = {name: getattr(solved, name) for name in STAT_NAMES_K}
+        finite_flags.append(solved.finite)
+    for j, g_r in enumerate(grads_r):
+        if g_r is not None and not reach_c[j]:
+            new_grads[j] = g_r.to(params[j].dtype)
+        elif g_r is None and reach_c[j]:
+            terms = [(i, grads[j]) for i, grads in enumerate(grads_c) if grads[j] is not None]
+            grad = lam[terms[0][0]].to(terms[0][1].dtype) * terms[0][1]
+            for i, g in terms[1:]:
+                grad = grad + lam[i].to(g.dtype) * g
+            new_grads[j] = grad.to(params[j].dtype)
+    if new_grads:
+        finite_flags.append(torch.stack(torch._foreach_norm(list(new_grads.values()))).isfinite().all())
+    if policy.checks and finite_flags and not bool(torch.stack(finite_flags).all()):
+        diagnose = lambda: _nonfinite_source_k(loss_r, loss_c, grads_r, grads_c, lam, names)  # noqa: E731
+        if not policy.decide(diagnose):
+            return HarmonicStep(False, stats)
+    if shared:
+        _add_combination_k([params[j] for j in shared], rows, solved.weights)
+    for j, grad in new_grads.items():
+        _accumulate(params[j], grad)
+    return HarmonicStep(True, stats)
+
+
+def _nonfinite_source_k(loss_r, loss_c, grads_r, grads_c, lam: Tensor, names: Names) -> str:
+    if not bool(torch.isfinite(lam).all()):
+        return f"{names.multiplier} ({lam.tolist()})"
+    if not bool(torch.isfinite(loss_r)):
+        return f"value of the {names.reward} ({float(loss_r)})"
+    bad = [i for i, x in enumerate(loss_c.tolist()) if not math.isfinite(x)]
+    if bad:
+        return f"value of the {names.cost} {loss_c.tolist()} (entry {bad[0]})"
+    groups = [(f"the {names.reward}", grads_r)] + [(f"the {names.cost} [{i}]", g) for i, g in enumerate(grads_c)]
+    bad = [name for name, grads in groups if any(g is not None and not bool(torch.isfinite(g).all()) for g in grads)]
+    return "gradient of " + " and of ".join(bad) if bad else "harmonic solve"
+
+
+def _add_combination_k(params: list[Tensor], rows: list[list[Tensor]], weights: Tensor) -> None:
+    """``p.grad += sum_i weights[i] rows[i][p]`` (row 0 the reward), one fused multi-tensor op per term as in
+    :func:`_add_combination`; mixed or low-precision dtypes take the per-tensor :func:`combine_k`."""
+    dtype = rows[0][0].dtype
+    if dtype not in (torch.float32, torch.float64) or any(
+        t.dtype != dtype for group in (params, *rows) for t in group
+    ):
+        work = shared_dtype(params)
+        for j, p in enumerate(params):
+            grad = combine_k(weights.to(work), rows[0][j].to(work), torch.stack([row[j].to(work) for row in rows[1:]]))
+            _accumulate(p, grad.to(p.dtype))
+        return
+    if weights.device.type == "cpu" and not torch.compiler.is_compiling():
+        w = weights.tolist()
+    else:
+        w = list(weights.to(dtype).unbind(0))
+    fresh = [j for j, p in enumerate(params) if p.grad is None]
+    held = [j for j, p in enumerate(params) if p.grad is not None]
+    if fresh:
+        h = [rows[0][j] for j in fresh]
+        if all(g.is_contiguous() and not g._is_view() for g in h):
+            torch._foreach_mul_(h, w[0])  # g_r is this step's own buffer (from autograd.grad)
+        else:
+            h = torch._foreach_mul(h, w[0])
+        for i in range(1, len(rows)):
+            _foreach_add_scaled(h, [rows[i][j] for j in fresh], w[i])
+        for j, grad in zip(fresh, h):
+            _accumulate(params[j], grad)
+    if held:
+        into = [params[j].grad for j in held]
+        for i in range(len(rows)):
+            _foreach_add_scaled(into, [rows[i][j] for j in held], w[i])
 
 
 # --- the write into .grad ----------------------------------------------------------------------------------

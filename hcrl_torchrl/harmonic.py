@@ -29,11 +29,13 @@ Degenerate cases (all documented in docs/harmonic_gradient.md and tested):
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 import warnings
 from typing import Any, NamedTuple
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -54,6 +56,7 @@ __all__ = [
     "combine_k",
     "gram",
     "gram_matrix",
+    "gram_matrix_lists",
     "gram_matrix_sum",
     "gram_sum",
     "harmonic_gradient",
@@ -571,6 +574,66 @@ def gram_matrix_sum(stacks) -> Tensor:
     return total
 
 
+def gram_matrix_lists(grads) -> Tensor:
+    """The float64 Gram matrix ``[K+1, K+1]`` of K+1 objectives' gradients given as paired lists, ``grads[i][p]``
+    objective i's gradient of parameter tensor p (equal shapes across i; row 0 the reward): the Gram of the
+    concatenated gradients without concatenating or stacking them, as :func:`gram_sum` is for two. On the CPU the
+    pieces are packed chunk by chunk into :func:`gram_sum`'s cached buffers (one concatenation, one cast to
+    float64, then (K+1)(K+2)/2 dot products per chunk); elsewhere each parameter's gradients are stacked, cast and
+    multiplied (:func:`gram_matrix_sum`)."""
+    m = len(grads)
+    n_params = len(grads[0])
+    if any(len(row) != n_params for row in grads):
+        raise ValueError(f"every objective needs one gradient per parameter tensor, got {[len(r) for r in grads]}")
+    cols = [[row[j].reshape(-1) for row in grads] for j in range(n_params) if grads[0][j].numel()]
+    if not cols:
+        return torch.zeros(m, m, dtype=torch.float64, device=grads[0][0].device if n_params else None)
+    if cols[0][0].device.type != "cpu" or torch.compiler.is_compiling():
+        return gram_matrix_sum([torch.stack(col) for col in cols])
+    dtype = cols[0][0].dtype
+    if any(g.dtype != dtype for col in cols for g in col):
+        cols = [[g.to(torch.float64) for g in col] for col in cols]
+        dtype = torch.float64
+    width_max = (2 * _GRAM_CHUNK) // m
+    parts, fill, pieces = [], 0, [[] for _ in range(m)]
+    for col in cols:
+        n, start = col[0].numel(), 0
+        while start < n:
+            width = min(width_max - fill, n - start)
+            for i, g in enumerate(col):
+                pieces[i].append(g if width == n else g.narrow(0, start, width))
+            fill, start = fill + width, start + width
+            if fill == width_max:
+                parts.append(_chunk_gram_k(pieces, fill, dtype))
+                fill, pieces = 0, [[] for _ in range(m)]
+    if fill:
+        parts.append(_chunk_gram_k(pieces, fill, dtype))
+    upper = parts[0] if len(parts) == 1 else torch.stack(parts).sum(0)
+    return upper[_upper_index(m)]
+
+
+def _chunk_gram_k(pieces: list[list[Tensor]], width: int, dtype: torch.dtype) -> Tensor:
+    """The upper triangle (row by row) of one chunk's Gram, float64."""
+    m = len(pieces)
+    packed = _gram_buffer(dtype).narrow(0, 0, m * width)
+    torch.cat([p for row in pieces for p in row], out=packed)
+    if packed.dtype != torch.float64:
+        packed = _gram_buffer(torch.float64).narrow(0, 0, m * width).copy_(packed)
+    rows = packed.view(m, width).unbind(0)
+    return torch.stack([rows[i].dot(rows[j]) for i in range(m) for j in range(i, m)])
+
+
+@functools.lru_cache(maxsize=8)
+def _upper_index(m: int) -> Tensor:
+    """Index of entry (i, j) of a symmetric m x m matrix in its row-by-row upper triangle."""
+    index, pos = torch.empty(m, m, dtype=torch.long), 0
+    for i in range(m):
+        for j in range(i, m):
+            index[i, j] = index[j, i] = pos
+            pos += 1
+    return index
+
+
 def batched_gram_matrix(grads: Tensor) -> Tensor:
     """Gram matrices over the last dimension of ``grads`` ``[..., K+1, n]`` (row 0 the reward), shape
     ``[..., K+1, K+1]`` in float64: many independent K-cost solves at once."""
@@ -634,9 +697,12 @@ def harmonic_weights_k(gram: Tensor, multiplier, rho0, *, adaptive: bool = False
     ``multiplier`` broadcasts to ``[..., K]`` (a number, ``[K]``, or per batch entry), ``rho0`` to ``[...]``.
     With ``adaptive=True`` the radius factor is ``rho0 * sin(phi_max / 2)``, phi_max the largest angle between
     ``g_r`` and any ``g_k`` (the paper's App. B.4 rule for K = 1). Returns :class:`HarmonicStatsK`; the step is
-    ``h = weights[..., 0] g_r + sum_k weights[..., k] g_k`` (:func:`combine_k`, per parameter tensor). All
-    arithmetic is float64 tensor arithmetic on ``gram``'s device, with no host synchronisation; each batch entry
-    is an independent solve. The solve is not differentiated: the Gram is detached, so an ``h`` assembled from the
+    ``h = weights[..., 0] g_r + sum_k weights[..., k] g_k`` (:func:`combine_k`, per parameter tensor). On an
+    accelerator, for a batch of Grams and under torch.compile all arithmetic is float64 tensor arithmetic on
+    ``gram``'s device, with no host synchronisation; each batch entry is an independent solve. A single solve on
+    the CPU (a ``[K+1, K+1]`` Gram, the multipliers and ``rho0`` readable without a sync) runs the same face
+    enumeration in numpy float64 (a few dozen tiny-array ops instead of a hundred 0-d tensor ops: about 10x faster,
+    the same result to rounding, tests/test_backward_k.py) and returns CPU tensors. The solve is not differentiated: the Gram is detached, so an ``h`` assembled from the
     weights carries gradients to the ``g_i`` with the weights held constant. Arguments are not validated here
     (see :func:`harmonic_gradient`).
 
@@ -647,6 +713,14 @@ def harmonic_weights_k(gram: Tensor, multiplier, rho0, *, adaptive: bool = False
         >>> bool(stats.value > lagrangian.min()), stats.weights.shape  # the worst case is lifted
         (True, torch.Size([3]))
     """
+    host = _host_inputs_k(gram, multiplier, rho0)
+    if host is not None:
+        return _weights_k_host(*host, adaptive)
+    return _weights_k_tensor(gram, multiplier, rho0, adaptive)
+
+
+def _weights_k_tensor(gram: Tensor, multiplier, rho0, adaptive: bool) -> HarmonicStatsK:
+    """:func:`harmonic_weights_k` as float64 tensor arithmetic on the Gram's device (batched, sync-free, traceable)."""
     m_full = gram.detach().to(torch.float64)  # the weights are constants of autograd (as on today's host path)
     m = m_full.shape[-1]
     batch = m_full.shape[:-2]
@@ -739,6 +813,159 @@ def harmonic_weights_k(gram: Tensor, multiplier, rho0, *, adaptive: bool = False
                           value=nan_out(dots.amin(-1)), lambda_eff=nan_out(lambda_eff), cos=nan_out(cos),
                           rho=nan_out(rho) if adaptive else rho0.clone(), norm_ratio=nan_out(norm_ratio),
                           degenerate=degenerate & finite, finite=finite)
+
+
+# --- the same solve on the host, for a single CPU solve -------------------------------------------------------
+def _host_inputs_k(gram, multiplier, rho0):
+    """``(mat, lam, rho0)`` as numpy float64 / a float when the solve is one CPU solve whose inputs read without a
+    sync (and outside a compiled graph), else None (the tensor path)."""
+    if not _is_concrete_cpu(gram) or gram.dim() != 2 or gram.shape[0] != gram.shape[1] or gram.shape[0] < 2:
+        return None
+    k = gram.shape[0] - 1
+    if isinstance(rho0, Tensor):
+        if not _is_concrete_cpu(rho0) or rho0.dim() != 0:
+            return None
+        rho0 = float(rho0)
+    elif isinstance(rho0, (int, float)) and not isinstance(rho0, bool):
+        rho0 = float(rho0)
+    else:
+        return None
+    if isinstance(multiplier, Tensor):
+        if not _is_concrete_cpu(multiplier) or multiplier.shape not in ((), (1,), (k,)):
+            return None
+        lam = multiplier.detach().to(torch.float64).numpy()
+    elif isinstance(multiplier, (int, float)) and not isinstance(multiplier, bool):
+        lam = np.array([float(multiplier)])
+    elif isinstance(multiplier, (list, tuple)) and len(multiplier) in (1, k) and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in multiplier):
+        lam = np.array(multiplier, dtype=np.float64)
+    else:
+        return None
+    lam = np.broadcast_to(lam.reshape(-1), (k,))
+    return gram.detach().to(torch.float64).numpy(), lam, rho0
+
+
+@functools.lru_cache(maxsize=8)
+def _faces_np(m: int):
+    """:func:`_faces` as numpy arrays, with the transposed basis and each face's pair mask (cached per m)."""
+    mask, first, basis = (t.numpy() for t in _faces(m, torch.device("cpu")))
+    pair = (mask[:, :, None] & mask[:, None, :]).astype(np.float64)
+    maskf = mask.astype(np.float64)
+    for a in (maskf, first, basis, pair):
+        a.setflags(write=False)
+    return maskf, first, basis, np.ascontiguousarray(basis.transpose(0, 2, 1)), pair
+
+
+def _guarded_solve_np(a: np.ndarray, y: np.ndarray, tol: float) -> np.ndarray:
+    """:func:`_guarded_solve` in numpy (one system batch, a float tolerance); ``a`` and ``y`` are overwritten."""
+    n = a.shape[-1]
+    inverses = []
+    for j in range(n):
+        pivot = a[:, j, j]
+        ok = pivot > tol
+        inv = np.where(ok, 1.0 / np.where(ok, pivot, 1.0), 0.0)
+        inverses.append(inv)
+        if j + 1 < n:
+            factor = (a[:, j + 1:, j] * inv[:, None])[..., None]
+            a[:, j + 1:, :] -= factor * a[:, j:j + 1, :]
+            y[:, j + 1:, :] -= factor * y[:, j:j + 1, :]
+    x = np.zeros_like(y)
+    for j in reversed(range(n)):
+        rest = y[:, j, :] - (a[:, j, j + 1:, None] * x[:, j + 1:, :]).sum(-2)
+        x[:, j, :] = rest * inverses[j][:, None]
+    return x
+
+
+def _quad_np(x: np.ndarray, m: np.ndarray) -> np.ndarray:
+    return np.maximum(((x @ m) * x).sum(-1), 0.0)
+
+
+def _weights_k_host(mat: np.ndarray, lam: np.ndarray, rho0: float, adaptive: bool) -> HarmonicStatsK:
+    """:func:`_weights_k_tensor` for one Gram in numpy float64, line for line (the same faces, eliminations and
+    choices), returning CPU tensors. Overflow to inf in an intermediate (Grams near float64's range) is handled as
+    on the tensor path, so numpy's warnings about it are silenced."""
+    with np.errstate(all="ignore"):
+        return _solve_k_host(mat, lam, rho0, adaptive)
+
+
+def _solve_k_host(mat: np.ndarray, lam: np.ndarray, rho0: float, adaptive: bool) -> HarmonicStatsK:
+    m = mat.shape[0]
+    nan = math.nan
+    finite = bool(np.isfinite(mat).all() and np.isfinite(lam).all() and math.isfinite(rho0))
+    if not finite:
+        def full(*shape):
+            return torch.full(shape, nan, dtype=torch.float64)
+        return HarmonicStatsK(weights=full(m), alpha=full(m), dots=full(m), value=full(), lambda_eff=full(m - 1),
+                              cos=full(m - 1), rho=full() if adaptive else torch.tensor(rho0, dtype=torch.float64),
+                              norm_ratio=full(), degenerate=torch.tensor(False), finite=torch.tensor(False))
+    coef = np.concatenate(([1.0], lam))
+    b = mat @ coef  # <g_i, g_hat>
+    sq = np.maximum(np.diagonal(mat), 0.0)
+    norms = np.sqrt(sq)
+    ghat_sq = max(float((coef * b).sum()), 0.0)
+    norm_prod = np.sqrt(sq[:1] * sq[1:])
+    pos = norm_prod > 0
+    cos = np.where(pos, np.clip(mat[0, 1:] / np.where(pos, norm_prod, 1.0), -1.0, 1.0), 0.0)
+    rho = rho0 * math.sqrt(max((1.0 - float(cos.min())) * 0.5, 0.0)) if adaptive else rho0
+    radius = rho * math.sqrt(ghat_sq)
+
+    mask, first, basis, basis_t, pair = _faces_np(m)
+    n_faces = mask.shape[0]
+    hull = basis_t @ mat @ basis
+    q = basis_t @ b
+    m_first = first @ mat  # (M e_first)^T, M symmetric
+    v = (basis_t @ m_first[:, :, None])[:, :, 0]
+    a_sq = (first * m_first).sum(-1)
+    systems = np.concatenate((hull, mat * pair))
+    rhs = np.zeros((2 * n_faces, m, 2))
+    rhs[:n_faces, :, 0] = q
+    rhs[:n_faces, :, 1] = v
+    rhs[n_faces:, :, 0] = -(mask * b)
+    sol = _guarded_solve_np(systems, rhs, PIVOT_TOL * float(sq.max()))
+    x_q, x_v, mu = sol[:n_faces, :, 0], sol[:n_faces, :, 1], sol[n_faces:, :, 0]
+
+    kappa = np.maximum((q * x_q).sum(-1), 0.0)
+    e = np.sqrt(np.maximum(a_sq - (v * x_v).sum(-1), 0.0))
+    disc = radius * radius - kappa
+    pos = disc > 0
+    scale = np.where(pos, e / np.sqrt(np.where(pos, disc, 1.0)), 0.0)
+    z = -scale[:, None] * x_q - x_v
+    cand = first + (basis @ z[:, :, None])[:, :, 0]
+    cand = np.maximum(cand, 0.0) * mask
+    total = cand.sum(-1, keepdims=True)
+    good = np.isfinite(total) & (total > 0)
+    cand = np.where(good, cand / np.where(good, total, 1.0), first)
+    f_val = (cand * b).sum(-1) + radius * np.sqrt(_quad_np(cand, mat))
+    alpha = cand[int(f_val.argmin())]
+
+    d_norm = math.sqrt(max(float(alpha @ mat @ alpha), 0.0))
+    total_norm = float(norms.sum())
+    degenerate = d_norm <= DEGENERATE_TOL * total_norm
+    if degenerate:
+        mu = np.concatenate((np.maximum(mu, 0.0) * mask, np.zeros((1, m))))
+        obj = 0.5 * _quad_np(mu, mat) + (mu * b).sum(-1)
+        mu = mu[int(obj.argmin())]
+        mu_norm = math.sqrt(max(float(mu @ mat @ mu), 0.0))
+        shrink = radius / (mu_norm if mu_norm > 0 else 1.0) if mu_norm > radius else 1.0
+        spread = DEGENERATE_TOL * total_norm * (total_norm + float((coef * norms).sum()))
+        project = float(b.min()) < -spread
+        weights = coef + (shrink * mu if project else 0.0 * alpha)
+    else:
+        weights = coef + (radius / d_norm) * alpha
+
+    dots = mat @ weights
+    h_norm = math.sqrt(max(float(weights @ mat @ weights), 0.0))
+    norm_ratio = h_norm / math.sqrt(ghat_sq) if ghat_sq > 0 else 1.0
+    lambda_eff = weights[1:] / weights[:1]
+    finite = bool(np.isfinite(weights).all())
+    if not finite:  # (finite input always gives finite weights; the flag would say otherwise)
+        return _solve_k_host(np.full_like(mat, nan), lam, rho0, adaptive)
+    as_t = torch.from_numpy
+    return HarmonicStatsK(weights=as_t(weights), alpha=as_t(np.ascontiguousarray(alpha)), dots=as_t(dots),
+                          value=torch.tensor(float(dots.min()), dtype=torch.float64), lambda_eff=as_t(lambda_eff),
+                          cos=as_t(cos), rho=torch.tensor(rho, dtype=torch.float64),
+                          norm_ratio=torch.tensor(norm_ratio, dtype=torch.float64),
+                          degenerate=torch.tensor(degenerate), finite=torch.tensor(True))
 
 
 def combine_k(weights: Tensor, g_r: Tensor, g_c: Tensor) -> Tensor:

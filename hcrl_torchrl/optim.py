@@ -60,8 +60,8 @@ class LossKeys:
                 "HarmonicGradientOptimizerWrapper.backward takes the loss TensorDict (or a mapping) holding the "
                 f"reward loss, the cost loss and the multiplier, got {type(loss_td).__name__}"
             )
-        return (self._loss(loss_td, "reward", self.reward), self._loss(loss_td, "cost", self.cost),
-                self._scalar(loss_td, "multiplier", self.multiplier))
+        return (self._loss(loss_td, "reward", self.reward), self._loss(loss_td, "cost", self.cost, vector=True),
+                self._scalar(loss_td, "multiplier", self.multiplier, vector=True))
 
     def names(self) -> Names:
         """Built once per set of entries read (not per step: only an error message reads it)."""
@@ -72,20 +72,24 @@ class LossKeys:
                                                       f"multiplier {self.multiplier!r}"))
         return self._names[1]
 
-    def _loss(self, loss_td: Mapping, role: str, key) -> Tensor:
+    def _loss(self, loss_td: Mapping, role: str, key, vector: bool = False) -> Tensor:
         """The ``role`` loss: the entry ``key``, or the sum of the entries of a list of keys."""
         total = None
         for k in key if isinstance(key, list) else [key]:
-            value = self._scalar(loss_td, f"{role} loss", k)
+            value = self._scalar(loss_td, f"{role} loss", k, vector)
             if value.grad_fn is None:
                 raise ValueError(
                     f"the {role} loss {k!r} does not require grad: compute it with autograd enabled "
                     "from the wrapped optimizer's parameters"
                 )
+            if total is not None and value.shape != total.shape:
+                raise ValueError(f"the {role} losses {key!r} to be summed have different shapes: "
+                                 f"{tuple(total.shape)} and {tuple(value.shape)} (at {k!r})")
             total = value if total is None else total + value
         return total
 
-    def _scalar(self, loss_td: Mapping, role: str, key) -> Tensor:
+    def _scalar(self, loss_td: Mapping, role: str, key, vector: bool = False) -> Tensor:
+        """The entry ``key``: a scalar (reshaped to 0-d), or with ``vector`` a 1-d tensor of K entries (K costs)."""
         try:
             value = loss_td[key]
         except KeyError:
@@ -100,10 +104,13 @@ class LossKeys:
                           DeprecationWarning, stacklevel=5)
             value = loss_td[other]
             self._read_as[key] = other  # error messages name the entry that was read
-        if not isinstance(value, Tensor) or value.numel() != 1:
-            shape = tuple(value.shape) if isinstance(value, Tensor) else type(value).__name__
-            raise ValueError(f"the {role} {key!r} must be a scalar tensor, got {shape}")
-        return value.reshape(())
+        if isinstance(value, Tensor) and value.numel() == 1:
+            return value.reshape(())
+        if vector and isinstance(value, Tensor) and value.dim() == 1:
+            return value  # K cost losses, or their K multipliers
+        shape = tuple(value.shape) if isinstance(value, Tensor) else type(value).__name__
+        raise ValueError(f"the {role} {key!r} must be a scalar tensor{' or a vector (K,)' if vector else ''}, got "
+                         f"{shape}")
 
 
 class HarmonicGradientOptimizerWrapper(Optimizer):
@@ -120,6 +127,13 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
     * gives a parameter reached by one loss only its nominal gradient (``g_r`` or ``lambda g_c``);
     * **adds** the result to ``.grad`` (autograd's accumulate semantics: a gradient another loss already
       put there survives; the caller zeroes, as with any optimizer).
+
+    **K constraints**: ``loss_td[cost_key]`` may hold a vector of K cost losses (shape ``(K,)``, as
+    ``LagrangianPPOLoss`` writes ``objective_cost`` for a multiplier of shape ``(K,)``), with
+    ``loss_td[multiplier_key]`` of shape ``(K,)``; the step is then the exact K-constraint harmonic step, one
+    global solve (:func:`~hcrl_torchrl.backward.harmonic_backward` says which parameters it covers), and
+    ``last_stats`` holds vectors (see below). A scalar cost and a scalar multiplier are the one-constraint step,
+    unchanged. A list of cost keys still means their *sum* (one cost).
 
     ``step(loss_td)`` is ``backward(loss_td)`` then the wrapped optimizer's step; ``step()`` alone steps the
     wrapped optimizer on the current ``.grad``. In a TorchRL script the wrapper's ``optimizer`` (the inner
@@ -139,7 +153,7 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
     Args:
         optimizer: any ``torch.optim.Optimizer``.
         reward_key, cost_key: key of the reward loss / cost loss, or a list of keys whose losses are summed.
-        multiplier_key: key of the multiplier lambda (a scalar >= 0).
+        multiplier_key: key of the multiplier lambda (a scalar >= 0, or shape (K,) with K cost losses).
         rho0: trust-region factor in ``[0, 1)`` (paper default 0.9).
         adaptive_rho: use ``rho0 * sin(phi / 2)`` (bool; strings are rejected).
         nonfinite: ``"raise"`` (default) raises ``FloatingPointError`` naming the non-finite loss, before
@@ -156,7 +170,10 @@ class HarmonicGradientOptimizerWrapper(Optimizer):
     Attributes:
         last_stats: dict of 0-d tensors from the last harmonised step, read without a host sync: ``alpha``
             (a*), ``cos`` (cos(g_r, g_c)), ``rho``, ``norm_ratio`` (||h|| / ||g_hat||), ``dot_r``
-            (<g_r, h>), ``dot_c`` (<g_c, h>), ``finite``.
+            (<g_r, h>), ``dot_c`` (<g_c, h>), ``finite``. With K cost losses: ``weights`` and ``alpha`` (K + 1,
+            reward first: h = w_r g_r + sum_k w_k g_k and the dual weights), ``cos``, ``dot_c`` and
+            ``lambda_eff`` (K: cos(g_r, g_k), <g_k, h>, w_k / w_r), ``rho``, ``norm_ratio``, ``dot_r``, ``value``
+            (min_i <g_i, h>) and ``finite``.
 
     Example:
         >>> net = torch.nn.Linear(3, 1)
