@@ -333,11 +333,18 @@ SMALL_FILES = ("progress.json", "eval.json", "config.yaml", str(scalar_file("lag
                *(str(scalar_file(f"harmonic/{k}")) for k in STATS))
 
 
+# with several cost components the multiplier and the training cost are logged per component (<name>/<k>.csv)
+PER_COMPONENT = (scalar_file("lagrange").with_suffix(""), scalar_file("train/cost").with_suffix(""))
+
+
 def sync_results(jobs: list[Job], root: Path, results: Path) -> int:
-    """Copy each run's :data:`SMALL_FILES` under ``results``; returns the count."""
+    """Copy each run's :data:`SMALL_FILES` (and :data:`PER_COMPONENT` scalars) under ``results``; returns the
+    count."""
     copied = 0
     for job in jobs:
-        for name in SMALL_FILES:
+        components = [str(p.relative_to(job.run_dir)) for d in PER_COMPONENT if (job.run_dir / d).is_dir()
+                      for p in sorted((job.run_dir / d).glob("*.csv"))]
+        for name in (*SMALL_FILES, *components):
             src = job.run_dir / name
             if src.exists():
                 dst = Path(results) / job.run_dir.relative_to(root) / name
