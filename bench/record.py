@@ -40,6 +40,8 @@ class Recording:
 
 RECORDINGS = {
     "harmonic": Recording("bench.micro.harmonic"),
+    "harmonic_k": Recording("bench.micro.harmonic_k"),
+    "ppo_floor": Recording("bench.micro.ppo_floor", ("--repeats", "3")),
     "envs": Recording("bench.micro.envs"),
     "train_step": Recording("bench.micro.train_step"),
     "train_step_adam": Recording("bench.micro.train_step", ("--repeats", "5", "--adam")),
