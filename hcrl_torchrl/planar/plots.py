@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import torch  # noqa: E402
 
 from ..constraints import constraint_method  # noqa: E402
-from .problems import PROBLEMS  # noqa: E402
+from .problems import get_problem  # noqa: E402
 from .solvers import METHODS  # noqa: E402
 
 COLORS = dict(zip(METHODS, ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")))
@@ -27,13 +27,16 @@ def plot_trajectories(bench: dict, path: Path, *, n_show: int = 4, box=((-1.0, 4
     gx, gy = torch.meshgrid(xs, ys, indexing="xy")
     grid = torch.stack((gx, gy), -1)
     for ax, name in zip(axes[0], names):
-        problem = PROBLEMS[name]
+        problem = get_problem(name)
         f, c = problem.f(grid), problem.c(grid)
         levels = torch.linspace(float(f.min()), float(f.quantile(0.5)), 20).tolist()
         ax.contour(gx, gy, f, levels=levels, cmap="Greys_r", linewidths=0.6)
+        boundaries = c.unbind(-1) if problem.vector else (c,)  # K constraints: each boundary, the joint feasible set
         if problem.kind == "ineq":
-            ax.contourf(gx, gy, c, levels=[c.min().item(), 0.0], colors=["tab:cyan"], alpha=0.18)
-        ax.contour(gx, gy, c, levels=[0.0], colors="tab:cyan", linewidths=1.6)
+            joint = c.amax(-1) if problem.vector else c
+            ax.contourf(gx, gy, joint, levels=[joint.min().item(), 0.0], colors=["tab:cyan"], alpha=0.18)
+        for c_k, style in zip(boundaries, ("solid", "dashed", "dotted", "dashdot")):
+            ax.contour(gx, gy, c_k, levels=[0.0], colors="tab:cyan", linewidths=1.6, linestyles=style)
         for method, run in bench["paths"][name].items():
             traj = run["path"][:, :n_show]
             for i in range(traj.shape[1]):
@@ -42,12 +45,15 @@ def plot_trajectories(bench: dict, path: Path, *, n_show: int = 4, box=((-1.0, 4
         ax.scatter(bench["x0"][:n_show, 0], bench["x0"][:n_show, 1], c="k", s=14, zorder=5, label="start")
         for m in bench["optima"][name]["minimizers"]:
             ax.scatter([m[0]], [m[1]], marker="*", s=160, c="red", zorder=6)
-        st = bench["optima"][name]["stated"]["x"]
-        ax.scatter([st[0]], [st[1]], marker="x", s=60, c="purple", zorder=6, label="paper's stated optimum")
+        stated = bench["optima"][name]["stated"]
+        if stated is not None:  # None: a problem not in the paper
+            ax.scatter([stated["x"][0]], [stated["x"][1]], marker="x", s=60, c="purple", zorder=6,
+                       label="paper's stated optimum")
         ax.set_xlim(xs[0], xs[-1])
         ax.set_ylim(ys[0], ys[-1])
-        ax.set_title(f"{name} ({'c = 0' if problem.kind == 'eq' else 'c <= 0'}; red star: certified optimum)",
-                     fontsize=9)
+        kind = ("c = 0" if problem.kind == "eq" else
+                f"c_1..c_{problem.num_constraints} <= 0" if problem.vector else "c <= 0")
+        ax.set_title(f"{name} ({kind}; red star: certified optimum)", fontsize=9)
         ax.set_xlabel("x")
         ax.set_ylabel("y")
     axes[0][0].legend(fontsize=8, loc="lower left")

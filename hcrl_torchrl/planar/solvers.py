@@ -12,6 +12,10 @@ ascent, step ``lr_lambda``), ``pid`` uses the PID multiplier (paper planar gains
 c <= 0 and -c <= 0, each with its own non-negative multiplier (a multiplier of shape [N, 2]); the
 Lagrangian term is (lambda_1 - lambda_2) c, so for the harmonic step the cost objective is s c with
 s = sign(lambda_1 - lambda_2) and multiplier |lambda_1 - lambda_2|. All three methods see exactly this.
+
+K inequality constraints (a problem whose ``c`` returns [..., K], :data:`~.problems.PROBLEMS_K`): one multiplier
+per start and constraint (shape [N, K]), each stepped on its own constraint value; lag and pid take
+d = grad f + sum_k lambda_k grad c_k, hlag the exact K-cost harmonic step (``harmonic_weights_k``, docs section 7).
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import torch
 from torch import Tensor
 
 from ..constraints import CONSTRAINTS, constraint_method
+from ..harmonic import batched_gram_matrix, harmonic_weights_k
 from ..validation import check_bool, check_number
 from .problems import PlanarProblem
 
@@ -86,22 +91,30 @@ def _multiplier(method: str, protocol: Protocol, shape):
 
 
 def run_method(problem: PlanarProblem, method: str, x0: Tensor, protocol: Protocol, *,
-               direction=None) -> dict[str, Tensor]:
+               direction=None, record_alpha: bool = False) -> dict[str, Tensor]:
     """Run one method from every start in ``x0`` [N, 2].
 
     Returns the trajectory ``path`` [T+1, N, 2], the multiplier used ``lambda`` [T, N], cos(grad f, grad c)
     ``cos`` [T, N] and, for hlag, ``norm_ratio`` = ||h|| / ||g_hat|| [T, N]. ``direction``, a callable
     ``(grad_f, grad_c, c, lam) -> d``, replaces the method's primal direction (for ablations; the
     multiplier is still the method's).
+
+    With K constraints (``c`` returns [..., K]) ``lambda`` is [T, N, K] (multiplier k steps on c_k), ``cos`` is
+    [T, N, K] (cos(grad f, grad c_k)), ``direction`` receives grad_c [N, K, 2], c [N, K] and lam [N, K], and with
+    ``record_alpha=True`` hlag also returns ``alpha`` [T, N, K+1], the dual weights of each step's harmonic solve
+    (index 0 the objective; the support is the active face), from a second solve on the same Gram.
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; available: {METHODS}")
     rule = constraint_method(method)
     n = x0.shape[0]
     equality = problem.kind == "eq"
-    multiplier = _multiplier(method, protocol, (n, 2) if equality else (n,))
+    vector = problem.vector  # K constraints: c [N, K], grad_c [N, K, 2], multiplier [N, K]
+    k = problem.num_constraints
+    record_alpha = record_alpha and vector and method == "hlag" and direction is None
+    multiplier = _multiplier(method, protocol, (n, 2) if equality else (n, k) if vector else (n,))
     x = x0.clone()
-    path, lambdas, cosines, ratios = [x.clone()], [], [], []
+    path, lambdas, cosines, ratios, alphas = [x.clone()], [], [], [], []
     for _ in range(protocol.iterations):
         _, grad_f, c, grad_c = problem.value_and_grad(x)
         lam = multiplier.value.to(x.dtype)
@@ -114,7 +127,12 @@ def run_method(problem: PlanarProblem, method: str, x0: Tensor, protocol: Protoc
             step_dir, ratio = rule.direction(grad_f, grad_c, lam, rho0=protocol.rho0, adaptive=protocol.adaptive_rho)
             if ratio is not None:
                 ratios.append(ratio)
-        cosines.append(torch.nn.functional.cosine_similarity(grad_f, grad_c, dim=-1))
+        if record_alpha:
+            grads = torch.cat([grad_f.unsqueeze(-2), grad_c], -2)
+            alphas.append(harmonic_weights_k(batched_gram_matrix(grads), lam, protocol.rho0,
+                                             adaptive=protocol.adaptive_rho).alpha)
+        cosines.append(torch.nn.functional.cosine_similarity(grad_f.unsqueeze(-2) if vector else grad_f, grad_c,
+                                                             dim=-1))
         x = x - protocol.lr_x * step_dir
         multiplier.update(torch.stack((c, -c), -1) if equality else c, 0.0)
         path.append(x.clone())
@@ -122,6 +140,8 @@ def run_method(problem: PlanarProblem, method: str, x0: Tensor, protocol: Protoc
     out = {"path": torch.stack(path), "lambda": torch.stack(lambdas), "cos": torch.stack(cosines)}
     if ratios:
         out["norm_ratio"] = torch.stack(ratios)  # ||h|| / ||g_hat|| per iteration and start
+    if alphas:
+        out["alpha"] = torch.stack(alphas)  # [T, N, K+1]
     return out
 
 
