@@ -30,17 +30,9 @@ def mlp(n_in: int, n_out: int, width: int = 256, depth: int = 3) -> nn.Sequentia
     return nn.Sequential(*layers, nn.Linear(size, n_out))
 
 
-def sac_actor_step(obs_dim: int = 17, act_dim: int = 6, batch: int = 256):
-    """(actor, losses, lambda): the paper's actor (3x256 GELU, tanh-Gaussian head) with frozen 3x256 reward and
-    cost critics; ``losses()`` gives SAC's reward and cost actor losses on one reparametrised action (the two
-    losses share the forward)."""
-    torch.manual_seed(0)
-    actor = mlp(obs_dim, 2 * act_dim)
-    q_r, q_c = mlp(obs_dim + act_dim, 1), mlp(obs_dim + act_dim, 1)
-    for p in [*q_r.parameters(), *q_c.parameters()]:
-        p.requires_grad_(False)  # the critics are frozen during the actor update, as in SAC
-    obs = torch.randn(batch, obs_dim)
-    lam, alpha = torch.tensor(0.5), 0.2
+def _sac_actor_losses(actor, obs, q_r, alpha, costs):
+    """``losses()``: SAC's reward actor loss and ``costs(sa, action)`` on one reparametrised action of ``actor``
+    at ``obs`` (the losses share the forward)."""
 
     def losses():
         loc, log_std = actor(obs).chunk(2, -1)
@@ -49,9 +41,31 @@ def sac_actor_step(obs_dim: int = 17, act_dim: int = 6, batch: int = 256):
         act = torch.tanh(pre)
         log_prob = (torch.distributions.Normal(loc, std).log_prob(pre) - torch.log1p(-act.pow(2) + 1e-6)).sum(-1)
         sa = torch.cat([obs, act], -1)
-        return (alpha * log_prob - q_r(sa).squeeze(-1)).mean(), q_c(sa).squeeze(-1).mean()
+        return (alpha * log_prob - q_r(sa).squeeze(-1)).mean(), costs(sa, act)
 
-    return actor, losses, lam
+    return losses
+
+
+def sac_actor_step(obs_dim: int = 17, act_dim: int = 6, batch: int = 256, *, two_costs: bool = False):
+    """(actor, losses, lambda): the paper's actor (3x256 GELU, tanh-Gaussian head) with frozen 3x256 reward and
+    cost critics; ``losses()`` gives SAC's reward and cost actor losses on one reparametrised action (the two
+    losses share the forward). ``two_costs``: (actor, losses, losses2, lambda2), ``losses2()`` the same reward loss
+    with a (2,) vector of cost losses on the same actor, critics and observations: the same cost critic's and a
+    second frozen critic's plus the action's energy, with multipliers ``lambda2`` (2,)."""
+    torch.manual_seed(0)
+    actor = mlp(obs_dim, 2 * act_dim)
+    q_r, q_c = mlp(obs_dim + act_dim, 1), mlp(obs_dim + act_dim, 1)
+    obs = torch.randn(batch, obs_dim)
+    q_c2 = mlp(obs_dim + act_dim, 1) if two_costs else None
+    for p in [*q_r.parameters(), *q_c.parameters(), *(q_c2.parameters() if two_costs else ())]:
+        p.requires_grad_(False)  # the critics are frozen during the actor update, as in SAC
+    lam, alpha = torch.tensor(0.5), 0.2
+    losses = _sac_actor_losses(actor, obs, q_r, alpha, lambda sa, act: q_c(sa).squeeze(-1).mean())
+    if not two_costs:
+        return actor, losses, lam
+    losses2 = _sac_actor_losses(actor, obs, q_r, alpha, lambda sa, act: torch.stack(
+        (q_c(sa).squeeze(-1).mean(), (act.pow(2).sum(-1) + q_c2(sa).squeeze(-1)).mean())))
+    return actor, losses, losses2, torch.stack((lam, 0.5 * lam + 0.1))
 
 
 def plain_step(losses, lam, optimizer):

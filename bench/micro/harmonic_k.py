@@ -28,7 +28,7 @@ import json
 import torch
 
 from bench.common.timing import interleave, per_call
-from bench.common.workloads import mlp, sac_actor_step
+from bench.common.workloads import sac_actor_step
 from hcrl_torchrl import HarmonicGradientOptimizerWrapper
 from hcrl_torchrl.harmonic import _weights_k_tensor, gram, gram_matrix, harmonic_weights, harmonic_weights_k
 
@@ -54,31 +54,9 @@ def bench_solve(repeats):
 
 
 def workload(batch=256):
-    """(actor, losses1, losses2, lam2): ``sac_actor_step`` itself (``losses1()``: bench.micro.harmonic's reward and
-    cost actor losses) and, on the same actor, critics and observations, ``losses2()``: the reward actor loss and a
-    (2,) vector of two cost actor losses, the first the same cost critic's, the second a second frozen critic's plus
-    the action's energy, one reparametrised action shared by all three."""
-    actor, losses1, lam = sac_actor_step(batch=batch)
-    torch.manual_seed(0)  # sac_actor_step's draws again: actor, reward and cost critics, observations
-    mlp(17, 12)
-    q_r, q_c = mlp(17 + 6, 1), mlp(17 + 6, 1)
-    obs = torch.randn(batch, 17)
-    q_c2 = mlp(17 + 6, 1)
-    for p in [*q_r.parameters(), *q_c.parameters(), *q_c2.parameters()]:
-        p.requires_grad_(False)
-    alpha = 0.2
-
-    def losses():
-        loc, log_std = actor(obs).chunk(2, -1)
-        std = log_std.clamp(-20, 0.5).exp()
-        pre = loc + std * torch.randn_like(loc)
-        act = torch.tanh(pre)
-        log_prob = (torch.distributions.Normal(loc, std).log_prob(pre) - torch.log1p(-act.pow(2) + 1e-6)).sum(-1)
-        sa = torch.cat([obs, act], -1)
-        costs = torch.stack((q_c(sa).squeeze(-1).mean(), (act.pow(2).sum(-1) + q_c2(sa).squeeze(-1)).mean()))
-        return (alpha * log_prob - q_r(sa).squeeze(-1)).mean(), costs
-
-    return actor, losses1, losses, torch.stack((lam, 0.5 * lam + 0.1))
+    """(actor, losses1, losses2, lam2): ``sac_actor_step`` (``losses1()``: bench.micro.harmonic's reward and cost
+    actor losses) and its ``two_costs`` variant on the same actor (``losses2()``: a (2,) vector of cost losses)."""
+    return sac_actor_step(batch=batch, two_costs=True)
 
 
 def bench_wrapper(repeats, batch=256):
