@@ -196,6 +196,15 @@ def _device(loss) -> torch.device:
     return next(loss.parameters()).device
 
 
+def _trainer(cls, agent, hooks, kwargs: dict):
+    """``cls(agent=agent, hooks=hooks, **kwargs)``; the collector is shut down when that fails."""
+    try:
+        return cls(agent=agent, hooks=hooks, **kwargs)
+    except Exception:
+        kwargs["collector"].shutdown()
+        raise
+
+
 def make_lagrangian_sac_trainer(*, agent: Mapping | None = None, hooks=None, **kwargs) -> LagrangianSACTrainer:
     """The ``trainer: lagrangian_sac`` entry: a :class:`~hcrl_torchrl.training.SACAgent` of the loss and replay
     buffer entries with ``agent``'s settings (defaults: conf/dsac_hlag.yaml's), in :class:`LagrangianSACTrainer`."""
@@ -211,11 +220,7 @@ def make_lagrangian_sac_trainer(*, agent: Mapping | None = None, hooks=None, **k
                            hook.warmup, _horizon(a, kwargs))
     sac = SACAgent(kwargs.pop("loss_module"), replay_buffer, settings, _rule(a, hook, 10), _device(loss))
     sac.cadence = hook.make_cadence(sac.loss, 10)
-    try:
-        return LagrangianSACTrainer(agent=sac, hooks=hooks, **kwargs)
-    except Exception:
-        collector.shutdown()
-        raise
+    return _trainer(LagrangianSACTrainer, sac, hooks, kwargs)
 
 
 def make_lagrangian_ppo_trainer(*, agent: Mapping | None = None, hooks=None, **kwargs) -> LagrangianPPOTrainer:
@@ -224,7 +229,7 @@ def make_lagrangian_ppo_trainer(*, agent: Mapping | None = None, hooks=None, **k
     kwargs = _build(kwargs, "lagrangian_ppo")
     a = _settings(agent, PPO_AGENT, "trainer.agent")
     hooks, hook = _multiplier_hook(hooks)
-    collector, loss = kwargs["collector"], kwargs["loss_module"]
+    loss = kwargs["loss_module"]
     if not hasattr(loss, "compute_advantages"):
         raise TypeError(f"trainer lagrangian_ppo needs a LagrangianPPOLoss, got {type(loss).__name__}")
     replay_buffer = kwargs.get("replay_buffer")
@@ -234,8 +239,4 @@ def make_lagrangian_ppo_trainer(*, agent: Mapping | None = None, hooks=None, **k
                            _horizon(a, kwargs))
     ppo = PPOAgent(kwargs.pop("loss_module"), settings, _rule(a, hook, 0), _device(loss))
     ppo.cadence = hook.make_cadence(ppo.loss, 0)
-    try:
-        return LagrangianPPOTrainer(agent=ppo, hooks=hooks, **kwargs)
-    except Exception:
-        collector.shutdown()
-        raise
+    return _trainer(LagrangianPPOTrainer, ppo, hooks, kwargs)
