@@ -15,7 +15,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from hcrl_torchrl.planar import PROBLEMS, Protocol, markdown_table, run_benchmark
+from hcrl_torchrl.planar import ALL_PROBLEMS, Protocol, markdown_table, run_benchmark
 from hcrl_torchrl.planar.plots import plot_distance, plot_trajectories
 
 
@@ -32,9 +32,9 @@ def _json_ready(obj):
 @hydra.main(config_path="../conf", config_name="planar", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     # check everything before any work: bad input fails here, and nothing written before is replaced
-    unknown = [p for p in cfg.problems if p not in PROBLEMS]
+    unknown = [p for p in cfg.problems if p not in ALL_PROBLEMS]
     if unknown:
-        raise ValueError(f"unknown problems {unknown}; available: {sorted(PROBLEMS)}")
+        raise ValueError(f"unknown problems {unknown}; available: {sorted(ALL_PROBLEMS)}")
     protocol = Protocol.from_dict(OmegaConf.to_container(cfg.protocol, resolve=True))
     if not isinstance(cfg.seeds, int) or cfg.seeds < 1:
         raise ValueError(f"seeds (the number of starting points) must be an integer >= 1, got {cfg.seeds!r}")
