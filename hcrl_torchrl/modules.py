@@ -72,17 +72,20 @@ def _actor(obs_dim, action_dim, num_cells, activation, low, high, obs_key) -> Pr
 
 def make_sac_models(obs_dim: int, action_dim: int, *, num_cells: Sequence[int] = (256, 256, 256),
                     activation=nn.GELU, distributional: bool = True, low: float = -1.0, high: float = 1.0,
-                    obs_key="observation"):
-    """(actor, reward critic, cost critic) for :class:`~hcrl_torchrl.objectives.LagrangianSACLoss`."""
+                    obs_key="observation", num_costs: int = 1):
+    """(actor, reward critic, cost critic) for :class:`~hcrl_torchrl.objectives.LagrangianSACLoss`; the cost
+    critic has ``num_costs`` outputs (one value per cost; distributional: one mean and one std per cost, the
+    last layer's first ``num_costs`` units the means, the next ``num_costs`` the stds)."""
 
-    def critic(prefix: str):
+    def critic(prefix: str, outputs: int = 1):
         keys = [f"state_action_{prefix}value"] + ([f"state_action_{prefix}value_std"] if distributional else [])
-        net = _mlp(obs_dim + action_dim, 2 if distributional else 1, num_cells, activation)
+        net = _mlp(obs_dim + action_dim, 2 * outputs if distributional else outputs, num_cells, activation)
         if distributional:
             net = _MLPHead(net, GaussianParams("softplus"))
         return ValueOperator(net, in_keys=[obs_key, "action"], out_keys=keys)
 
-    return _actor(obs_dim, action_dim, num_cells, activation, low, high, obs_key), critic(""), critic("cost_")
+    return (_actor(obs_dim, action_dim, num_cells, activation, low, high, obs_key), critic(""),
+            critic("cost_", num_costs))
 
 
 def make_ppo_models(obs_dim: int, action_dim: int, *, num_cells: Sequence[int] = (256, 256, 256),

@@ -84,6 +84,14 @@ def _critic_output(out: TensorDictBase, key, name: str, *, std_of=None) -> Tenso
     return value
 
 
+def _last_linear_width(module: torch.nn.Module) -> int | None:
+    """The output width of the last ``nn.Linear`` of ``module`` (None without one)."""
+    width = None
+    for sub in module.modules():
+        if isinstance(sub, torch.nn.Linear):
+            width = sub.out_features
+    return width
+
 
 class _FastActorDraw(NamedTuple):
     """The actor's shortcut draw: its (loc, scale) ``network``, the ``observation_key`` it reads and the
@@ -141,7 +149,16 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
             the reward critic; SAC-Lag implementations such as OmniSafe's use one).
         multiplier: a :class:`~hcrl_torchrl.LagrangeMultiplier` or :class:`~hcrl_torchrl.PIDLagrangeMultiplier`.
         cost_limit: d >= 0 (paper main tables: 0), in the units of J_c, the mean undiscounted episode cost
-            that :meth:`update_multiplier` takes.
+            that :meth:`update_multiplier` takes (with K costs: one number, or K).
+
+    **K cost objectives.** A multiplier of shape (K,) (``LagrangeMultiplier(..., shape=(K,))``) makes the loss
+    carry K costs: the data's ``("next", "cost")`` is [..., K]; ONE cost critic with K outputs (a mean, and for
+    DSAC-T a std, per cost: ``make_sac_models(..., num_costs=K)``), copied into ``num_cost_qvalue_nets`` nets;
+    every cost column is the one-cost loss of that cost: its targets, its sampled return (the critic picked per
+    column), its DSAC-T surrogate with a ``cost_sigma_bar`` of shape (num_cost_qvalue_nets, K) (one moving average
+    per net and per column). ``actor_cost``, ``lagrange`` and ``discounted_cost_estimate`` are (K,),
+    ``loss_actor_penalty`` is sum_k lambda_k actor_cost[k] and ``loss_qvalue_cost`` the *sum* of the columns'
+    critic losses. K = 1 (a 0-d or (1,) multiplier) takes the one-cost code path unchanged.
 
     Example:
         >>> from hcrl_torchrl.modules import make_sac_models
@@ -178,6 +195,7 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
     reward_objective_keys = ["loss_actor"]
     cost_objective_key = "actor_cost"
     penalty_key = "loss_actor_penalty"
+    supports_vector_costs = True
 
     actor_network: TensorDictModule
     qvalue_network: TensorDictModule
@@ -246,6 +264,14 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
             raise ValueError(f"min_alpha ({min_alpha!r}) must be <= max_alpha ({max_alpha!r})")
         super().__init__()
         self._init_lagrangian(multiplier, cost_limit)
+        one_cost_width = 2 if critic == "dsac-t" else 1
+        if self.num_costs > 1 and _last_linear_width(cost_qvalue_network) == one_cost_width:
+            what = "a mean and a std" if critic == "dsac-t" else "one value"
+            raise ValueError(
+                f"LagrangianSACLoss needs a scalar multiplier (one cost objective) with a one-cost "
+                f"cost_qvalue_network, got shape {tuple(multiplier.value.shape)}: the cost critic's last linear layer "
+                f"has {one_cost_width} output(s) ({what} of one cost); for K = {self.num_costs} costs build it with "
+                f"K outputs (make_sac_models(..., num_costs={self.num_costs}))")
         self.critic = critic
         self.cost_reduction = cost_reduction
         self.num_qvalue_nets, self.num_cost_qvalue_nets = num_qvalue_nets, num_cost_qvalue_nets
@@ -285,7 +311,9 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
                              torch.tensor(math.nan if self._auto_entropy else float(target_entropy), device=device))
         # moving averages of each critic's batch-mean std (DSAC-T); NaN until the first batch
         self.register_buffer("sigma_bar", torch.full((num_qvalue_nets,), math.nan, device=device))
-        self.register_buffer("cost_sigma_bar", torch.full((num_cost_qvalue_nets,), math.nan, device=device))
+        # (with K costs, one per net and per cost column: (num_cost_qvalue_nets, K))
+        self.register_buffer("cost_sigma_bar", torch.full((num_cost_qvalue_nets,) if self.num_costs == 1 else
+                                                          (num_cost_qvalue_nets, self.num_costs), math.nan, device=device))
         self._compiled_qvalue_loss = None  # set by compile_critic_loss
         self._make_vmap()
         # the CPU paths (bench.micro.ensemble): critic ensembles evaluated member by member, and a TanhNormal
@@ -416,7 +444,8 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
 
     def _critic_outputs(self, objective: str, params, tensordict: TensorDictBase, action: Tensor):
         """(mean, std or None) of the ``"reward"`` or ``"cost"`` critic ensemble with ``params``, each
-        [num_qvalue_nets or num_cost_qvalue_nets, *batch], for ``action`` at the states of ``tensordict``."""
+        [num_qvalue_nets or num_cost_qvalue_nets, *batch] (the cost critic's with K costs:
+        [num_cost_qvalue_nets, *batch, K]), for ``action`` at the states of ``tensordict``."""
         keys = self.tensor_keys
         loop = self._use_loop(params)
         if objective == "reward":
@@ -429,9 +458,28 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         td.set(keys.action, action)
         out = vmap_fn(td, params)
         name = "qvalue_network" if objective == "reward" else "cost_qvalue_network"
+        if objective == "cost" and self.num_costs > 1:  # K columns, one per cost: kept
+            mean = self._cost_columns(_critic_output(out, mean_key, name), mean_key)
+            std = (self._cost_columns(_critic_output(out, std_key, name, std_of=mean_key), std_key)
+                   if self.critic == "dsac-t" else None)
+            return mean, std
         mean = _critic_output(out, mean_key, name).squeeze(-1)
         std = _critic_output(out, std_key, name, std_of=mean_key).squeeze(-1) if self.critic == "dsac-t" else None
         return mean, std
+
+    def _cost_columns(self, value: Tensor, key) -> Tensor:
+        """``value`` [..., K] of the cost critic with K costs, or a ValueError naming its shape."""
+        if value.shape[-1] != self.num_costs:
+            raise ValueError(f"cost_qvalue_network wrote {key!r} of shape {tuple(value.shape)} (ensemble first): "
+                             f"{self.num_costs} columns expected, one per cost of the multiplier of shape "
+                             f"({self.num_costs},) (make_sac_models(..., num_costs={self.num_costs}))")
+        return value
+
+    def _reduce_columns(self, per_sample: Tensor, tensordict: TensorDictBase, weights: Tensor | None) -> Tensor:
+        """The K costs' per-sample entries [*batch, K], each column reduced over the samples as ``_reduce_loss``
+        reduces the one-cost entry [*batch]: (K,)."""
+        return torch.stack([self._reduce_loss(per_sample[..., k], tensordict, weights=weights)
+                            for k in range(self.num_costs)])
 
     @property
     @_cache_values
@@ -455,14 +503,18 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         q, _ = self._critic_outputs("reward", self._detached_qvalue_params, tensordict, action)
         qc, _ = self._critic_outputs("cost", self._detached_cost_qvalue_params, tensordict, action)
         loss_actor = self._reduce_loss(self._alpha * log_prob - q.min(0).values, tensordict, weights=weights)
-        loss_cost = self._reduce_loss(self._reduce_cost(qc), tensordict, weights=weights)
+        if self.num_costs == 1:
+            loss_cost = self._reduce_loss(self._reduce_cost(qc), tensordict, weights=weights)
+        else:  # (K,): each column as the one-cost loss of that cost
+            loss_cost = self._reduce_columns(self._reduce_cost(qc), tensordict, weights)
         return loss_actor, loss_cost, {"log_prob": log_prob.detach()}
 
     def alpha_loss(self, log_prob: Tensor) -> Tensor:
         return self._reduce_loss(-self.log_alpha * (log_prob + self.target_entropy))
 
     def _targets(self, next_td: TensorDictBase, reward: Tensor, cost: Tensor, not_terminal: Tensor):
-        """TD targets (no grad): reward (y_q, y_z) and cost (y_q, y_z); y_z is None for critic="sac"."""
+        """TD targets (no grad): reward (y_q, y_z) and cost (y_q, y_z); y_z is None for critic="sac". With K
+        costs, ``cost`` and the cost targets are [*batch, K], each column that cost's one-cost target."""
         actor_params = self.target_actor_network_params if self.delay_actor else self.actor_network_params
         next_action, next_log_prob = self._sample(next_td, actor_params)
         q_params, qc_params = ((self.target_qvalue_network_params, self.target_cost_qvalue_network_params)
@@ -470,12 +522,13 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         q, std = self._critic_outputs("reward", q_params, next_td, next_action)
         qc, stdc = self._critic_outputs("cost", qc_params, next_td, next_action)
         entropy_term = self._alpha * next_log_prob
+        cost_not_terminal = not_terminal if self.num_costs == 1 else not_terminal.unsqueeze(-1)
         if self.critic == "sac":
             y_q = reward + self.gamma * not_terminal * (q.min(0).values - entropy_term)
-            y_c = cost + self.cost_gamma * not_terminal * self._reduce_cost(qc)
+            y_c = cost + self.cost_gamma * cost_not_terminal * self._reduce_cost(qc)
             return (y_q, None), (y_c, None)
 
-        def sampled_return(mean, sd, pick):
+        def sampled_return(mean, sd, pick):  # (with K columns: the critic picked per column)
             z = torch.randn_like(mean).clamp(-self.clip_z, self.clip_z)
             returns = mean + z * sd
             if pick == "mean":
@@ -487,25 +540,34 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         z_c = sampled_return(qc, stdc, self.cost_reduction)
         y_q = reward + self.gamma * not_terminal * (q.min(0).values - entropy_term)
         y_z = reward + self.gamma * not_terminal * (z_r - entropy_term)
-        yc_q = cost + self.cost_gamma * not_terminal * self._reduce_cost(qc)
-        yc_z = cost + self.cost_gamma * not_terminal * z_c
+        yc_q = cost + self.cost_gamma * cost_not_terminal * self._reduce_cost(qc)
+        yc_z = cost + self.cost_gamma * cost_not_terminal * z_c
         return (y_q, y_z), (yc_q, yc_z)
 
     @torch.no_grad()
     def _update_sigma_bar(self, buffer: Tensor, std: Tensor) -> Tensor:
         """DSAC-T's moving average of each critic's batch-mean std, moved only in training mode: a forward of
-        a loss in ``eval()`` mode (logging, evaluation) reads it and leaves it as it was."""
-        batch_mean = std.detach().reshape(std.shape[0], -1).mean(-1)
+        a loss in ``eval()`` mode (logging, evaluation) reads it and leaves it as it was. With K costs (a buffer
+        (nets, K), ``std`` [nets, *batch, K]): one average per critic and per cost column."""
+        if buffer.ndim == 2:
+            batch_mean = std.detach().reshape(std.shape[0], -1, std.shape[-1]).mean(1)
+        else:
+            batch_mean = std.detach().reshape(std.shape[0], -1).mean(-1)
         if not self.training:
             return torch.where(torch.isnan(buffer), batch_mean, buffer)
         buffer.copy_(torch.where(torch.isnan(buffer), batch_mean, (1 - self.tau_b) * buffer + self.tau_b * batch_mean))
         return buffer
 
     def _critic_loss(self, mean: Tensor, std: Tensor | None, y: tuple, sigma_bar: Tensor) -> Tensor:
-        """Per-sample loss summed over the ensemble."""
+        """Per-sample loss summed over the ensemble ([*batch], or [*batch, K] for K cost columns)."""
         y_q, y_z = y
         if self.critic == "sac":
             return distance_loss(mean, y_q.expand_as(mean), loss_function=self.loss_function).sum(0)
+        if sigma_bar.ndim == 2:  # K cost columns: sigma_bar (nets, K) against mean [nets, *batch, K]
+            sb = self._update_sigma_bar(sigma_bar, std).reshape(sigma_bar.shape[0], *([1] * (mean.ndim - 2)),
+                                                                 sigma_bar.shape[1])
+            return dsac_t_critic_surrogate(mean, std, y_q, y_z, sb, epsilon=self.epsilon,
+                                           clip_bound=self.clip_bound).sum(0)
         sb = self._update_sigma_bar(sigma_bar, std).reshape(-1, *([1] * (mean.ndim - 1)))
         return dsac_t_critic_surrogate(mean, std, y_q, y_z, sb, epsilon=self.epsilon,
                                        clip_bound=self.clip_bound).sum(0)
@@ -519,7 +581,8 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         return self
 
     def qvalue_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor, dict]:
-        """``loss_qvalue`` and ``loss_qvalue_cost`` (DSAC-T surrogates or twin-Q TD losses)."""
+        """``loss_qvalue`` and ``loss_qvalue_cost`` (DSAC-T surrogates or twin-Q TD losses; with K costs,
+        ``loss_qvalue_cost`` is the sum over the K columns of each column's one-cost loss)."""
         compiled = self._compiled_qvalue_loss
         if compiled is not None and not torch.compiler.is_compiling():
             return compiled(self, tensordict)
@@ -527,7 +590,16 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         keys = self.tensor_keys
         nxt = tensordict.get("next")
         reward = _required(nxt, keys.reward, "reward").squeeze(-1)
-        cost = _required(nxt, keys.cost, "cost").squeeze(-1).to(reward.dtype)
+        cost = _required(nxt, keys.cost, "cost")
+        if self.num_costs == 1:
+            cost = cost.squeeze(-1).to(reward.dtype)
+        else:
+            if cost.shape[-1] != self.num_costs or cost.shape[:-1] != reward.shape:
+                raise ValueError(
+                    f"('next', {keys.cost!r}) has shape {tuple(cost.shape)}: {cost.shape[-1]} cost column(s), but the "
+                    f"multiplier has shape ({self.num_costs},): [*batch, {self.num_costs}] expected (batch "
+                    f"{tuple(reward.shape)}), one column per cost objective")
+            cost = cost.to(reward.dtype)
         not_terminal = (~_required(nxt, keys.terminated, "terminated").squeeze(-1)).to(reward.dtype)
         with torch.no_grad():
             y_r, y_c = self._targets(nxt.copy(), reward, cost, not_terminal)
@@ -535,7 +607,12 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         q, std = self._critic_outputs("reward", self.qvalue_network_params, tensordict, action)
         qc, stdc = self._critic_outputs("cost", self.cost_qvalue_network_params, tensordict, action)
         loss_q = self._reduce_loss(self._critic_loss(q, std, y_r, self.sigma_bar), tensordict, weights=weights)
-        loss_qc = self._reduce_loss(self._critic_loss(qc, stdc, y_c, self.cost_sigma_bar), tensordict, weights=weights)
+        if self.num_costs == 1:
+            loss_qc = self._reduce_loss(self._critic_loss(qc, stdc, y_c, self.cost_sigma_bar), tensordict,
+                                        weights=weights)
+        else:  # each column's one-cost loss, summed: every column's head trained as its own loss would train it
+            loss_qc = self._reduce_columns(self._critic_loss(qc, stdc, y_c, self.cost_sigma_bar), tensordict,
+                                           weights).sum()
         td_error = (q.detach() - y_r[0].unsqueeze(0)).abs().max(0).values
         return loss_q, loss_qc, {"td_error": td_error}
 
@@ -550,7 +627,8 @@ class LagrangianSACLoss(LagrangianMixin, LossModule):
         out = TensorDict(
             {
                 "loss_actor": loss_actor,
-                "loss_actor_penalty": lagrange * loss_cost,
+                # with K costs: sum_k lambda_k actor_cost[k]
+                "loss_actor_penalty": lagrange * loss_cost if self.num_costs == 1 else (lagrange * loss_cost).sum(),
                 "actor_cost": loss_cost,
                 "loss_qvalue": loss_q,
                 "loss_qvalue_cost": loss_qc,
