@@ -29,6 +29,7 @@ from ..multipliers import Multiplier
 from ..schedules import linear
 from ..objectives import LagrangianPPOLoss, LagrangianSACLoss, finished_episode_cost
 from .components import is_prioritized, make_collector, make_replay_buffer
+from .ppo_step import CompiledPPOStep
 
 __all__ = ["ActorRule", "CPOAgent", "PPOAgent", "PPOSettings", "SACAgent", "SACSettings", "make_agent", "make_multiplier", "make_onpolicy_agent",
            "penalized_reward"]
@@ -407,6 +408,9 @@ class PPOAgent(_Agent):
         # AOTAutograd's donated buffers off there: a harmonic step runs the compiled backward more than once)
         self.compiled = settings.compile
         self._loss_forward = torch.compile(self.loss) if self.compiled else self.loss
+        # compile: the whole minibatch update (forward, backward, harmonic solve) as one compiled graph where it
+        # applies (ppo_step.CompiledPPOStep; it declines to the path above, the reason logged once)
+        self._compiled_step = CompiledPPOStep(self) if self.compiled else None
         self.schedule_frames = settings.schedule_frames
         self.replay_buffer = None  # on-policy: nothing is kept between batches
 
@@ -461,8 +465,8 @@ class PPOAgent(_Agent):
         """Minibatch epochs: both critics, and the actor by the constraint rule when ``actor``."""
         metrics = _Mean()
         for _ in range(self.epochs):
-            for idx in torch.randperm(flat.shape[0], device=flat.device).split(self.minibatch):
-                metrics.add(self.minibatch_step(flat[idx], actor=actor))
+            for minibatch in epoch_minibatches(flat, self.minibatch):
+                metrics.add(self.minibatch_step(minibatch, actor=actor))
         return metrics.result()
 
     def minibatch_step(self, minibatch: TensorDictBase, *, actor: bool = True) -> dict[str, torch.Tensor]:
@@ -471,6 +475,13 @@ class PPOAgent(_Agent):
         returns the update's metrics (tensors, no device sync)."""
         if actor:  # Algorithm 1's iteration: lambda steps, then the minibatch's g_r, g_c and policy step
             self.cadence.on_update()
+        if actor and self._compiled_step is not None:
+            metrics = self._compiled_step.step(minibatch)  # None: declined, the gradients zeroed, nothing stepped
+            if metrics is not None:
+                self.optimizer.step()
+                return metrics
+            if self._compiled_step.compile_failed and self.compiled:  # compiling fails here: fully eager from now
+                self.compiled, self._loss_forward = False, self.loss
         self.optimizer.zero_grad(set_to_none=True)
         # compiled: AOTAutograd's donated buffers off while the graphs are built, the backward included
         # (built at its first call; with donated buffers a compiled backward may run only once)
@@ -487,6 +498,13 @@ class PPOAgent(_Agent):
         self.optimizer.step()  # after every backward (one grouped Adam step)
         return {**{key: out[key].detach() for key in ("loss_objective", "objective_cost", "loss_critic",
                                                       "loss_critic_cost", "kl_approx")}, **stats}
+
+
+def epoch_minibatches(flat: TensorDictBase, size: int):
+    """One epoch's minibatches of ``flat``: one permutation (``torch.randperm``, the same draw as before), one
+    index of the whole batch by it, then views of ``size`` rows each (the last one shorter): the same rows in
+    the same order as ``flat[idx] for idx in torch.randperm(n).split(size)``, without an index per minibatch."""
+    return flat[torch.randperm(flat.shape[0], device=flat.device)].split(size)
 
 
 def _no_donated_buffers():

@@ -1,0 +1,153 @@
+"""The PPO minibatch update as one compiled graph (hcrl_torchrl.training.ppo_step) and the epoch's minibatch data
+path (one permutation and one index per epoch): the same updates as eager, declines that fall back to eager."""
+
+import logging
+
+import pytest
+import torch
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from hcrl_torchrl import fastpath
+from hcrl_torchrl.envs import make_env
+from hcrl_torchrl.training import ActorRule, PPOAgent, PPOSettings
+from hcrl_torchrl.training import ppo_step
+from hcrl_torchrl.training.agents import epoch_minibatches
+from tests.test_config import config
+
+SMALL = ("agent.num_cells=[32,32]", "agent.epochs=2", "device=cpu")
+
+
+@pytest.fixture(scope="module")
+def env():
+    return make_env("SafetyHopperVelocity-v1", seed=0, num_envs=2)
+
+
+def _agent(env, constraint, compiled, *extra):
+    cfg = config("ppo_hlag", f"constraint={constraint}", *SMALL, f"agent.compile={str(compiled).lower()}", *extra)
+    torch.manual_seed(0)
+    return PPOAgent.from_cfg(cfg, env, torch.device("cpu"))
+
+
+@pytest.fixture(scope="module")
+def data(env):
+    agent = _agent(env, "lag", False)
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        return env.rollout(64, agent.exploration_policy, break_when_any_done=False)  # 128 frames
+
+
+def _params(agent):
+    return [p.detach().clone() for p in agent.loss.parameters()]
+
+
+def _update(agent, data, seed=1):
+    torch.manual_seed(seed)  # the minibatch order
+    return agent.update(data.clone())
+
+
+# --- the data path (fast) ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("size", [32, 48])  # 48: a shorter last minibatch (128 = 48 + 48 + 32)
+def test_epoch_minibatches_are_the_per_minibatch_indexing(data, size):
+    flat = data.reshape(-1)
+    torch.manual_seed(3)
+    old = [flat[idx] for idx in torch.randperm(flat.shape[0]).split(size)]
+    state_old = torch.get_rng_state()
+    torch.manual_seed(3)
+    new = list(epoch_minibatches(flat, size))
+    assert torch.equal(torch.get_rng_state(), state_old)  # the same draws from the generator
+    assert len(new) == len(old)
+    for a, b in zip(old, new):
+        assert a.batch_size == b.batch_size and set(a.keys(True, True)) == set(b.keys(True, True))
+        for key in a.keys(True, True):
+            assert torch.equal(a.get(key), b.get(key)), key
+
+
+@pytest.mark.parametrize("constraint", ["lag", "hlag"])
+def test_fit_is_bit_identical_to_the_per_minibatch_loop(env, data, constraint):
+    """Two epochs of the new data path give bit for bit the parameters of the former loop
+    (``flat[idx]`` for ``idx`` in ``torch.randperm(n).split(mb)``)."""
+    new = _agent(env, constraint, False, "agent.minibatch_size=48")
+    _update(new, data)
+    old = _agent(env, constraint, False, "agent.minibatch_size=48")
+    batch = data.clone()
+    torch.manual_seed(1)
+    old.advantages(batch)
+    flat = batch.reshape(-1)
+    for _ in range(old.epochs):
+        for idx in torch.randperm(flat.shape[0]).split(old.minibatch):
+            old.minibatch_step(flat[idx], actor=True)
+    for a, b in zip(_params(old), _params(new)):
+        assert torch.equal(a, b)
+
+
+# --- declines (fast: nothing compiles) -----------------------------------------------------------------------
+@pytest.mark.parametrize("rule", [ActorRule("hlag", normalize=True), ActorRule("hlag", inactive_step="lagrangian")])
+def test_unsupported_combination_declines_with_its_reason(env, rule, caplog):
+    loss = PPOAgent.loss_from_cfg(config("ppo_hlag", *SMALL), env, "cpu")
+    with caplog.at_level(logging.WARNING, logger="hcrl_torchrl.fastpath"):
+        agent = PPOAgent(loss, PPOSettings(compile=True), rule)
+    step = agent._compiled_step
+    assert not step.active and step.decision.reason
+    assert sum("PPO compiled minibatch step declined" in r.getMessage() for r in caplog.records) == 1
+    assert step.step(None) is None  # declined: the agent's path runs (nothing traced, nothing raised)
+
+
+def test_declining_context_and_upstream_pin_decline(env, monkeypatch):
+    with fastpath.declining():
+        assert not _agent(env, "lag", True)._compiled_step.active
+    monkeypatch.setattr(ppo_step, "CLIP_PPO_PIN", fastpath.UpstreamPin("x", lambda: [_agent], {"0"}, "nothing"))
+    step = _agent(env, "lag", True)._compiled_step
+    assert not step.active and "not the code this shortcut mirrors" in step.decision.reason
+
+
+@pytest.mark.parametrize("constraint", ["lag", "hlag"])
+def test_compile_failure_falls_back_to_eager_with_equal_results(env, data, constraint, monkeypatch, caplog):
+    """torch.compile made impossible: the first update logs the reason once and every update is eager's, bit
+    for bit (nothing had stepped when compiling failed)."""
+    def impossible(body):
+        def compiled(*args):  # what a missing C++ compiler does: the first call, which compiles, raises
+            raise RuntimeError("no compiler on this platform")
+        return compiled
+
+    monkeypatch.setattr(ppo_step.CompiledPPOStep, "_compile", staticmethod(impossible))
+    eager = _agent(env, constraint, False, "agent.minibatch_size=32")
+    metrics_e = _update(eager, data)
+    with caplog.at_level(logging.WARNING, logger="hcrl_torchrl.fastpath"):
+        agent = _agent(env, constraint, True, "agent.minibatch_size=32")
+        metrics_c = _update(agent, data)
+    messages = [r.getMessage() for r in caplog.records if "PPO compiled minibatch step declined" in r.getMessage()]
+    assert len(messages) == 1 and "no compiler on this platform" in messages[0]
+    assert not agent._compiled_step.active and not agent.compiled
+    for a, b in zip(_params(eager), _params(agent)):
+        assert torch.equal(a, b)
+    assert metrics_e.keys() == metrics_c.keys()
+
+
+# --- the compiled step (slow: compiling takes tens of seconds on 2 cores) -----------------------------------
+def _relative(a, b):
+    a = torch.cat([t.flatten() for t in a])
+    b = torch.cat([t.flatten() for t in b])
+    return float((a - b).norm() / a.norm())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("constraint", ["lag", "hlag"])
+def test_compiled_step_matches_eager_after_two_epochs(env, data, constraint):
+    import torch._dynamo
+
+    torch._dynamo.reset()
+    eager = _agent(env, constraint, False, "agent.minibatch_size=32")
+    initial = _params(eager)
+    metrics_e = _update(eager, data)
+    compiled = _agent(env, constraint, True, "agent.minibatch_size=32")
+    metrics_c = _update(compiled, data)
+    step = compiled._compiled_step
+    assert step.active and step.calls == 2 * 4, step.decision  # every update of both epochs ran compiled
+    assert _relative(_params(eager), initial) > 1e-4  # the updates moved the weights
+    for a, b in zip(_params(eager), _params(compiled)):
+        assert float((a - b).norm()) <= 1e-5 * max(float(a.norm()), 1e-6)
+    assert _relative(_params(eager), _params(compiled)) <= 1e-5
+    assert metrics_e.keys() == metrics_c.keys()
+    for key in metrics_e:
+        torch.testing.assert_close(metrics_c[key].float(), metrics_e[key].float(), rtol=1e-4, atol=1e-5)
+    if constraint == "hlag":
+        assert set(compiled.harmonic.last_stats) >= {"alpha", "cos", "rho", "finite"}
