@@ -128,7 +128,7 @@ def _cfg(*overrides):
                                               "agent.num_cells=[8]", *overrides])
 
 
-def test_ppo_lag_with_two_constraints_steps_both_multipliers_and_dsac_refuses_them():
+def test_ppo_lag_with_two_constraints_steps_both_multipliers_and_other_methods_refuse_them():
     from hcrl_torchrl.training import PPOAgent
     from hcrl_torchrl.training.agents import num_costs
     from hcrl_torchrl.training.components import make_training_env
@@ -145,8 +145,9 @@ def test_ppo_lag_with_two_constraints_steps_both_multipliers_and_dsac_refuses_th
     assert after.shape == (2,)
     assert after[1] < before[1]  # the energy of an episode is far below 1,000: its lambda falls
     assert agent.cadence.window.value.shape == (2,)
-    with pytest.raises(ValueError, match=r"the env has 2 cost components .*dsac with constraint=lag takes one"):
-        num_costs(cfg, env, "dsac")
+    assert num_costs(cfg, env, "dsac") == 2  # DSAC takes them too (tests/test_sac_vector_costs.py)
+    with pytest.raises(ValueError, match=r"the env has 2 cost components .*ppo with constraint=rcpo takes one"):
+        num_costs(_cfg("constraint=rcpo"), env, "ppo")
     with pytest.raises(ValueError, match=r"cost_limit\[1\] must be"):
         from hcrl_torchrl.training.config import check_config
 

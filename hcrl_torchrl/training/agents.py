@@ -45,15 +45,20 @@ def make_multiplier(cfg: DictConfig, num_costs: int = 1) -> Multiplier:
     return constraint_method(cfg.constraint.name).make_multiplier(cfg.constraint, () if num_costs == 1 else (num_costs,))
 
 
+def _cost_limit(cfg: DictConfig):
+    """``cfg.cost_limit``: a number, or a list of one limit per cost component."""
+    return list(cfg.cost_limit) if isinstance(cfg.cost_limit, (list, ListConfig)) else cfg.cost_limit
+
+
 def num_costs(cfg: DictConfig, env, algorithm: str) -> int:
     """K, the env's cost components (the last dimension of its ``cost`` spec: 1 for every task, more with a
     transform such as ``action_energy_cost``); a ValueError when the method or algorithm takes one cost only."""
     spec = env.reward_spec["cost"]
     count = int(spec.shape[-1]) if len(spec.shape) else 1
-    if count > 1 and (algorithm != "ppo" or cfg.constraint.name not in VECTOR_COST_METHODS):
+    if count > 1 and (algorithm not in ("ppo", "dsac") or cfg.constraint.name not in VECTOR_COST_METHODS):
         raise ValueError(f"the env has {count} cost components (cost spec {tuple(spec.shape)}): "
                          f"{algorithm} with constraint={cfg.constraint.name} takes one; several costs are taken by "
-                         f"ppo with constraint in {VECTOR_COST_METHODS}")
+                         f"ppo or dsac with constraint in {VECTOR_COST_METHODS}")
     return count
 
 
@@ -298,12 +303,12 @@ class SACAgent(_Agent):
         """The agent of the DSAC script's config (``agent.*``, ``constraint``, ``replay_buffer``) for ``env``."""
         a = cfg.agent
         obs_dim, act_dim = _dims(env)
-        num_costs(cfg, env, "dsac")  # one cost (refuses an env with several components)
+        costs = num_costs(cfg, env, "dsac")
         actor, critic, cost_critic = make_sac_models(obs_dim, act_dim, num_cells=list(a.num_cells),
                                                      activation=_activation(a),
-                                                     distributional=a.critic == "dsac-t")
-        loss = LagrangianSACLoss(actor, critic, cost_critic, multiplier=make_multiplier(cfg),
-                                 cost_limit=cfg.cost_limit, critic=a.critic, gamma=a.gamma,
+                                                     distributional=a.critic == "dsac-t", num_costs=costs)
+        loss = LagrangianSACLoss(actor, critic, cost_critic, multiplier=make_multiplier(cfg, costs),
+                                 cost_limit=_cost_limit(cfg), critic=a.critic, gamma=a.gamma,
                                  num_cost_qvalue_nets=a.get("num_cost_qvalue_nets")).to(device)
         return cls(loss, make_replay_buffer(cfg, device), SACSettings.from_cfg(cfg), ActorRule.from_cfg(cfg), device)
 
@@ -422,9 +427,8 @@ class PPOAgent(_Agent):
         costs = num_costs(cfg, env, "ppo")
         actor, critic, cost_critic = make_ppo_models(obs_dim, act_dim, num_cells=list(a.num_cells),
                                                      activation=_activation(a), num_costs=costs)
-        cost_limit = list(cfg.cost_limit) if isinstance(cfg.cost_limit, (list, ListConfig)) else cfg.cost_limit
         loss = LagrangianPPOLoss(actor, critic, cost_critic, multiplier=make_multiplier(cfg, costs),
-                                 cost_limit=cost_limit, clip_epsilon=a.clip_epsilon,
+                                 cost_limit=_cost_limit(cfg), clip_epsilon=a.clip_epsilon,
                                  entropy_coeff=a.entropy_coeff, cost_gamma=a.gamma, cost_lmbda=a.lmbda,
                                  # no bonus at coefficient 0: its Monte-Carlo entropy estimate (a TanhNormal
                                  # has no closed form) would be computed and differentiated for nothing
