@@ -384,3 +384,22 @@ def test_a_config_built_on_the_example_composes_and_switches_env(tmp_path):
 def test_multi_sync_collector_needs_num_workers(tmp_path):
     cfg = _compose("dsac_hlag", ["collector=multi_sync", "collector.num_workers=2"])
     assert cfg.collector.num_workers == 2 and cfg.collector._target_.endswith("MultiSyncCollector")
+
+
+def test_torchrl_train_py_trains_with_two_constraints(tmp_path):
+    """The energy cost transform, a two-output cost critic and a (2,) multiplier through TorchRL's unmodified
+    train.py: both multipliers are logged and each moves against its own limit."""
+    (tmp_path / "config").mkdir()
+    (tmp_path / "train.py").write_text(TORCHRL_TRAIN_PY)
+    run_dir = tmp_path / "run"
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "HYDRA_FULL_ERROR": "1"}
+    cmd = [sys.executable, "train.py", "--config-dir", str(CONF), "--config-name", "ppo_hlag", *TINY,
+           *OVERRIDES["ppo_hlag"], "+transform@training_env.transform=action_energy_cost",
+           "models.cost_value.num_costs=2", "loss.multiplier.shape=[2]", "loss.cost_limit=[0.37,1000]",
+           f"hydra.run.dir={run_dir}"]
+    proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    scalars = _scalars(run_dir)
+    assert {"lagrange_0", "lagrange_1", "episode_cost_1", "objective_cost_1", "harmonic_weights_2"} <= set(scalars)
+    assert scalars["lagrange_1"][-1] < 0.1  # an episode's energy is far below 1,000: its multiplier falls
+    assert scalars["lagrange_0"][-1] != pytest.approx(scalars["lagrange_1"][-1])

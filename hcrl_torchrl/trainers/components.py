@@ -77,24 +77,25 @@ def tanh_normal_actor(obs_dim: int | None = None, action_dim: int | None = None,
 
 def qvalue_model(obs_dim: int | None = None, action_dim: int | None = None, *, env_name: str | None = None,
                  critic: str = "dsac-t", cost: bool = False, num_cells: Sequence[int] = (256, 256, 256),
-                 activation: str = "gelu", obs_key: str = "observation"):
+                 activation: str = "gelu", obs_key: str = "observation", num_costs: int = 1):
     """A reward (``cost=False``) or cost Q critic for ``LagrangianSACLoss``: Gaussian (a mean and a std) for
-    ``critic="dsac-t"``, a plain Q for ``critic="sac"``; writes ``state_action_[cost_]value`` (and ``..._std``).
-    A null size is read from ``env_name``'s specs."""
+    ``critic="dsac-t"``, a plain Q for ``critic="sac"``; writes ``state_action_[cost_]value`` (and ``..._std``), one
+    per cost component for the cost critic (``num_costs``). A null size is read from ``env_name``'s specs."""
     check_choice("critic", critic, ("dsac-t", "sac"))
     obs_dim, action_dim = _dims(obs_dim, action_dim, env_name, "model hcrl_qvalue")
-    models = make_sac_models(obs_dim, action_dim, num_cells=tuple(num_cells),
-                             activation=_activation(activation), distributional=critic == "dsac-t", obs_key=obs_key)
+    models = make_sac_models(obs_dim, action_dim, num_cells=tuple(num_cells), activation=_activation(activation),
+                             distributional=critic == "dsac-t", obs_key=obs_key, num_costs=num_costs)
     return models[2] if cost else models[1]
 
 
 def value_model(obs_dim: int | None = None, *, env_name: str | None = None, cost: bool = False,
-                num_cells: Sequence[int] = (256, 256, 256), activation: str = "gelu", obs_key: str = "observation"):
-    """A state-value critic for ``LagrangianPPOLoss``: ``state_value`` or (``cost=True``) ``state_cost_value``.
-    A null ``obs_dim`` is read from ``env_name``'s specs."""
+                num_cells: Sequence[int] = (256, 256, 256), activation: str = "gelu", obs_key: str = "observation",
+                num_costs: int = 1):
+    """A state-value critic for ``LagrangianPPOLoss``: ``state_value`` or (``cost=True``) ``state_cost_value``, one
+    per cost component (``num_costs``). A null ``obs_dim`` is read from ``env_name``'s specs."""
     obs_dim, _ = _dims(obs_dim, 1, env_name, "model hcrl_value")
     models = make_ppo_models(obs_dim, 1, num_cells=tuple(num_cells), activation=_activation(activation),
-                             obs_key=obs_key)
+                             obs_key=obs_key, num_costs=num_costs)
     return models[2] if cost else models[1]
 
 

@@ -19,6 +19,12 @@ def _key(key):
     return tuple(key) if isinstance(key, Sequence) and not isinstance(key, str) else key
 
 
+def _per_component(name: str, value) -> dict[str, float]:
+    """``{name: v}`` for one cost; ``{name_k: v_k}`` for each of K cost components."""
+    values = value.reshape(-1).tolist()
+    return {name: values[0]} if len(values) == 1 else {f"{name}_{k}": v for k, v in enumerate(values)}
+
+
 class MultiplierUpdateHook(TrainerHookBase):
     """The multiplier's cadence (:class:`~hcrl_torchrl.cadence.MultiplierCadence`) on TorchRL's Trainer, the SAME
     object as the trainer's agent's, so lambda moves exactly as in the scripts:
@@ -60,7 +66,8 @@ class MultiplierUpdateHook(TrainerHookBase):
     def make_cadence(self, loss, default_window: int) -> MultiplierCadence:
         """The cadence the trainer's agent and this hook share (built by the trainer with its agent)."""
         size = default_window if self.cost_window is None else self.cost_window
-        window = EpisodeCostWindow(size, episode_cost_key=self.episode_cost_key, done_key=self.done_key)
+        window = EpisodeCostWindow(size, num_costs=getattr(loss, "num_costs", 1), episode_cost_key=self.episode_cost_key,
+                                   done_key=self.done_key)
         self.cadence = MultiplierCadence(loss, self.multiplier_cadence, window)
         return self.cadence
 
@@ -87,7 +94,7 @@ class MultiplierUpdateHook(TrainerHookBase):
         if not self._observed:
             return None
         if self.cadence.observe(batch) and self.cadence.window.value is not None:
-            return {"episode_cost": float(self.cadence.window.value)}
+            return _per_component("episode_cost", self.cadence.window.value)
         return None
 
     def on_batch(self) -> None:
@@ -96,7 +103,7 @@ class MultiplierUpdateHook(TrainerHookBase):
             self.cadence.on_batch()
 
     def log(self, batch: TensorDictBase | None) -> dict[str, float]:
-        return {"lagrange": float(self.cadence.loss.multiplier.value.reshape(-1)[0])}
+        return _per_component("lagrange", self.cadence.loss.multiplier.value)
 
     def __call__(self, batch: TensorDictBase | None) -> dict[str, float] | None:
         return self.observe(batch)

@@ -13,6 +13,19 @@ from ..training.agents import PPOAgent, SACAgent
 __all__ = ["AgentOptimizationStepper"]
 
 
+def _scalars(metrics: dict) -> dict[str, torch.Tensor]:
+    """The metrics as 0-d float tensors under logger-safe names (``harmonic/cos`` -> ``harmonic_cos``); a vector
+    (one value per cost component, K costs) as ``<name>_<k>``."""
+    out = {}
+    for key, value in metrics.items():
+        value, name = torch.as_tensor(value).detach().float(), key.replace("/", "_")
+        if value.numel() == 1:
+            out[name] = value.reshape(())
+        else:
+            out.update({f"{name}_{k}": v for k, v in enumerate(value.reshape(-1))})
+    return out
+
+
 class AgentOptimizationStepper(OptimizationStepper):
     """One Trainer optimization step = one update of the trainer's agent (``trainer.agent``):
 
@@ -67,13 +80,13 @@ class AgentOptimizationStepper(OptimizationStepper):
             metrics = {k: v for k, v in metrics.items() if k.startswith("loss_qvalue")}
         else:
             metrics = agent.minibatch_step(sub_batch, actor=True)
-        return TensorDict({k.replace("/", "_"): torch.as_tensor(v).detach().float() for k, v in metrics.items()}, [])
+        return TensorDict(_scalars(metrics), [])
 
     def actor_metrics(self, optim_steps, average_losses):
         """The means of DSAC's actor metrics over the batch's actor iterations (None when it had none)."""
         if not self._actor_count:
             return None
-        out = {k.replace("/", "_"): float(v) / self._actor_count for k, v in self._actor_sums.items()}
+        out = {k: float(v) / self._actor_count for k, v in _scalars(self._actor_sums).items()}
         self._actor_sums, self._actor_count = {}, 0
         return out
 

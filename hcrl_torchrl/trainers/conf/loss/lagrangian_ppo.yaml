@@ -12,6 +12,7 @@ multiplier:
   lr: 1.0e-5
   max_value: 20.0
   activation: softplus
+  shape: []              # [K]: one multiplier per cost component (transform action_energy_cost: [2])
 cost_limit: 0.0
 cost_gamma: 0.99
 cost_lmbda: 0.95

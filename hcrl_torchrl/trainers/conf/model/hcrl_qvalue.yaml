@@ -7,3 +7,4 @@ critic: dsac-t
 cost: false
 num_cells: [256, 256, 256]
 activation: gelu
+num_costs: 1            # the cost critic's outputs, one per cost component (2 with transform action_energy_cost)

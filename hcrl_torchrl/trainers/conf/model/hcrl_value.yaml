@@ -5,3 +5,4 @@ env_name: null          # a make_env id (e.g. ${training_env.base_env.name}) the
 cost: false
 num_cells: [256, 256, 256]
 activation: gelu
+num_costs: 1            # the cost critic's outputs, one per cost component (2 with transform action_energy_cost)
