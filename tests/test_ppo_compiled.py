@@ -135,13 +135,18 @@ def test_compiled_step_matches_eager_after_two_epochs(env, data, constraint):
     import torch._dynamo
 
     torch._dynamo.reset()
-    eager = _agent(env, constraint, False, "agent.minibatch_size=32")
-    initial = _params(eager)
-    metrics_e = _update(eager, data)
-    compiled = _agent(env, constraint, True, "agent.minibatch_size=32")
-    metrics_c = _update(compiled, data)
+    runs = []
+    for compiled in (False, True):  # train_on_batch: the lr schedule, and lambda stepping before every update
+        agent = _agent(env, constraint, compiled, "agent.minibatch_size=32", "multiplier_cadence=update",
+                       "cost_limit=1.0", "constraint.lr=0.05", "constraint.lr_end=0.05")
+        initial, lam0 = _params(agent), agent.loss.multiplier.value.detach().clone()
+        torch.manual_seed(1)
+        runs.append((agent, agent.train_on_batch(data.clone(), 128)))
+    (eager, metrics_e), (compiled, metrics_c) = runs
     step = compiled._compiled_step
     assert step.active and step.calls == 2 * 4, step.decision  # every update of both epochs ran compiled
+    assert not torch.equal(compiled.loss.multiplier.value, lam0)  # lambda moved between the compiled updates
+    torch.testing.assert_close(compiled.loss.multiplier.value, eager.loss.multiplier.value, rtol=1e-6, atol=0)
     assert _relative(_params(eager), initial) > 1e-4  # the updates moved the weights
     for a, b in zip(_params(eager), _params(compiled)):
         assert float((a - b).norm()) <= 1e-5 * max(float(a.norm()), 1e-6)
@@ -151,3 +156,18 @@ def test_compiled_step_matches_eager_after_two_epochs(env, data, constraint):
         torch.testing.assert_close(metrics_c[key].float(), metrics_e[key].float(), rtol=1e-4, atol=1e-5)
     if constraint == "hlag":
         assert set(compiled.harmonic.last_stats) >= {"alpha", "cos", "rho", "finite"}
+
+
+@pytest.mark.slow
+def test_sigkill_resume_is_exact_with_the_compiled_step(tmp_path, monkeypatch):
+    """tests/test_faults.py's PPO run with agent.compile=true: killed three times and resumed, it ends with the
+    uninterrupted run's parameters, optimizer state, cost window and evaluations, bit for bit."""
+    from tests import test_faults
+
+    script, overrides = test_faults.CONFIGS["ppo"]
+    monkeypatch.setitem(test_faults.CONFIGS, "ppo", (script, [*overrides, "agent.compile=true"]))
+    total, kills = 2000, 3
+    reference, interval = test_faults.uninterrupted(tmp_path, "ppo", total)
+    killed, survived = test_faults.killed_and_resumed(tmp_path, "ppo", total, kills, seed=0, interval=interval)
+    assert survived == kills
+    test_faults.assert_same_outcome(reference, killed, "ppo", total)

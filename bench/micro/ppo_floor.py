@@ -1,0 +1,136 @@
+"""One PPO minibatch update against its arithmetic floor: the bare GEMMs of the update, the eager step and the
+compiled step (``agent.compile=true``), PPO-Lag and PPO-HLag, at the paper's and at OmniSafe's network sizes.
+
+``<rule>_compiled`` is the whole minibatch step as one graph (:class:`~hcrl_torchrl.training.ppo_step.CompiledPPOStep`:
+forward, backward, HLag's harmonic solve); ``<rule>_compiled_fwd`` the loss forward compiled alone (what
+``agent.compile=true`` did before, and what it still does where the whole step declines: built here inside
+``hcrl_torchrl.fastpath.declining()``).
+
+The floor is the update's matrix products alone, in a loop of plain ``torch.mm`` calls on tensors of the same
+shapes: for each of the three networks (actor, critic, cost critic) one product per layer forward, and backward
+one for each weight gradient plus one for each hidden input gradient (the input's own is not needed); GELU,
+the losses, the tanh-Gaussian log-probability and Adam are left out. The steps are
+:meth:`~hcrl_torchrl.training.PPOAgent.minibatch_step` (the one the scripts run) on the same minibatches of 64
+drawn from one on-policy Hopper batch with its advantages; the compiled agents are warmed up (compiled) before
+timing and the compile time is printed. All variants of a size are interleaved in shuffled rounds
+(``bench.common.timing.interleave``), one thread; medians.
+
+    OMP_NUM_THREADS=1 python -m bench.micro.ppo_floor [--repeats 5] [--minibatches 64] [--no-compile]
+
+The last line is a JSON object: per size, ms per minibatch of each variant and each step's ratio to the floor,
+HLag's to Lag's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import time
+
+import torch
+import torch._dynamo.utils
+
+from hcrl_torchrl import fastpath
+from bench.common.timing import interleave, per_call
+from bench.common.workloads import config, hopper_env, on_policy_batch
+from hcrl_torchrl.training import PPOAgent
+
+SIZES = {"paper": ("[256,256,256]", "gelu"), "omnisafe": ("[64,64]", "tanh")}
+MINIBATCH = 64
+
+
+def floor(obs_dim: int, act_dim: int, hidden: list[int], batch: int = MINIBATCH):
+    """A callable doing the GEMMs of one minibatch update of the three networks (see the module docstring)."""
+    gen = torch.Generator().manual_seed(0)
+    nets = []
+    for out in (2 * act_dim, 1, 1):  # actor (loc and scale), critic, cost critic
+        dims = [obs_dim, *hidden, out]
+        weights = [torch.randn(a, b, generator=gen) for a, b in zip(dims[:-1], dims[1:])]
+        acts = [torch.randn(batch, a, generator=gen) for a in dims[:-1]]
+        grads = [torch.randn(batch, b, generator=gen) for b in dims[1:]]
+        nets.append((weights, acts, grads))
+
+    def step():
+        for weights, acts, grads in nets:
+            for w, x in zip(weights, acts):
+                torch.mm(x, w)  # forward
+            for i, (w, x, g) in enumerate(zip(weights, acts, grads)):
+                torch.mm(x.t(), g)  # weight gradient
+                if i:
+                    torch.mm(g, w.t())  # input gradient of a hidden layer
+    return step
+
+
+def agents(size: str, compile_: bool):
+    cells, activation = SIZES[size]
+    out = {}
+    for constraint in ("lag", "hlag"):
+        for compiled in (False, "fwd", True) if compile_ else (False,):
+            cfg = config("ppo_hlag", constraint, f"agent.num_cells={cells}", f"agent.activation={activation}",
+                         f"agent.compile={str(bool(compiled)).lower()}")
+            out[(constraint, compiled)] = cfg
+    return out
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--minibatches", type=int, default=64, help="updates per variant and round")
+    parser.add_argument("--no-compile", action="store_true", help="leave out the compiled steps")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    env = hopper_env()
+    obs_dim, act_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
+    result = {}
+    for size, (cells, _) in SIZES.items():
+        variants, compile_s, graphs_of = {}, {}, {}
+        data = None
+        for (constraint, compiled), cfg in agents(size, not args.no_compile).items():
+            torch.manual_seed(0)
+            with fastpath.declining() if compiled == "fwd" else contextlib.nullcontext():
+                agent = PPOAgent.from_cfg(cfg, env, "cpu")
+            if data is None:
+                data = on_policy_batch(env, agent.loss.actor_network)
+                flat = agent.loss.compute_advantages(data).reshape(-1)
+                gen = torch.Generator().manual_seed(1)
+                batches = [flat[torch.randperm(flat.shape[0], generator=gen)[:MINIBATCH]]
+                           for _ in range(args.minibatches)]
+            name = f"{constraint}_{'eager' if not compiled else 'compiled_fwd' if compiled == 'fwd' else 'compiled'}"
+            if compiled:
+                graphs = torch._dynamo.utils.counters["stats"]["unique_graphs"]
+                breaks = sum(torch._dynamo.utils.counters["graph_break"].values())
+                start = time.perf_counter()
+                agent.minibatch_step(batches[0])  # compiles the graphs
+                compile_s[name] = round(time.perf_counter() - start, 1)
+                step = agent._compiled_step
+                graphs_of[name] = {"graphs": torch._dynamo.utils.counters["stats"]["unique_graphs"] - graphs,
+                                   "graph_breaks": sum(torch._dynamo.utils.counters["graph_break"].values()) - breaks,
+                                   "whole_step": bool(step is not None and step.active)}
+
+            def updates(agent=agent):
+                for batch in batches:
+                    agent.minibatch_step(batch)
+            variants[name] = per_call(updates)
+        hidden = json.loads(cells)
+        gemms = floor(obs_dim, act_dim, hidden)
+        variants["floor"] = per_call(lambda: [gemms() for _ in range(args.minibatches)])
+        ms = {k: round(v / args.minibatches * 1e3, 3)
+              for k, v in interleave(variants, args.repeats, warmup=1).medians().items()}
+        ratios = {f"{k}_over_floor": round(v / ms["floor"], 3) for k, v in ms.items() if k != "floor"}
+        ratios["hlag_over_lag_eager"] = round(ms["hlag_eager"] / ms["lag_eager"], 3)
+        if "lag_compiled" in ms:
+            ratios["hlag_over_lag_compiled"] = round(ms["hlag_compiled"] / ms["lag_compiled"], 3)
+            for rule in ("lag", "hlag"):
+                ratios[f"{rule}_eager_over_compiled"] = round(ms[f"{rule}_eager"] / ms[f"{rule}_compiled"], 3)
+                ratios[f"{rule}_compiled_fwd_over_compiled"] = round(ms[f"{rule}_compiled_fwd"] / ms[f"{rule}_compiled"], 3)
+        for k, v in ms.items():
+            print(f"{size:9s} {k:15s} {v:8.3f} ms per minibatch of {MINIBATCH}")
+        print(f"{size:9s} " + "  ".join(f"{k} {v}" for k, v in ratios.items()),
+              f"(compile: {compile_s} s; {graphs_of})" if compile_s else "")
+        result[size] = {"ms": ms, **ratios, "compile_s": compile_s, "graphs": graphs_of}
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
