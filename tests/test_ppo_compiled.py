@@ -45,14 +45,15 @@ def _update(agent, data, seed=1):
 
 
 # --- the data path (fast) ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("split", [True, False])
 @pytest.mark.parametrize("size", [32, 48])  # 48: a shorter last minibatch (128 = 48 + 48 + 32)
-def test_epoch_minibatches_are_the_per_minibatch_indexing(data, size):
+def test_epoch_minibatches_are_the_per_minibatch_indexing(data, size, split):
     flat = data.reshape(-1)
     torch.manual_seed(3)
     old = [flat[idx] for idx in torch.randperm(flat.shape[0]).split(size)]
     state_old = torch.get_rng_state()
     torch.manual_seed(3)
-    new = list(epoch_minibatches(flat, size))
+    new = list(epoch_minibatches(flat, size, split=split))
     assert torch.equal(torch.get_rng_state(), state_old)  # the same draws from the generator
     assert len(new) == len(old)
     for a, b in zip(old, new):
@@ -63,9 +64,12 @@ def test_epoch_minibatches_are_the_per_minibatch_indexing(data, size):
 
 @pytest.mark.parametrize("constraint", ["lag", "hlag"])
 def test_fit_is_bit_identical_to_the_per_minibatch_loop(env, data, constraint):
-    """Two epochs of the new data path give bit for bit the parameters of the former loop
-    (``flat[idx]`` for ``idx`` in ``torch.randperm(n).split(mb)``)."""
+    """Two epochs on the split data path (the compiled step's; here with a stand-in that declines every step, so
+    the eager step runs on the views) give bit for bit the parameters of the former loop (``flat[idx]`` for
+    ``idx`` in ``torch.randperm(n).split(mb)``)."""
     new = _agent(env, constraint, False, "agent.minibatch_size=48")
+    new._compiled_step = type("Split", (), {"active": True, "step": staticmethod(lambda mb: None),
+                                            "compile_failed": False})()  # _fit's split views, the eager step
     _update(new, data)
     old = _agent(env, constraint, False, "agent.minibatch_size=48")
     batch = data.clone()

@@ -16,6 +16,15 @@ timing and the compile time is printed. All variants of a size are interleaved i
 (``bench.common.timing.interleave``), one thread; medians.
 
     OMP_NUM_THREADS=1 python -m bench.micro.ppo_floor [--repeats 5] [--minibatches 64] [--no-compile]
+    OMP_NUM_THREADS=1 python -m bench.micro.ppo_floor --e2e 2 [--base-root DIR]
+
+``--e2e N``: end to end instead, at the paper's settings (conf/ppo_hlag.yaml: 3x256 GELU, 20,000-step batches
+of the one-env Hopper, 10 epochs of minibatches of 64): per variant, in a fresh process (so that compiling is
+paid and counted, as in a run), N batches of collection (TorchRL's Collector, the scripts' exploration policy)
+and ``train_on_batch``; env steps per second over all N batches (compile included) and over the batches after
+the first. Variants: PPO-Lag and PPO-HLag, eager and ``agent.compile=true``, and with ``--base-root`` (a tree
+of an earlier commit, e.g. ``git archive <commit> | tar -x -C DIR``) eager on that code; rounds alternate the
+variants' order. Collection runs the same code in every variant.
 
 The last line is a JSON object: per size, ms per minibatch of each variant and each step's ratio to the floor,
 HLag's to Lag's.
@@ -73,12 +82,85 @@ def agents(size: str, compile_: bool):
     return out
 
 
+def end_to_end_child(constraint: str, compiled: bool, batches: int) -> dict:
+    """One variant's end-to-end run in this process (see the module docstring)."""
+    from hcrl_torchrl.training import make_collector, make_agent
+    from hcrl_torchrl.training.components import make_training_env
+
+    torch.set_num_threads(1)
+    cfg = config("ppo_hlag", constraint, f"agent.compile={str(compiled).lower()}")
+    torch.manual_seed(0)
+    env = make_training_env(cfg, 0, torch.device("cpu"))
+    agent = make_agent(cfg, "ppo", env, torch.device("cpu"))
+    frames = cfg.frames_per_batch
+    collector = make_collector(cfg, env, agent.exploration_policy, frames * batches, torch.device("cpu"))
+    collect, update, done = [], [], 0
+    start = time.perf_counter()
+    for data in collector:
+        collect.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        agent.train_on_batch(data, done + data.numel())
+        done += data.numel()
+        update.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        if len(update) == batches:
+            break
+    collector.shutdown()
+    total = [c + u for c, u in zip(collect, update)]
+    return {"collect_s": [round(x, 2) for x in collect], "update_s": [round(x, 2) for x in update],
+            "steps_per_s": round(frames * batches / sum(total), 1),
+            "steps_per_s_after_first": round(frames * (batches - 1) / sum(total[1:]), 1) if batches > 1 else None}
+
+
+def end_to_end(batches: int, rounds: int, base_root: str | None) -> dict:
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    variants = [(c, comp, None) for c in ("lag", "hlag") for comp in (False, True)]
+    if base_root:
+        variants += [(c, False, base_root) for c in ("lag", "hlag")]
+    samples: dict = {}
+    for r in range(rounds):
+        for constraint, compiled, code in (variants if r % 2 == 0 else variants[::-1]):
+            name = f"{constraint}_{'compiled' if compiled else 'eager'}{'_base' if code else ''}"
+            env = {**os.environ, "OMP_NUM_THREADS": "1",
+                   "PYTHONPATH": os.pathsep.join([code, str(root)] if code else [str(root)])}
+            child = (f"import json, bench.micro.ppo_floor as m; "
+                     f"print(json.dumps(m.end_to_end_child({constraint!r}, {compiled}, {batches})))")
+            out = subprocess.run([sys.executable, "-c", child], cwd=code or root, env=env, capture_output=True,
+                                 text=True, check=True)
+            sample = json.loads(out.stdout.strip().splitlines()[-1])
+            print(name, sample, flush=True)
+            samples.setdefault(name, []).append(sample)
+    import statistics
+
+    result = {name: {"steps_per_s": statistics.median(s["steps_per_s"] for s in runs),
+                     "steps_per_s_after_first": statistics.median(s["steps_per_s_after_first"] or 0 for s in runs),
+                     "runs": runs} for name, runs in samples.items()}
+    for rule in ("lag", "hlag"):
+        result[f"{rule}_compiled_over_eager"] = round(result[f"{rule}_compiled"]["steps_per_s"]
+                                                      / result[f"{rule}_eager"]["steps_per_s"], 3)
+        if f"{rule}_eager_base" in result:
+            result[f"{rule}_compiled_over_base"] = round(result[f"{rule}_compiled"]["steps_per_s"]
+                                                         / result[f"{rule}_eager_base"]["steps_per_s"], 3)
+    return result
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--e2e", type=int, default=0, help="end to end: this many 20,000-step batches per variant")
+    parser.add_argument("--rounds", type=int, default=1, help="--e2e: rounds of all variants")
+    parser.add_argument("--base-root", default=None, help="--e2e: the tree of an earlier commit, timed eager")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--minibatches", type=int, default=64, help="updates per variant and round")
     parser.add_argument("--no-compile", action="store_true", help="leave out the compiled steps")
     args = parser.parse_args()
+    if args.e2e:
+        print(json.dumps(end_to_end(args.e2e, args.rounds, args.base_root)))
+        return
     torch.set_num_threads(1)
     env = hopper_env()
     obs_dim, act_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]

@@ -468,8 +468,11 @@ class PPOAgent(_Agent):
     def _fit(self, flat: TensorDictBase, *, actor: bool) -> dict[str, torch.Tensor]:
         """Minibatch epochs: both critics, and the actor by the constraint rule when ``actor``."""
         metrics = _Mean()
+        # the compiled step takes views of one permuted copy; the eager step was measured ~8% slower on those
+        # views than on per-minibatch copies (bench.micro.ppo_floor, docs/training.md), so it keeps the copies
+        split = actor and self._compiled_step is not None and self._compiled_step.active
         for _ in range(self.epochs):
-            for minibatch in epoch_minibatches(flat, self.minibatch):
+            for minibatch in epoch_minibatches(flat, self.minibatch, split=split):
                 metrics.add(self.minibatch_step(minibatch, actor=actor))
         return metrics.result()
 
@@ -504,11 +507,13 @@ class PPOAgent(_Agent):
                                                       "loss_critic_cost", "kl_approx")}, **stats}
 
 
-def epoch_minibatches(flat: TensorDictBase, size: int):
-    """One epoch's minibatches of ``flat``: one permutation (``torch.randperm``, the same draw as before), one
-    index of the whole batch by it, then views of ``size`` rows each (the last one shorter): the same rows in
-    the same order as ``flat[idx] for idx in torch.randperm(n).split(size)``, without an index per minibatch."""
-    return flat[torch.randperm(flat.shape[0], device=flat.device)].split(size)
+def epoch_minibatches(flat: TensorDictBase, size: int, *, split: bool = True):
+    """One epoch's minibatches of ``flat`` from one permutation (``torch.randperm``): with ``split``, one index
+    of the whole batch by it, then views of ``size`` rows each (the last one shorter), no index per minibatch;
+    else ``flat[idx]`` for each ``idx`` of ``randperm(n).split(size)`` (a copy each). The same rows in the same
+    order, from the same random draw, either way."""
+    perm = torch.randperm(flat.shape[0], device=flat.device)
+    return flat[perm].split(size) if split else (flat[idx] for idx in perm.split(size))
 
 
 def _no_donated_buffers():
