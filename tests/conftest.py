@@ -10,6 +10,11 @@ from pathlib import Path  # noqa: E402
 
 import pytest  # noqa: E402
 from hydra.core.config_store import ConfigStore  # noqa: E402
+from hypothesis import settings  # noqa: E402
+
+# property tests draw the same examples on every run (CI included): a failure reproduces, and a pass is not luck
+settings.register_profile("deterministic", derandomize=True, database=None)
+settings.load_profile("deterministic")
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 

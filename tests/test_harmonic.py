@@ -6,7 +6,7 @@ import cvxpy as cp
 import numpy as np
 import pytest
 import torch
-from hypothesis import HealthCheck, example, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 import hcrl_torchrl.harmonic as harmonic_module
@@ -29,6 +29,9 @@ def socp_value(g_r, g_c, lam, rho):
     radius = rho * np.linalg.norm(g_hat)
     problem = cp.Problem(cp.Maximize(t), [g_r @ h >= t, g_c @ h >= t, cp.norm(h - g_hat) <= radius])
     problem.solve(solver=cp.CLARABEL)
+    # the reference itself may not converge on extreme inputs (e.g. entries of 1e-116 beside 7): such an example
+    # says nothing about the closed form, so hypothesis draws another (an explicit @example still must solve)
+    assume(problem.status != cp.OPTIMAL_INACCURATE)
     assert problem.status == cp.OPTIMAL, problem.status
     return problem.value
 

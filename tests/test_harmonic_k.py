@@ -156,6 +156,13 @@ def test_k1_equals_the_two_objective_closed_form(pair, lam, rho, adaptive):
     h, stats = harmonic_gradient(g_r, g_c, lam, rho, adaptive=adaptive, return_stats=True)
     h_k, stats_k = harmonic_gradient(g_r, g_c[None], [lam], rho, adaptive=adaptive, return_stats=True)
     scale = float(g_r.norm() + g_c.norm()) * float((g_r + lam * g_c).norm()) * (1 + rho)
+    a = float((g_r - g_c).pow(2).sum())
+    if 0 < a <= 1e-12 * float(g_r.pow(2).sum() + g_c.pow(2).sum()):
+        # the closed form's tie rule (A <= 1e-12 (g_rr + g_cc): g_r = g_c, a* = 1/2) is exact only to O(sqrt A);
+        # the K-cost solve resolves the tie: its worst-case improvement is at least the closed form's
+        worst = lambda v: min(float(g_r @ v), float(g_c @ v))  # noqa: E731
+        assert worst(h_k) >= worst(h) - 1e-10 * scale
+        return
     torch.testing.assert_close(h_k, h, rtol=1e-10, atol=1e-10 * (float(g_r.norm() + lam * g_c.norm()) + 1e-300))
     for name, today, ours in (("w_r", stats.w_r, stats_k.w_r), ("w_c", stats.w_c, stats_k.w_c[0]),
                               ("dot_r", stats.dot_r, stats_k.dot_r), ("dot_c", stats.dot_c, stats_k.dot_c[0])):

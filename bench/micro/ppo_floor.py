@@ -35,7 +35,12 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
+import statistics
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import torch
 import torch._dynamo.utils
@@ -113,30 +118,27 @@ def end_to_end_child(constraint: str, compiled: bool, batches: int) -> dict:
 
 
 def end_to_end(batches: int, rounds: int, base_root: str | None) -> dict:
-    import os
-    import subprocess
-    import sys
-    from pathlib import Path
-
     root = Path(__file__).resolve().parents[2]
     variants = [(c, comp, None) for c in ("lag", "hlag") for comp in (False, True)]
     if base_root:
         variants += [(c, False, base_root) for c in ("lag", "hlag")]
-    samples: dict = {}
-    for r in range(rounds):
-        for constraint, compiled, code in (variants if r % 2 == 0 else variants[::-1]):
-            name = f"{constraint}_{'compiled' if compiled else 'eager'}{'_base' if code else ''}"
+
+    def run(constraint, compiled, code):
+        def sample():
             env = {**os.environ, "OMP_NUM_THREADS": "1",
                    "PYTHONPATH": os.pathsep.join([code, str(root)] if code else [str(root)])}
             child = (f"import json, bench.micro.ppo_floor as m; "
                      f"print(json.dumps(m.end_to_end_child({constraint!r}, {compiled}, {batches})))")
             out = subprocess.run([sys.executable, "-c", child], cwd=code or root, env=env, capture_output=True,
                                  text=True, check=True)
-            sample = json.loads(out.stdout.strip().splitlines()[-1])
-            print(name, sample, flush=True)
-            samples.setdefault(name, []).append(sample)
-    import statistics
+            return json.loads(out.stdout.strip().splitlines()[-1])
+        return sample
 
+    named = {f"{c}_{'compiled' if comp else 'eager'}{'_base' if code else ''}": run(c, comp, code)
+             for c, comp, code in variants}
+    # each sample is a fresh process (compile counted); the sides alternate, reversed every other round
+    samples = interleave(named, rounds, order="alternate",
+                         on_sample=lambda name, r, sample: print(name, sample, flush=True))
     result = {name: {"steps_per_s": statistics.median(s["steps_per_s"] for s in runs),
                      "steps_per_s_after_first": statistics.median(s["steps_per_s_after_first"] or 0 for s in runs),
                      "runs": runs} for name, runs in samples.items()}

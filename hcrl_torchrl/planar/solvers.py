@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from ..constraints import CONSTRAINTS, constraint_method
+from ..constraints import CONSTRAINTS, HarmonicLagrangian, constraint_method
 from ..harmonic import batched_gram_matrix, harmonic_weights_k
 from ..validation import check_bool, check_number
 from .problems import PlanarProblem
@@ -111,7 +111,7 @@ def run_method(problem: PlanarProblem, method: str, x0: Tensor, protocol: Protoc
     equality = problem.kind == "eq"
     vector = problem.vector  # K constraints: c [N, K], grad_c [N, K, 2], multiplier [N, K]
     k = problem.num_constraints
-    record_alpha = record_alpha and vector and method == "hlag" and direction is None
+    record_alpha = record_alpha and vector and isinstance(rule, HarmonicLagrangian) and direction is None
     multiplier = _multiplier(method, protocol, (n, 2) if equality else (n, k) if vector else (n,))
     x = x0.clone()
     path, lambdas, cosines, ratios, alphas = [x.clone()], [], [], [], []
