@@ -432,3 +432,23 @@ def test_the_binding_section_reads_each_runs_lambda_and_training_cost_against_th
     omnisafe = next(e for e in OMNISAFE["entries"] if e["env"] == HOPPER and e["ours"] == "PPO-Lag")
     assert row["OmniSafe (budget)"].startswith(f"PPOLag: {omnisafe['reward'][0]:.1f}")
     assert (tmp_path / "out" / "lambda.png").stat().st_size > 0
+
+
+def test_a_run_with_two_constraints_has_a_binding_row_per_constraint(tmp_path):
+    """K cost components: one row per constraint, its limit, its final cost (eval.json ``costs``), its training cost
+    and multiplier (``train/cost/k``, ``lagrange/k``); no OmniSafe value (it has none for several constraints)."""
+    fake_run(tmp_path, HOPPER, "ppo", "lag", 0, 500.0, 30.0, 100_000, cost_limit=[25.0, 400.0])
+    run = tmp_path / HOPPER / "ppo_lag_seed0"
+    data = json.loads((run / "eval.json").read_text())
+    (run / "eval.json").write_text(json.dumps({**data, "costs": [30.0, 150.0]}))
+    for k, (tail, lam) in enumerate(((40.0, 0.8), (120.0, 0.0))):
+        for name, value in ((f"train/cost/{k}", tail), (f"lagrange/{k}", lam)):
+            path = run / "logs" / "scalars" / f"{name}.csv"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(f"50000,{value + 7}\n100000,{value}\n")
+    write_report([tmp_path], tmp_path / "out")
+    rows = tables((tmp_path / "out" / "report.md").read_text())["Does the constraint bind? (runs with a cost limit d > 0)"]
+    assert [(r["method"], r["d"], r["cost"], r["training cost, last 10%"], r["lambda at end"], r["binds"],
+             r["OmniSafe (budget)"]) for r in rows] == [
+        ("PPO-Lag [cost 0]", "25", "30.0 ± 0.0", "40.0 ± 0.0", "0.8", "no", "–"),
+        ("PPO-Lag [cost 1]", "400", "150.0 ± 0.0", "120.0 ± 0.0", "0", "yes", "–")]

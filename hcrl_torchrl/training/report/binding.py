@@ -1,11 +1,13 @@
 """Whether the constraint binds (issue 37): for every run with a cost limit d > 0 and a learned multiplier, the
 final evaluation's cost and the training episodes' cost over the last 10% of its env steps against d, the
 multiplier at the end, OmniSafe 0.5's published value of the matching algorithm beside it, and lambda.png
-(lambda and the training episodes' cost against env steps, the limit drawn)."""
+(lambda and the training episodes' cost against env steps, the limit drawn); a run with K cost components has a
+row per constraint ("[cost k]")."""
 
 from __future__ import annotations
 
 import json
+import math
 from collections import defaultdict
 from pathlib import Path
 
@@ -16,7 +18,7 @@ from ..logs import read_scalars
 from .runs import RANDOM, base_name, count, method_name, shown_settings
 from .tables import pm
 
-__all__ = ["BINDING_SLACK", "OMNISAFE", "OMNISAFE_FILE", "binding", "training_cost_tail"]
+__all__ = ["BINDING_SLACK", "OMNISAFE", "OMNISAFE_FILE", "binding", "components", "training_cost_tail"]
 
 OMNISAFE_FILE = Path(__file__).resolve().parents[1] / "data" / "omnisafe_results.json"
 OMNISAFE = json.loads(OMNISAFE_FILE.read_text())
@@ -24,10 +26,26 @@ BINDING_SLACK = 1.2  # a cell binds when its cost is at most 1.2 d (the limit + 
 TAIL = 0.1  # the training episodes of the last 10% of a run's env steps
 
 
+_SCALARS = ("lagrange", "train/cost")  # the multiplier and the training episodes' cost, one cost component
+
+
+def components(run: dict) -> list[dict]:
+    """The run, or with K cost components (``cost_limits``) one record per component k: its limit, its final
+    evaluation cost (``eval.json``'s ``costs``) and its logged multiplier and training cost (``lagrange/k``,
+    ``train/cost/k``), with ``component`` = k."""
+    limits = run.get("cost_limits")
+    if not limits:
+        return [{**run, "scalars": _SCALARS}]
+    costs = run.get("costs") or [math.nan] * len(limits)
+    return [{**run, "component": k, "cost": costs[k], "cost_limit": d, "scalars": tuple(f"{n}/{k}" for n in _SCALARS)}
+            for k, d in enumerate(limits)]
+
+
 def training_cost_tail(run: dict, tail: float = TAIL) -> float | None:
     """The mean of the run's logged training-episode cost (``train/cost``, one value per batch that ended an
-    episode) over its last ``tail`` of env steps; None without the log."""
-    logged = read_scalars(run["run_dir"], "train/cost")
+    episode; a component's, for :func:`components`' records) over its last ``tail`` of env steps; None without the
+    log."""
+    logged = read_scalars(run["run_dir"], run.get("scalars", _SCALARS)[1])
     if not logged:
         return None
     frames = int(run["frames"])
@@ -36,8 +54,8 @@ def training_cost_tail(run: dict, tail: float = TAIL) -> float | None:
 
 
 def _constrained(runs: list[dict]) -> list[dict]:
-    return [r for r in runs if r["algorithm"] != RANDOM and r.get("cost_limit", 0.0) > 0
-            and read_scalars(r["run_dir"], "lagrange") is not None]
+    return [c for r in runs if r["algorithm"] != RANDOM for c in components(r)
+            if c.get("cost_limit", 0.0) > 0 and read_scalars(c["run_dir"], c["scalars"][0]) is not None]
 
 
 def _omnisafe(env: str, method: str) -> str:
@@ -56,7 +74,8 @@ def binding(runs: list[dict], path: Path) -> list[str]:
     shown = shown_settings(constrained) - {"cost_limit"}
     groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for run in constrained:
-        groups[(run["env"], method_name(run, shown))].append(run)
+        part = f" [cost {run['component']}]" if "component" in run else ""
+        groups[(run["env"], method_name(run, shown) + part)].append(run)
     lines = ["", "## Does the constraint bind? (runs with a cost limit d > 0)", "",
              f"Final evaluation and the training episodes of the last {TAIL:.0%} of env steps (the mean of the "
              "logged per-batch training cost), mean ± std over seeds; lambda at the end of each run (mean over "
@@ -68,14 +87,14 @@ def binding(runs: list[dict], path: Path) -> list[str]:
     for (env, method), group in sorted(groups.items()):
         limit = group[0]["cost_limit"]
         tails = [t for t in (training_cost_tail(r) for r in group) if t is not None]
-        lams = [list(read_scalars(r["run_dir"], "lagrange").values())[-1] for r in group]
+        lams = [list(read_scalars(r["run_dir"], r["scalars"][0]).values())[-1] for r in group]
         tar, cost = [r["TAR"] for r in group], [r["cost"] for r in group]
         binds = np.mean(cost) <= BINDING_SLACK * limit and bool(tails) and np.mean(tails) <= BINDING_SLACK * limit
         partial = " (unfinished)" if any(r.get("partial") for r in group) else ""
         lines.append(f"| {env} | {method}{partial} | {len(group)} | {count(min(r['frames'] for r in group))} | "
                      f"{limit:g} | {pm(np.mean(tar), np.std(tar))} | {pm(np.mean(cost), np.std(cost))} | "
                      f"{pm(np.mean(tails), np.std(tails)) if tails else '–'} | {np.mean(lams):.3g} | "
-                     f"{'yes' if binds else 'no'} | {_omnisafe(env, base_name(group[0]))} |")
+                     f"{'yes' if binds else 'no'} | {'–' if 'component' in group[0] else _omnisafe(env, base_name(group[0]))} |")
     _figure(groups, path)
     lines += ["", f"![lambda and training cost against env steps]({path.name})"]
     return lines
@@ -92,7 +111,7 @@ def _figure(groups: dict[tuple[str, str], list[dict]], path: Path) -> None:
     for i, ((env, algorithm), methods) in enumerate(sorted(panels.items())):
         for k, (method, group) in enumerate(methods):
             for j, run in enumerate(sorted(group, key=lambda r: r["seed"])):
-                for col, name in enumerate(("lagrange", "train/cost")):
+                for col, name in enumerate(run["scalars"]):
                     logged = read_scalars(run["run_dir"], name) or {}
                     if logged:
                         axes[i][col].plot(list(logged), list(logged.values()), styles[j % len(styles)], lw=1.2,
