@@ -341,15 +341,23 @@ def harmonic_backward(
     multiplier = torch.as_tensor(multiplier).reshape(()).detach()
     if _cpu_value_negative(multiplier):
         raise ValueError(f"the {names.multiplier} must be >= 0, got {float(multiplier)!r}")
+    return _gradients_then_write(_write_combined, reward_loss, cost_loss.reshape(()), multiplier, params, rho0,
+                                 adaptive, gradients, nonfinite, grad_scaler, names)
+
+
+def _gradients_then_write(write, reward_loss, cost, multiplier, params, rho0, adaptive, gradients, nonfinite,
+                          grad_scaler, names: Names) -> HarmonicStep:
+    """The objectives' gradients (scaled like the caller's other losses under a GradScaler), then ``write`` (the
+    solve and the write into ``.grad``: one cost or K) under ``no_grad``."""
     engine = gradients if isinstance(gradients, ObjectiveGradients) else ObjectiveGradients(gradients)
     policy = DeferToGradScaler() if grad_scaler is not None else nonfinite_policy(nonfinite)
-    loss_r, loss_c = reward_loss.reshape(()), cost_loss.reshape(())
+    loss_r = reward_loss.reshape(())
     if grad_scaler is not None:
-        loss_r, loss_c = grad_scaler.scale(loss_r), grad_scaler.scale(loss_c)
+        loss_r, cost = grad_scaler.scale(loss_r), grad_scaler.scale(cost)
     params = [p for p in params if p.requires_grad]
-    grads_r, grads_c = engine(loss_r, loss_c, params)
+    grads_r, grads_c = engine(loss_r, cost, params)
     with torch.no_grad():
-        return _write_combined(params, loss_r, loss_c, grads_r, grads_c, multiplier, rho0, adaptive, policy, names)
+        return write(params, loss_r, cost, grads_r, grads_c, multiplier, rho0, adaptive, policy, names)
 
 
 def _write_combined(params, loss_r, loss_c, grads_r, grads_c, multiplier: Tensor, rho0: float, adaptive: bool,
@@ -443,15 +451,8 @@ def _harmonic_backward_k(reward_loss, cost_loss, multiplier, params, rho0, adapt
                          "parameters")
     if lam.device.type == "cpu" and not torch.compiler.is_compiling() and bool((lam < 0).any()):
         raise ValueError(f"the {names.multiplier} must be >= 0, got {lam.tolist()}")
-    engine = gradients if isinstance(gradients, ObjectiveGradients) else ObjectiveGradients(gradients)
-    policy = DeferToGradScaler() if grad_scaler is not None else nonfinite_policy(nonfinite)
-    loss_r = reward_loss.reshape(())
-    if grad_scaler is not None:
-        loss_r, cost = grad_scaler.scale(loss_r), grad_scaler.scale(cost)
-    params = [p for p in params if p.requires_grad]
-    grads_r, grads_c = engine(loss_r, cost, params)
-    with torch.no_grad():
-        return _write_combined_k(params, loss_r, cost, grads_r, grads_c, lam, rho0, adaptive, policy, names)
+    return _gradients_then_write(_write_combined_k, reward_loss, cost, lam, params, rho0, adaptive, gradients,
+                                 nonfinite, grad_scaler, names)
 
 
 def _write_combined_k(params, loss_r, loss_c, grads_r, grads_c, lam: Tensor, rho0: float, adaptive: bool,
