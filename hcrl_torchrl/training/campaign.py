@@ -333,7 +333,8 @@ SMALL_FILES = ("progress.json", "eval.json", "config.yaml", str(scalar_file("lag
                *(str(scalar_file(f"harmonic/{k}")) for k in STATS))
 
 
-# with several cost components the multiplier and the training cost are logged per component (<name>/<k>.csv)
+# with several cost components the multiplier, the training cost and the harmonic step's vector statistics are
+# logged per component (<name>/<k>.csv)
 PER_COMPONENT = (scalar_file("lagrange").with_suffix(""), scalar_file("train/cost").with_suffix(""))
 
 
@@ -344,6 +345,8 @@ def sync_results(jobs: list[Job], root: Path, results: Path) -> int:
     for job in jobs:
         components = [str(p.relative_to(job.run_dir)) for d in PER_COMPONENT if (job.run_dir / d).is_dir()
                       for p in sorted((job.run_dir / d).glob("*.csv"))]
+        harmonic = job.run_dir / scalar_file("harmonic/x").parent  # K costs: harmonic/<stat>/<k>.csv
+        components += [str(p.relative_to(job.run_dir)) for p in sorted(harmonic.glob("*/*.csv"))]
         for name in (*SMALL_FILES, *components):
             src = job.run_dir / name
             if src.exists():
