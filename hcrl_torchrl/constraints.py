@@ -55,6 +55,9 @@ class ActorUpdate:
     def objective(self, loss_td: Mapping) -> Tensor | None:
         return None
 
+    #: whether the step depends on :meth:`set_constraint_active` (the agents read J_c > d, a host read, only then)
+    uses_constraint_state = False
+
     def set_constraint_active(self, active: bool) -> None:
         """Told once per collected batch whether the constraint is active (J_c > d); most steps ignore it."""
 
@@ -91,6 +94,7 @@ class HarmonicUpdate(ActorUpdate):
                  inactive_step: str = "harmonic") -> None:
         self.wrapper, self.normalize = wrapper, bool(normalize)
         self.inactive_step = check_choice("inactive_step", inactive_step, INACTIVE_STEPS)
+        self.uses_constraint_state = self.inactive_step == "lagrangian"
         self.constraint_active = True
 
     def set_constraint_active(self, active: bool) -> None:

@@ -29,6 +29,7 @@ from ..multipliers import Multiplier
 from ..schedules import linear
 from ..objectives import LagrangianPPOLoss, LagrangianSACLoss, finished_episode_cost
 from .components import is_prioritized, make_collector, make_replay_buffer
+from .config import ADDED_KEYS
 from .ppo_step import CompiledPPOStep
 
 __all__ = ["ActorRule", "CPOAgent", "PPOAgent", "PPOSettings", "SACAgent", "SACSettings", "make_agent", "make_multiplier", "make_onpolicy_agent",
@@ -146,9 +147,11 @@ class _Agent:
         return self.method
 
     def _observe(self, data: TensorDictBase) -> None:
-        """The cost window takes the batch's finished episodes; the actor's step hears whether J_c > d."""
+        """The cost window takes the batch's finished episodes; an actor step that depends on it hears whether
+        J_c > d."""
         self.cadence.observe(data)
-        self.actor_update.set_constraint_active(self.cadence.constraint_active())
+        if self.actor_update.uses_constraint_state:
+            self.actor_update.set_constraint_active(self.cadence.constraint_active())
 
     def update_multiplier(self, data: TensorDictBase) -> torch.Tensor:
         """The cost window takes ``data``'s finished episodes, then one multiplier step on its J_c (none while
@@ -207,8 +210,9 @@ class ActorRule:
     def from_cfg(cls, cfg: DictConfig) -> "ActorRule":
         c = cfg.constraint
         return cls(c.name, float(cfg.rho0), bool(c.get("adaptive_rho", False)),
-                   constraint_method(c.name).multiplier_rates(c), cfg.get("multiplier_cadence", "batch"),
-                   int(cfg.get("cost_window", 0)), bool(c.get("normalize", False)),
+                   constraint_method(c.name).multiplier_rates(c),
+                   cfg.get("multiplier_cadence", ADDED_KEYS["multiplier_cadence"]),
+                   int(cfg.get("cost_window", ADDED_KEYS["cost_window"])), bool(c.get("normalize", False)),
                    c.get("inactive_step", "harmonic"))
 
 

@@ -13,7 +13,12 @@ from ..modules import ACTIVATIONS
 from .components import check_components
 from ..validation import check_bool, check_choice, check_number
 
-__all__ = ["DEPRECATED_KEYS", "check_config", "migrate_deprecated_keys"]
+__all__ = ["ADDED_KEYS", "DEPRECATED_KEYS", "check_config", "migrate_deprecated_keys"]
+
+# keys added since 0.1 whose behaviour before them was not their default: the value that reproduces a run of an
+# earlier version (its config.yaml lacks the key). Resuming one with another value is refused as a change
+# (run._config_changes), and an agent built from such a config takes these values (ActorRule.from_cfg)
+ADDED_KEYS = {"multiplier_cadence": "batch", "cost_window": 0}
 
 # keys of earlier versions -> where the value lives now (read with a FutureWarning for one release)
 DEPRECATED_KEYS = {"agent.batch_size": "replay_buffer.batch_size",

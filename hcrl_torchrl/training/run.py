@@ -29,7 +29,7 @@ from ..objectives.common import finished_episode_cost
 from ..state import global_rng_state, set_global_rng_state
 from .components import (collects_in_workers, eval_transforms, make_training_env, sync_eval_transforms,
                          worker_env_factory)
-from .config import check_config, migrate_deprecated_keys
+from .config import ADDED_KEYS, check_config, migrate_deprecated_keys
 
 __all__ = ["Run", "evaluate", "run_config"]
 
@@ -42,10 +42,6 @@ PROGRESS = "progress.json"  # frames reached and the eval history so far, writte
 _RESUMABLE_CHANGES = ("total_frames", "resume", "stop_at", "progress_bar", "logger.", "agent.compile",
                       "agent.functional")
 
-
-# keys added since 0.1 whose behaviour before them was not their default: the value that reproduces a run of an
-# earlier version (its config.yaml lacks the key), so resuming one with another value is refused as a change
-ADDED_KEYS = {"multiplier_cadence": "batch", "cost_window": 0}
 
 EVAL_SEED_OFFSET = 10_000  # a run with seed s evaluates on an env seeded s + EVAL_SEED_OFFSET
 # a checkpoint's "envs" entry holding the eval env's state as the run's latest evaluation began (native envs):
