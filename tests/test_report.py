@@ -332,6 +332,63 @@ def test_the_report_says_per_task_what_the_harmonic_step_reduced_to(tmp_path):
     assert walker["push along g_c"] == walker["push along g_r"] == "0%" and walker["Lag twin: TAR / cost"] == "–"
 
 
+def test_the_report_summarises_the_harmonic_step_with_two_constraints(tmp_path):
+    """K = 2: statistics of real solves (harmonic_weights_k on random gradients, one cost conflicting with the
+    reward, the other aligned or conflicting) written as a run logs them; the summary's shares, multipliers and
+    improvement ratios are those of the solves, and the report's row lists them per objective."""
+    from hcrl_torchrl.harmonic import gram_matrix, harmonic_weights_k
+    from hcrl_torchrl.training.mechanism import harmonic_trace, harmonic_trace_k, summarise_k
+
+    gen = torch.Generator().manual_seed(3)
+    frames, solves, lams = [10_000 * (i + 1) for i in range(6)], [], []
+    for i in range(6):
+        g_r = torch.randn(40, generator=gen, dtype=torch.float64)
+        mix = -0.6 if i % 2 else 0.4  # cost 1 conflicts with the reward in every other batch
+        g_c = torch.stack([torch.randn(40, generator=gen, dtype=torch.float64) - 0.8 * g_r,
+                           torch.randn(40, generator=gen, dtype=torch.float64) + mix * g_r])
+        lam = torch.tensor([0.5, 0.1 * i], dtype=torch.float64)
+        solves.append(harmonic_weights_k(gram_matrix(g_r, g_c), lam, 0.9, adaptive=True))
+        lams.append(lam)
+    base = tmp_path / "run" / "logs" / "scalars"
+    def write(name, values):
+        path = base / f"{name}.csv"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("".join(f"{f},{float(v)}\n" for f, v in zip(frames, values)))
+    for i in range(3):
+        write(f"harmonic/alpha/{i}", [s.alpha[i] for s in solves])
+    for k in range(2):
+        for name in ("cos", "dot_c", "lambda_eff"):
+            write(f"harmonic/{name}/{k}", [getattr(s, name)[k] for s in solves])
+        write(f"lagrange/{k}", [lam[k] for lam in lams])
+    write("harmonic/dot_r", [s.dot_r for s in solves])
+    assert harmonic_trace(tmp_path / "run") is None  # the one-cost reader does not take it
+    summary = summarise_k(harmonic_trace_k(tmp_path / "run"))
+    alpha = torch.stack([s.alpha for s in solves]).numpy()
+    assert summary["batches"] == 6
+    assert summary["alpha_mean"] == pytest.approx(alpha.mean(axis=0).tolist())
+    assert summary["active_share"] == pytest.approx((alpha > 1e-6).mean(axis=0).tolist())
+    assert summary["lead_share"] == pytest.approx([float(np.mean(alpha.argmax(axis=1) == i)) for i in range(3)])
+    assert 0 < min(summary["active_share"][1:]) and sum(summary["lead_share"]) == pytest.approx(1.0)
+    for k in range(2):
+        assert summary["lambda_eff_median"][k] == pytest.approx(
+            float(np.median([float(s.weights[k + 1] / s.weights[0]) for s in solves])))
+        assert summary["improvement_median"][k] == pytest.approx(
+            float(np.median([float(s.dot_c[k] / s.dot_r) for s in solves])))
+        assert summary["lagrange_median"][k] == pytest.approx(float(np.median([float(l[k]) for l in lams])))
+    assert harmonic_trace_k(tmp_path / "nothing") is None
+
+    root = tmp_path / "results"
+    fake_run(root, HOPPER, "ppo", "hlag", 0, 500.0, 20.0, 60_000, cost_limit=[25.0, 100.0])
+    import shutil
+    shutil.copytree(base.parent, root / HOPPER / "ppo_hlag_seed0" / "logs", dirs_exist_ok=True)
+    write_report([root], tmp_path / "out")
+    (row,) = tables((tmp_path / "out" / "report.md").read_text())[
+        "The harmonic step with several constraints (K ≥ 2)"]
+    assert row["batches"] == "6"
+    assert row["mean a* (r / costs)"] == " / ".join(f"{a:.2f}" for a in summary["alpha_mean"])
+    assert row["λ_eff,k"] == " / ".join(f"{v:.3g}" for v in summary["lambda_eff_median"])
+
+
 def test_replay_ratio_compares_at_equal_env_steps_and_at_equal_updates(tmp_path):
     """Runs differing only in frames_per_update: each ratio's final evaluation, and its first evaluation after
     the group's smallest final update count (counted from each run's config, as the agents count them)."""

@@ -13,12 +13,14 @@ of non-linear statistics, so a few per cent is expected).
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
-from .logs import read_scalars
+from .logs import SCALARS, read_scalars
 
-__all__ = ["STATS", "harmonic_trace", "pool", "reconstruct", "step_regime", "summarise"]
+__all__ = ["STATS", "STATS_K", "harmonic_trace", "harmonic_trace_k", "pool", "reconstruct", "step_regime", "summarise",
+           "summarise_k"]
 
 STATS = ("alpha", "cos", "rho", "norm_ratio", "dot_r", "dot_c")
 _GRID = np.logspace(-4, 4, 4001)
@@ -138,3 +140,55 @@ def step_regime(summary: dict[str, float]) -> str:
     ratio = summary["grad_ratio_median"]
     vanishing = f", ‖g_c‖ < {VANISHING_RATIO:g} ‖g_r‖" if math.isfinite(ratio) and ratio < VANISHING_RATIO else ""
     return f"{direction}, {weight}{vanishing}"
+
+
+# --- K >= 2 cost components ---------------------------------------------------------------------------------
+#: what a K-cost run logs per batch (hcrl_torchrl.backward.STAT_NAMES_K): ``alpha`` (a* over the K + 1
+#: objectives, reward first) under ``harmonic/alpha/<i>``, ``cos`` (cos(g_r, g_k)), ``dot_c`` (<g_k, h>) and
+#: ``lambda_eff`` (w_k / w_r, logged: nothing to reconstruct) under ``harmonic/<name>/<k>``, ``dot_r`` as one
+#: file, the multipliers under ``lagrange/<k>``
+STATS_K = ("alpha", "cos", "dot_c", "lambda_eff")
+#: a* of an objective above this: the objective is among the worst-improved ones the push serves
+ACTIVE = 1e-6
+
+
+def harmonic_trace_k(run_dir) -> dict[str, np.ndarray] | None:
+    """A K-cost run's logged harmonic statistics at the frames all of them were logged: ``frames`` [n],
+    ``alpha`` [n, K + 1] (reward first), ``cos``, ``dot_c``, ``lambda_eff``, ``lagrange`` [n, K], ``dot_r`` [n];
+    None for a run without them (K = 1, not HLag, or no logs)."""
+    base = Path(run_dir) / SCALARS
+    k = len(list((base / "harmonic" / "alpha").glob("*.csv"))) - 1
+    if k < 2:
+        return None
+    names = {("alpha", i): f"harmonic/alpha/{i}" for i in range(k + 1)}
+    names |= {(s, i): f"harmonic/{s}/{i}" for s in STATS_K[1:] for i in range(k)}
+    names |= {("lagrange", i): f"lagrange/{i}" for i in range(k)} | {("dot_r", None): "harmonic/dot_r"}
+    series = {key: read_scalars(run_dir, name) for key, name in names.items()}
+    if any(s is None for s in series.values()):
+        return None
+    frames = sorted(set.intersection(*(set(s) for s in series.values())))
+    if not frames:
+        return None
+    column = lambda key: np.array([series[key][f] for f in frames])  # noqa: E731
+    out = {"frames": np.array(frames), "dot_r": column(("dot_r", None))}
+    for stat, width in (("alpha", k + 1), *((s, k) for s in (*STATS_K[1:], "lagrange"))):
+        out[stat] = np.stack([column((stat, i)) for i in range(width)], axis=1)
+    return out
+
+
+def summarise_k(trace: dict[str, np.ndarray]) -> dict[str, object]:
+    """A K-cost run's step in a few numbers, per objective (lists, reward first where K + 1 long): ``alpha_mean``
+    (the mean share of each objective in the push direction d = sum_i a*_i g_i), ``active_share`` (the share of
+    batches whose a*_i > 0: the objective was among the worst-improved ones the push serves), ``lead_share``
+    (the share of batches in which it has the largest a*); per cost, medians of cos(g_r, g_k), of the learned
+    multiplier and of the effective one w_k / w_r, and ``improvement`` (median <g_k, h> / <g_r, h>)."""
+    alpha, n = trace["alpha"], len(trace["frames"])
+    lead = np.argmax(alpha, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        improvement = trace["dot_c"] / trace["dot_r"][:, None]
+    med = lambda v: [float(np.nanmedian(c)) if np.isfinite(c).any() else math.nan for c in v.T]  # noqa: E731
+    return {"batches": n, "alpha_mean": [float(a) for a in np.nanmean(alpha, axis=0)],
+            "active_share": [float(a) for a in np.mean(alpha > ACTIVE, axis=0)],
+            "lead_share": [float(np.mean(lead == i)) for i in range(alpha.shape[1])],
+            "cos_median": med(trace["cos"]), "lagrange_median": med(trace["lagrange"]),
+            "lambda_eff_median": med(trace["lambda_eff"]), "improvement_median": med(improvement)}

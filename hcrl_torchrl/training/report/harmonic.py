@@ -7,7 +7,7 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 
-from ..mechanism import harmonic_trace, pool, reconstruct, step_regime, summarise
+from ..mechanism import harmonic_trace, harmonic_trace_k, pool, reconstruct, step_regime, summarise, summarise_k
 from .runs import method_name, shown_settings
 from .tables import n_cell
 
@@ -52,8 +52,9 @@ def harmonic_step(runs: list[dict], rows: list[dict], path: Path) -> list[str]:
         if trace is not None:
             rec = reconstruct(trace)
             traced.append((run, trace, rec, summarise(trace, rec)))
+    several = _several_constraints(runs)
     if not traced:
-        return []
+        return several
     shown = shown_settings(runs)
     lines = _per_task({(r["task"], r["method"]): r for r in rows}, traced, shown) + ["", "## The harmonic step (runs that logged it)", "",
              "Per logged batch (means over its updates): a* = 0 means the cost objective binds and h = g_hat + "
@@ -68,7 +69,35 @@ def harmonic_step(runs: list[dict], rows: list[dict], path: Path) -> list[str]:
                      f"{s['rho_median']:.2f} | {s['grad_ratio_median']:.3f} | {s['lagrange_median']:.3f} | "
                      f"{s['lambda_eff_median']:.1f} | {s['fit_error_median']:.1%} |")
     _figure(traced, shown, path)
-    return lines
+    return lines + several
+
+
+def _several_constraints(runs: list[dict]) -> list[str]:
+    """The harmonic step of the runs with K >= 2 cost components (:func:`~..mechanism.summarise_k`): per
+    objective, its mean share of the push direction, how often it was among the worst-improved objectives and how
+    often it led, and per cost the learned and the effective multiplier."""
+    lines = []
+    for run in runs:
+        trace = harmonic_trace_k(run["run_dir"])
+        if trace is None:
+            continue
+        s = summarise_k(trace)
+        slash = lambda values, fmt: " / ".join("0" if 0 <= v < 1e-6 else format(v, fmt) for v in values)  # noqa: E731
+        lines.append(f"| {run['env']} | {Path(run['run_dir']).name} | {s['batches']} | {slash(s['alpha_mean'], '.2f')} | "
+                     f"{slash(s['active_share'], '.0%')} | {slash(s['lead_share'], '.0%')} | "
+                     f"{slash(s['cos_median'], '.2f')} | {slash(s['improvement_median'], '.2f')} | "
+                     f"{slash(s['lagrange_median'], '.3g')} | {slash(s['lambda_eff_median'], '.3g')} |")
+    if not lines:
+        return []
+    return ["", "## The harmonic step with several constraints (K ≥ 2)", "",
+            "Per run, over its logged batches (means over each batch's updates). The push direction is d = Σ_i a*_i "
+            "g_i over the objectives (reward, cost 0, cost 1, ...): a*_i > 0 when objective i is among the "
+            "worst-improved ones the push serves. Listed in the objectives' order: the mean a*_i, the share of "
+            "batches with a*_i > 0 and the share in which objective i has the largest a*; per cost k, the medians "
+            "of cos(g_r, g_k), of <g_k, h> / <g_r, h>, of the learned λ_k and of the effective multiplier w_k / w_r "
+            "of h.", "",
+            "| task | run | batches | mean a* (r / costs) | a* > 0 | largest a* | cos(g_r, g_k) | "
+            "<g_k, h> / <g_r, h> | λ_k | λ_eff,k |", "|---|---|---:|---|---|---|---|---|---|---|", *lines]
 
 
 _PANELS = (("alpha", "a*"), ("cos", "cos(g_r, g_c)"), ("rho", "rho (adaptive: rho0 sin(phi / 2))"),
