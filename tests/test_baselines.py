@@ -144,7 +144,7 @@ def test_ipo_barrier_value_and_gradient_near_and_beyond_the_limit():
 
 TINY = ["env=hopper", "total_frames=400", "frames_per_batch=200", "eval_every=200", "eval_episodes=1",
         "checkpoint_every=200", "agent.num_cells=[16]", "agent.epochs=2", "agent.minibatch_size=100",
-        "progress_bar=false", "device=cpu", "logger=none", "cost_limit=5"]
+        "progress_bar=false", "device=cpu", "logger=none", "cost_limit=5", "agent.compile=false"]
 
 
 @pytest.mark.parametrize("constraint", ["rcpo", "ipo", "cpo"])

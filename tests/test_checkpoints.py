@@ -173,7 +173,7 @@ def test_ppo_checkpoints_of_the_functional_loss_resume_exactly(tmp_path):
 
     env = make_env("SafetyHopperVelocity-v1", seed=0)
     with initialize_config_dir(str(Path(__file__).resolve().parents[1] / "conf"), version_base="1.3"):
-        cfg = compose("ppo_hlag", overrides=["agent.num_cells=[8]", "device=cpu", "agent.minibatch_size=16",
+        cfg = compose("ppo_hlag", overrides=["agent.num_cells=[8]", "device=cpu", "agent.minibatch_size=16", "agent.compile=false",
                                              "agent.epochs=1"])
     torch.manual_seed(0)
     agent = make_onpolicy_agent(cfg, env, "cpu")

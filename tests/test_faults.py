@@ -31,7 +31,8 @@ COMMON = ["env=hopper", "eval_every=400", "eval_episodes=1", "checkpoint_every=2
 CONFIGS = {
     "dsac": ("dsac_hlag.py", ["frames_per_batch=200", "init_random_frames=200", "replay_buffer.batch_size=32",
                               "replay_buffer.storage.max_size=100000", "frames_per_update=10"]),
-    "ppo": ("ppo_hlag.py", ["frames_per_batch=200", "agent.epochs=2", "agent.minibatch_size=50", "cost_window=3"]),
+    "ppo": ("ppo_hlag.py", ["frames_per_batch=200", "agent.epochs=2", "agent.minibatch_size=50", "cost_window=3",
+                            "agent.compile=false"]),  # (compiled: tests/test_ppo_compiled.py, --runslow)
 }
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}  # one thread: deterministic kernels
 

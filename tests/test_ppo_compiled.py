@@ -84,13 +84,14 @@ def test_fit_is_bit_identical_to_the_per_minibatch_loop(env, data, constraint):
 
 
 # --- declines (fast: nothing compiles) -----------------------------------------------------------------------
-@pytest.mark.parametrize("rule", [ActorRule("hlag", normalize=True), ActorRule("hlag", inactive_step="lagrangian")])
-def test_unsupported_combination_declines_with_its_reason(env, rule, caplog):
-    loss = PPOAgent.loss_from_cfg(config("ppo_hlag", *SMALL), env, "cpu")
+@pytest.mark.parametrize("rule,extra,reason", [(ActorRule("cpo"), (), "the actor update is a"),
+                                               (ActorRule("hlag"), ("agent.functional=true",), "functional")])
+def test_unsupported_combination_declines_with_its_reason(env, rule, extra, reason, caplog):
+    loss = PPOAgent.loss_from_cfg(config("ppo_hlag", *SMALL, *extra), env, "cpu")
     with caplog.at_level(logging.WARNING, logger="hcrl_torchrl.fastpath"):
         agent = PPOAgent(loss, PPOSettings(compile=True), rule)
     step = agent._compiled_step
-    assert not step.active and step.decision.reason
+    assert not step.active and reason in step.decision.reason
     assert sum("PPO compiled minibatch step declined" in r.getMessage() for r in caplog.records) == 1
     assert step.step(None) is None  # declined: the agent's path runs (nothing traced, nothing raised)
 
@@ -127,6 +128,53 @@ def test_compile_failure_falls_back_to_eager_with_equal_results(env, data, const
 
 
 # --- the compiled step (slow: compiling takes tens of seconds on 2 cores) -----------------------------------
+def test_paper_and_omnisafe_presets_compile_the_step_and_quick_does_not(env):
+    """issue 39 item 4: the compiled step is the paper preset's (and omnisafe's) default, active for PPO-Lag and
+    PPO-HLag at the paper's settings; the quick preset (the README's job) stays eager."""
+    for preset, compiled in (("paper", True), ("omnisafe", True), ("quick", False)):
+        for constraint in ("lag", "hlag"):
+            cfg = config("ppo_hlag", f"preset={preset}", f"constraint={constraint}", "device=cpu")
+            assert cfg.agent.compile is compiled and cfg.agent.cudagraphs is False, (preset, constraint)
+            agent = PPOAgent.from_cfg(cfg, env, torch.device("cpu"))  # (compiling waits for the first update)
+            step = agent._compiled_step
+            assert (step is not None and step.active) is compiled, (preset, constraint, step and step.decision)
+
+
+def test_cudagraphs_need_the_compiled_step_and_say_when_there_is_no_cuda_device(env, caplog):
+    with pytest.raises(ValueError, match=r"agent\.cudagraphs=true .*needs agent\.compile=true"):
+        PPOSettings(compile=False, cudagraphs=True)
+    assert ppo_step.capture_mode(torch.device("cuda", 0), True) == ("reduce-overhead", "")
+    assert ppo_step.capture_mode("cpu", False) == (None, "")
+    with caplog.at_level(logging.WARNING, "hcrl_torchrl.fastpath"):
+        agent = _agent(env, "lag", True, "agent.cudagraphs=true")
+    assert agent._compiled_step.active and agent._compiled_step.mode is None  # compiled, without capture
+    assert "not captured as a CUDA graph" in caplog.text and "device is cpu" in caplog.text
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA-graph capture needs a CUDA device")
+@pytest.mark.parametrize("constraint", ["lag", "hlag"])
+def test_cudagraph_captured_step_matches_eager_on_cuda(env, data, constraint):
+    """On a GPU: two epochs of the captured step (agent.cudagraphs=true) give eager's parameters to 1e-5
+    relative, and inductor captured every graph (no cudagraph skip)."""
+    import torch._dynamo
+
+    torch._dynamo.reset()
+    cuda = torch.device("cuda")
+    runs = []
+    for extra in ((f"agent.compile=false",), ("agent.compile=true", "agent.cudagraphs=true")):
+        cfg = config("ppo_hlag", f"constraint={constraint}", *SMALL[:2], "device=cuda", "agent.minibatch_size=32",
+                     *extra)
+        torch.manual_seed(0)
+        agent = PPOAgent.from_cfg(cfg, env, cuda)
+        torch.manual_seed(1)
+        agent.train_on_batch(data.clone().to(cuda), 128)
+        runs.append(agent)
+    eager, captured = runs
+    assert captured._compiled_step.mode == "reduce-overhead" and captured._compiled_step.calls == 2 * 4
+    assert ppo_step.CompiledPPOStep.cudagraph_skips() == 0
+    assert _relative(_params(eager), _params(captured)) <= 1e-5
+
+
 def _relative(a, b):
     a = torch.cat([t.flatten() for t in a])
     b = torch.cat([t.flatten() for t in b])
@@ -134,15 +182,19 @@ def _relative(a, b):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("constraint", ["lag", "hlag"])
-def test_compiled_step_matches_eager_after_two_epochs(env, data, constraint):
+@pytest.mark.parametrize("constraint,extra", [
+    ("lag", ("cost_limit=1.0",)), ("hlag", ("cost_limit=1.0",)),
+    ("hlag", ("cost_limit=1.0", "constraint.normalize=true")),  # OmniSafe's normalised objectives (preset=omnisafe)
+    ("hlag", ("cost_limit=1000.0", "constraint.inactive_step=lagrangian")),  # J_c within the limit: the Lagrangian step
+], ids=["lag", "hlag", "hlag-normalize", "hlag-inactive-lagrangian"])
+def test_compiled_step_matches_eager_after_two_epochs(env, data, constraint, extra):
     import torch._dynamo
 
     torch._dynamo.reset()
     runs = []
     for compiled in (False, True):  # train_on_batch: the lr schedule, and lambda stepping before every update
         agent = _agent(env, constraint, compiled, "agent.minibatch_size=32", "multiplier_cadence=update",
-                       "cost_limit=1.0", "constraint.lr=0.05", "constraint.lr_end=0.05")
+                       "constraint.lr=0.05", "constraint.lr_end=0.05", *extra)
         initial, lam0 = _params(agent), agent.loss.multiplier.value.detach().clone()
         torch.manual_seed(1)
         runs.append((agent, agent.train_on_batch(data.clone(), 128)))
@@ -150,6 +202,8 @@ def test_compiled_step_matches_eager_after_two_epochs(env, data, constraint):
     step = compiled._compiled_step
     assert step.active and step.calls == 2 * 4, step.decision  # every update of both epochs ran compiled
     assert not torch.equal(compiled.loss.multiplier.value, lam0)  # lambda moved between the compiled updates
+    if "constraint.inactive_step=lagrangian" in extra:
+        assert not compiled.actor_update.constraint_active and float(metrics_c["harmonic/inactive"]) == 1.0
     torch.testing.assert_close(compiled.loss.multiplier.value, eager.loss.multiplier.value, rtol=1e-6, atol=0)
     assert _relative(_params(eager), initial) > 1e-4  # the updates moved the weights
     for a, b in zip(_params(eager), _params(compiled)):
@@ -158,7 +212,7 @@ def test_compiled_step_matches_eager_after_two_epochs(env, data, constraint):
     assert metrics_e.keys() == metrics_c.keys()
     for key in metrics_e:
         torch.testing.assert_close(metrics_c[key].float(), metrics_e[key].float(), rtol=1e-4, atol=1e-5)
-    if constraint == "hlag":
+    if constraint == "hlag" and "constraint.inactive_step=lagrangian" not in extra:
         assert set(compiled.harmonic.last_stats) >= {"alpha", "cos", "rho", "finite"}
 
 
@@ -169,7 +223,8 @@ def test_sigkill_resume_is_exact_with_the_compiled_step(tmp_path, monkeypatch):
     from tests import test_faults
 
     script, overrides = test_faults.CONFIGS["ppo"]
-    monkeypatch.setitem(test_faults.CONFIGS, "ppo", (script, [*overrides, "agent.compile=true"]))
+    eager = [o for o in overrides if o != "agent.compile=false"]
+    monkeypatch.setitem(test_faults.CONFIGS, "ppo", (script, [*eager, "agent.compile=true"]))
     total, kills = 2000, 3
     reference, interval = test_faults.uninterrupted(tmp_path, "ppo", total)
     killed, survived = test_faults.killed_and_resumed(tmp_path, "ppo", total, kills, seed=0, interval=interval)

@@ -180,7 +180,7 @@ def test_report_tables_paper_values_budgets_partial_runs_and_random_rows(tmp_pat
     ("dsac", ["frames_per_batch=200", "init_random_frames=300", "frames_per_update=20"], 2 * 10),
     ("dsac", ["frames_per_batch=200", "init_random_frames=200", "frames_per_update=500"], 3 * 1),  # >= 1 a batch
     # 3 batches x 2 epochs x 4 minibatches (64, 64, 64 and a short 8)
-    ("ppo", ["frames_per_batch=200", "agent.epochs=2", "agent.minibatch_size=64"], 3 * 2 * 4),
+    ("ppo", ["frames_per_batch=200", "agent.epochs=2", "agent.minibatch_size=64", "agent.compile=false"], 3 * 2 * 4),
 ])
 def test_gradient_updates_match_the_agents_own_count(tmp_path, monkeypatch, algo, overrides, expected):
     """The report's arithmetic against the updates a tiny real run makes, counted where they happen

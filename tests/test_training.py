@@ -18,7 +18,7 @@ TINY = {
              "replay_buffer.storage.max_size=1000", "frames_per_update=20", "progress_bar=false", "device=cpu"],
     "ppo": ["env=hopper", "total_frames=400", "frames_per_batch=200", "eval_every=200", "eval_episodes=1",
             "checkpoint_every=200", "agent.num_cells=[16]", "agent.epochs=2", "agent.minibatch_size=100",
-            "progress_bar=false", "device=cpu"],
+            "progress_bar=false", "device=cpu", "agent.compile=false"],  # (eager: test_tiny_run has a compiled run)
 }
 SCRIPT = {"dsac": "dsac_hlag.py", "ppo": "ppo_hlag.py"}
 
@@ -42,8 +42,11 @@ def check_run(run_dir: Path, frames: int):
 @pytest.mark.parametrize("algo,constraint,logger", [("dsac", "hlag", "csv"), ("dsac", "pid", "none"),
                                                      ("ppo", "hlag", "wandb"), ("ppo", "lag", "csv")])
 def test_tiny_run(tmp_path, algo, constraint, logger):
+    """Tiny runs of both scripts; PPO-Lag with the paper preset's compiled minibatch step (its default)."""
     run_dir = tmp_path / "run"
-    proc = run_script(algo, f"constraint={constraint}", f"logger={logger}", f"hydra.run.dir={run_dir}")
+    tiny = [o for o in TINY[algo] if not (algo == "ppo" and constraint == "lag" and o == "agent.compile=false")]
+    proc = run_script(algo, *tiny, f"constraint={constraint}", f"logger={logger}", f"hydra.run.dir={run_dir}",
+                      tiny=False)
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = check_run(run_dir, 400)
     assert result["constraint"] == constraint and result["algorithm"] == algo

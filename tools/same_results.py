@@ -2,7 +2,8 @@
 
 Every method of both scripts (DSAC lag, pid, hlag; PPO none, lag, pid, hlag, rcpo, ipo, cpo) trains 1,200 env
 steps on SafetyHopperVelocity-v1 (16-unit networks, one torch thread, evaluations and a checkpoint at 600 and
-1,200) in each tree; the final checkpoint's every tensor and value (the loss module's parameters and buffers, the
+1,200; PPO on its eager step, ``agent.compile=false``: the compiled step equals it to 1e-5, not bit for bit,
+tests/test_ppo_compiled.py) in each tree; the final checkpoint's every tensor and value (the loss module's parameters and buffers, the
 optimizer state, the replay buffer, the RNG and simulator states, the evaluation history; not the wall-clock
 time) is hashed. The revision is checked out into a temporary git worktree and imported from there.
 
@@ -30,7 +31,7 @@ COMMON = ["env=hopper", "seed=0", "total_frames=1200", "frames_per_batch=200", "
 RUNS = {**{f"dsac_{c}": ("dsac_hlag", [f"constraint={c}", "init_random_frames=400", "frames_per_update=10",
                                        "replay_buffer.batch_size=32", "replay_buffer.storage.max_size=2000"])
            for c in ("lag", "pid", "hlag")},
-        **{f"ppo_{c}": ("ppo_hlag", [f"constraint={c}", "agent.minibatch_size=50", "agent.epochs=2"])
+        **{f"ppo_{c}": ("ppo_hlag", [f"constraint={c}", "agent.minibatch_size=50", "agent.epochs=2", "agent.compile=false"])
            for c in ("none", "lag", "pid", "hlag", "rcpo", "ipo", "cpo")}}
 
 

@@ -16,7 +16,7 @@ timing and the compile time is printed. All variants of a size are interleaved i
 (``bench.common.timing.interleave``), one thread; medians.
 
     OMP_NUM_THREADS=1 python -m bench.micro.ppo_floor [--repeats 5] [--minibatches 64] [--no-compile]
-    OMP_NUM_THREADS=1 python -m bench.micro.ppo_floor --e2e 2 [--base-root DIR]
+    OMP_NUM_THREADS=1 python -m bench.micro.ppo_floor --e2e 2 [--base-root DIR] [--num-envs 16]
 
 ``--e2e N``: end to end instead, at the paper's settings (conf/ppo_hlag.yaml: 3x256 GELU, 20,000-step batches
 of the one-env Hopper, 10 epochs of minibatches of 64): per variant, in a fresh process (so that compiling is
@@ -24,7 +24,8 @@ paid and counted, as in a run), N batches of collection (TorchRL's Collector, th
 and ``train_on_batch``; env steps per second over all N batches (compile included) and over the batches after
 the first. Variants: PPO-Lag and PPO-HLag, eager and ``agent.compile=true``, and with ``--base-root`` (a tree
 of an earlier commit, e.g. ``git archive <commit> | tar -x -C DIR``) eager on that code; rounds alternate the
-variants' order. Collection runs the same code in every variant.
+variants' order. Collection runs the same code in every variant. ``--num-envs W`` adds the compiled step with
+``env.num_envs=W`` (W worlds stepped as one batched env, the same 20,000-step batches and updates).
 
 The last line is a JSON object: per size, ms per minibatch of each variant and each step's ratio to the floor,
 HLag's to Lag's.
@@ -80,20 +81,21 @@ def agents(size: str, compile_: bool):
     cells, activation = SIZES[size]
     out = {}
     for constraint in ("lag", "hlag"):
-        for compiled in (False, "fwd", True) if compile_ else (False,):
+        # (a declined HLag step runs eager, not the forward-only compiled loss: no hlag_compiled_fwd)
+        for compiled in ((False, "fwd", True) if constraint == "lag" else (False, True)) if compile_ else (False,):
             cfg = config("ppo_hlag", constraint, f"agent.num_cells={cells}", f"agent.activation={activation}",
                          f"agent.compile={str(bool(compiled)).lower()}")
             out[(constraint, compiled)] = cfg
     return out
 
 
-def end_to_end_child(constraint: str, compiled: bool, batches: int) -> dict:
+def end_to_end_child(constraint: str, compiled: bool, batches: int, num_envs: int = 1) -> dict:
     """One variant's end-to-end run in this process (see the module docstring)."""
     from hcrl_torchrl.training import make_collector, make_agent
     from hcrl_torchrl.training.components import make_training_env
 
     torch.set_num_threads(1)
-    cfg = config("ppo_hlag", constraint, f"agent.compile={str(compiled).lower()}")
+    cfg = config("ppo_hlag", constraint, f"agent.compile={str(compiled).lower()}", f"env.num_envs={num_envs}")
     torch.manual_seed(0)
     env = make_training_env(cfg, 0, torch.device("cpu"))
     agent = make_agent(cfg, "ppo", env, torch.device("cpu"))
@@ -117,25 +119,28 @@ def end_to_end_child(constraint: str, compiled: bool, batches: int) -> dict:
             "steps_per_s_after_first": round(frames * (batches - 1) / sum(total[1:]), 1) if batches > 1 else None}
 
 
-def end_to_end(batches: int, rounds: int, base_root: str | None) -> dict:
+def end_to_end(batches: int, rounds: int, base_root: str | None, num_envs: int = 1) -> dict:
     root = Path(__file__).resolve().parents[2]
-    variants = [(c, comp, None) for c in ("lag", "hlag") for comp in (False, True)]
+    variants = [(c, comp, None, 1) for c in ("lag", "hlag") for comp in (False, True)]
     if base_root:
-        variants += [(c, False, base_root) for c in ("lag", "hlag")]
+        variants += [(c, False, base_root, 1) for c in ("lag", "hlag")]
+    if num_envs > 1:
+        variants += [(c, True, None, num_envs) for c in ("lag", "hlag")]
 
-    def run(constraint, compiled, code):
+    def run(constraint, compiled, code, envs):
         def sample():
             env = {**os.environ, "OMP_NUM_THREADS": "1",
                    "PYTHONPATH": os.pathsep.join([code, str(root)] if code else [str(root)])}
             child = (f"import json, bench.micro.ppo_floor as m; "
-                     f"print(json.dumps(m.end_to_end_child({constraint!r}, {compiled}, {batches})))")
+                     f"print(json.dumps(m.end_to_end_child({constraint!r}, {compiled}, {batches}"
+                     f"{f', {envs}' if envs > 1 else ''})))")
             out = subprocess.run([sys.executable, "-c", child], cwd=code or root, env=env, capture_output=True,
                                  text=True, check=True)
             return json.loads(out.stdout.strip().splitlines()[-1])
         return sample
 
-    named = {f"{c}_{'compiled' if comp else 'eager'}{'_base' if code else ''}": run(c, comp, code)
-             for c, comp, code in variants}
+    named = {f"{c}_{'compiled' if comp else 'eager'}{'_base' if code else ''}{f'_{envs}envs' if envs > 1 else ''}":
+             run(c, comp, code, envs) for c, comp, code, envs in variants}
     # each sample is a fresh process (compile counted); the sides alternate, reversed every other round
     samples = interleave(named, rounds, order="alternate",
                          on_sample=lambda name, r, sample: print(name, sample, flush=True))
@@ -146,8 +151,9 @@ def end_to_end(batches: int, rounds: int, base_root: str | None) -> dict:
         result[f"{rule}_compiled_over_eager"] = round(result[f"{rule}_compiled"]["steps_per_s"]
                                                       / result[f"{rule}_eager"]["steps_per_s"], 3)
         if f"{rule}_eager_base" in result:
-            result[f"{rule}_compiled_over_base"] = round(result[f"{rule}_compiled"]["steps_per_s"]
-                                                         / result[f"{rule}_eager_base"]["steps_per_s"], 3)
+            for name in [k for k in result if k.startswith(f"{rule}_compiled") and not k.endswith("_over_eager")]:
+                result[f"{name}_over_base"] = round(result[name]["steps_per_s"]
+                                                    / result[f"{rule}_eager_base"]["steps_per_s"], 3)
     return result
 
 
@@ -156,12 +162,14 @@ def main():
     parser.add_argument("--e2e", type=int, default=0, help="end to end: this many 20,000-step batches per variant")
     parser.add_argument("--rounds", type=int, default=1, help="--e2e: rounds of all variants")
     parser.add_argument("--base-root", default=None, help="--e2e: the tree of an earlier commit, timed eager")
+    parser.add_argument("--num-envs", type=int, default=1,
+                        help="--e2e: also the compiled step with this many worlds in the training env (env.num_envs)")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--minibatches", type=int, default=64, help="updates per variant and round")
     parser.add_argument("--no-compile", action="store_true", help="leave out the compiled steps")
     args = parser.parse_args()
     if args.e2e:
-        print(json.dumps(end_to_end(args.e2e, args.rounds, args.base_root)))
+        print(json.dumps(end_to_end(args.e2e, args.rounds, args.base_root, args.num_envs)))
         return
     torch.set_num_threads(1)
     env = hopper_env()
@@ -207,7 +215,8 @@ def main():
             ratios["hlag_over_lag_compiled"] = round(ms["hlag_compiled"] / ms["lag_compiled"], 3)
             for rule in ("lag", "hlag"):
                 ratios[f"{rule}_eager_over_compiled"] = round(ms[f"{rule}_eager"] / ms[f"{rule}_compiled"], 3)
-                ratios[f"{rule}_compiled_fwd_over_compiled"] = round(ms[f"{rule}_compiled_fwd"] / ms[f"{rule}_compiled"], 3)
+                if f"{rule}_compiled_fwd" in ms:
+                    ratios[f"{rule}_compiled_fwd_over_compiled"] = round(ms[f"{rule}_compiled_fwd"] / ms[f"{rule}_compiled"], 3)
         for k, v in ms.items():
             print(f"{size:9s} {k:15s} {v:8.3f} ms per minibatch of {MINIBATCH}")
         print(f"{size:9s} " + "  ".join(f"{k} {v}" for k, v in ratios.items()),

@@ -43,8 +43,11 @@ agent:
   actor_lr_end: 1e-6
   critic_lr: 3e-4
   critic_lr_end: 1e-6
-  compile: false           # torch.compile the loss forward (compiling takes tens of seconds, then faster minibatch
-                           # updates: docs/RESULTS.md); random draws inside it (the entropy bonus) follow inductor's RNG
+  compile: false           # the minibatch update as one torch.compile'd graph (ppo_step.CompiledPPOStep; the paper
+                           # and omnisafe presets set true, quick false: compiling takes 15-35 s once per process,
+                           # then faster updates, docs/training.md); random draws inside it follow inductor's RNG
+  cudagraphs: false        # with compile on a CUDA device: the compiled step captured as a CUDA graph
+                           # (mode="reduce-overhead"); on another device it says so and runs compiled without
   functional: false        # LagrangianPPOLoss(functional=...): false uses the modules themselves (no parameter
                            # swap per forward; DDP/FSDP-ready), true TorchRL's functional parameters (same updates)
 

@@ -22,7 +22,7 @@ from torchrl.data import ReplayBuffer
 from torchrl.objectives import SoftUpdate, group_optimizers
 
 from ..cadence import MultiplierCadence
-from ..constraints import ConstraintMethod, TrustRegion, constraint_method, penalized_reward
+from ..constraints import ConstraintMethod, HarmonicUpdate, TrustRegion, constraint_method, penalized_reward
 from ..cpo import cpo_direction, line_search
 from ..modules import ACTIVATIONS, TanhNormalSampler, make_ppo_models, make_sac_models
 from ..multipliers import Multiplier
@@ -252,12 +252,18 @@ class PPOSettings:
     minibatch_size: int = 64
     schedule_frames: int = 10_000_000
     compile: bool = False
+    cudagraphs: bool = False  # the compiled step captured as a CUDA graph (mode="reduce-overhead"; needs compile)
+
+    def __post_init__(self) -> None:
+        if self.cudagraphs and not self.compile:
+            raise ValueError("agent.cudagraphs=true captures the compiled minibatch step: it needs agent.compile=true "
+                             "(got agent.compile=false)")
 
     @classmethod
     def from_cfg(cls, cfg: DictConfig) -> "PPOSettings":
         a = cfg.agent
         return cls((a.actor_lr, a.actor_lr_end), (a.critic_lr, a.critic_lr_end), a.epochs, a.minibatch_size,
-                   schedule_horizon(cfg), bool(a.get("compile", False)))
+                   schedule_horizon(cfg), bool(a.get("compile", False)), bool(a.get("cudagraphs", False)))
 
 
 def _grouped_state(states: list[dict]) -> dict:
@@ -398,7 +404,7 @@ class PPOAgent(_Agent):
         """The agent of a loss module (actor, critics, multiplier, value estimator: e.g. from
         :func:`make_ppo_models`); Adam optimizers are made for the actor and the critics. RCPO's rule makes the
         critic and the advantage read the penalised reward. ``PPOAgent.from_cfg`` builds it from the config."""
-        self.loss, self.settings = loss, settings
+        self.loss, self.settings, self.device = loss, settings, torch.device(device)
         reward_key = constraint_method(rule.constraint).reward_key
         if reward_key is not None:  # RCPO: the critic and advantage see r - lambda c
             self.loss.set_keys(reward=reward_key)
@@ -419,7 +425,12 @@ class PPOAgent(_Agent):
         self._loss_forward = torch.compile(self.loss) if self.compiled else self.loss
         # compile: the whole minibatch update (forward, backward, harmonic solve) as one compiled graph where it
         # applies (ppo_step.CompiledPPOStep; it declines to the path above, the reason logged once)
-        self._compiled_step = CompiledPPOStep(self) if self.compiled else None
+        self._compiled_step = CompiledPPOStep(self, cudagraphs=settings.cudagraphs) if self.compiled else None
+        declined = self._compiled_step is not None and not self._compiled_step.active
+        if declined and isinstance(self.actor_update, HarmonicUpdate):
+            # the harmonic step's two gradient passes through a forward-only compiled graph each run its whole
+            # backward: slower than eager (bench.micro.ppo_floor, hlag_compiled_fwd), so a declined HLag is eager
+            self.compiled, self._loss_forward = False, self.loss
         self.schedule_frames = settings.schedule_frames
         self.replay_buffer = None  # on-policy: nothing is kept between batches
 

@@ -9,19 +9,30 @@ op by op. The grouped optimizer's fused Adam step (one kernel over every tensor 
 
 * **Lag** (any weighted-sum method: ``lag``, ``pid``, ``none``, ``ipo``, ``rcpo``): one backward of
   ``loss_critic + loss_critic_cost + objective``, as the eager compiled update does.
-* **HLag** (one cost, ``normalize=False``, ``inactive_step="harmonic"``): the critics' backward, ``g_r`` and
+* **HLag** (one cost; ``normalize`` divides both objectives by 1 + lambda first, as the eager
+  :class:`~hcrl_torchrl.constraints.HarmonicUpdate`): the critics' backward, ``g_r`` and
   ``g_c`` by two ``autograd.grad`` passes over the actor's parameters, the Gram
   (:func:`~hcrl_torchrl.harmonic.gram_sum`), the closed-form weights
   (:func:`~hcrl_torchrl.harmonic.harmonic_weights`) and ``p.grad = w_r g_r + w_c g_c``, all in the graph:
   what :func:`~hcrl_torchrl.backward.harmonic_backward` computes when every actor parameter is reached by both
   losses (the case checked at trace time). Its finiteness flag is read after the call (one read of a CPU
-  scalar); a non-finite step is redone on the eager path, whose non-finite policy then raises or skips.
+  scalar); a non-finite step is redone on the eager path, whose non-finite policy then raises or skips. With
+  ``inactive_step="lagrangian"``, a batch whose J_c is within the limit takes the Lagrangian backward instead
+  (one graph for each value of the per-batch flag).
 
 It declines (the agent takes its eager path, the reason logged once on ``hcrl_torchrl.fastpath``) when the
-actor update is another kind, K cost components, a harmonic step with ``normalize`` or the ``lagrangian``
-inactive step, a ``functional`` loss (the config's default is not), an upstream ``ClipPPOLoss.forward`` other than the pinned one,
+actor update is another kind, K cost components of the harmonic step, a ``functional`` loss (the config's default is not), an upstream ``ClipPPOLoss.forward`` other than the pinned one,
 inside :func:`~hcrl_torchrl.fastpath.declining`, or when compiling fails (the first call's exception: nothing
 has stepped yet, so the eager step that follows is the step that would have run). It never raises.
+
+With ``cudagraphs=True`` (``agent.cudagraphs=true``) the graph is compiled with ``mode="reduce-overhead"``:
+on a CUDA device inductor captures it as a CUDA graph and replays it per minibatch (TorchRL's own PPO scripts'
+``cudagraphs`` option, here through inductor's graph trees), with no kernel launched one by one. Each call marks
+a new step (``torch.compiler.cudagraph_mark_step_begin``), and the metrics it returns are copied out of the
+graph's memory, which the next replay overwrites. The one host read per update that remains is HLag's
+finiteness flag. On another device there is nothing to capture: the step runs compiled without capture and says
+so once on ``hcrl_torchrl.fastpath``. Whether inductor captured the graph is its own decision (it skips capture,
+logging why, e.g. for a CPU tensor in the graph); :meth:`CompiledPPOStep.cudagraph_skips` reads its counter.
 """
 
 from __future__ import annotations
@@ -36,7 +47,7 @@ from ..constraints import HarmonicUpdate, WeightedSumUpdate
 from ..fastpath import FastPath, UpstreamPin, decide
 from ..harmonic import gram_sum, harmonic_weights
 
-__all__ = ["CompiledPPOStep", "METRIC_KEYS"]
+__all__ = ["CompiledPPOStep", "METRIC_KEYS", "capture_mode"]
 
 log = logging.getLogger("hcrl_torchrl.fastpath")
 
@@ -52,6 +63,17 @@ def _clip_ppo_forward():
 
 #: the upstream loss whose forward the compiled graph traces (tested against torchrl 0.15)
 CLIP_PPO_PIN = UpstreamPin("torchrl ClipPPOLoss.forward", _clip_ppo_forward, {"fbfd8cb3775721d2"}, "torchrl 0.15")
+
+
+def capture_mode(device, cudagraphs: bool) -> tuple[str | None, str]:
+    """The ``torch.compile`` mode of the step, and why a requested capture is not made (empty when it is, or
+    when none was asked for): ``"reduce-overhead"`` (CUDA-graph capture) for ``cudagraphs`` on a CUDA device."""
+    if not cudagraphs:
+        return None, ""
+    device = torch.device(device)
+    if device.type != "cuda":
+        return None, f"agent.cudagraphs=true, but the run's device is {device} (CUDA graphs need a CUDA device)"
+    return "reduce-overhead", ""
 
 
 class _WatchOutsideGraphs:
@@ -80,9 +102,12 @@ class CompiledPPOStep:
     then zeroed again, the parameters untouched).
     """
 
-    def __init__(self, agent) -> None:
+    def __init__(self, agent, *, cudagraphs: bool = False) -> None:
         self.agent = agent
         self.decision: FastPath = decide("ppo.compiled_step", self._check)
+        self.mode, why = capture_mode(getattr(agent, "device", torch.device("cpu")), cudagraphs)
+        if why:
+            log.warning("PPO minibatch step not captured as a CUDA graph (it runs compiled without): %s", why)
         self._logged = False
         self._fn = None
         self.calls = 0  # compiled updates that ran
@@ -109,12 +134,7 @@ class CompiledPPOStep:
         if getattr(loss, "num_costs", 1) != 1 and isinstance(agent.actor_update, HarmonicUpdate):
             return f"{loss.num_costs} cost components (the compiled harmonic step takes one)"
         update = agent.actor_update
-        if isinstance(update, HarmonicUpdate):
-            if update.normalize:
-                return "the harmonic step is normalized (constraint.normalize=true)"
-            if update.inactive_step != "harmonic":
-                return f"inactive_step={update.inactive_step!r} (the compiled harmonic step takes 'harmonic')"
-        elif not isinstance(update, WeightedSumUpdate):
+        if not isinstance(update, (HarmonicUpdate, WeightedSumUpdate)):
             return f"the actor update is a {type(update).__name__} (compiled: weighted sums and the harmonic step)"
         params = [p for group in agent.optimizer.param_groups for p in group["params"]]
         if any(p.dtype != torch.float32 for p in params):
@@ -143,18 +163,29 @@ class CompiledPPOStep:
 
             return body
         wrapper = update.wrapper
-        keys, rho0, adaptive = wrapper.keys, wrapper.rho0, wrapper.adaptive_rho
+        keys, rho0, adaptive, normalize = wrapper.keys, wrapper.rho0, wrapper.adaptive_rho, update.normalize
         actor_params = [p for group in wrapper.param_groups for p in group["params"] if p.requires_grad]
         ids = {id(p) for p in actor_params}
         critic_params = [p for p in self.params if id(p) not in ids]
+        params = self.params
 
         def body(minibatch):
             out = loss(minibatch)
-            (out["loss_critic"] + out["loss_critic_cost"]).backward(inputs=critic_params, retain_graph=True)
             reward = keys.reward if isinstance(keys.reward, list) else [keys.reward]
             loss_r = sum(out[k] for k in reward).reshape(())
             loss_c = out[keys.cost].reshape(())
             lam = out[keys.multiplier].detach().reshape(())
+            scale = 1.0 + lam if normalize else None  # OmniSafe's normalised objectives: h / (1 + lambda)
+            if update.inactive_step == "lagrangian" and not update.constraint_active:
+                # (a Python flag set once per batch: dynamo guards on it, one graph for each value)
+                objective = loss_r + lam * loss_c
+                (out["loss_critic"] + out["loss_critic_cost"] + (objective / scale if normalize else objective)
+                 ).backward(inputs=params)
+                return {**{k: out[k].detach() for k in METRIC_KEYS},
+                        "harmonic/inactive": torch.ones((), device=lam.device)}, None
+            (out["loss_critic"] + out["loss_critic_cost"]).backward(inputs=critic_params, retain_graph=True)
+            if normalize:
+                loss_r, loss_c = loss_r / scale, loss_c / scale
             grads_r = torch.autograd.grad(loss_r, actor_params, retain_graph=True, allow_unused=True)
             grads_c = torch.autograd.grad(loss_c, actor_params, allow_unused=True)
             if any(g is None for g in (*grads_r, *grads_c)):
@@ -164,15 +195,25 @@ class CompiledPPOStep:
             for p, g_r, g_c in zip(actor_params, grads_r, grads_c):
                 p.grad = w_r * g_r + w_c * g_c
             stats = {f"harmonic/{name}": getattr(solved, name).detach() for name in STAT_NAMES if name != "finite"}
+            if update.inactive_step == "lagrangian":
+                stats["harmonic/inactive"] = torch.zeros(())
             return {**{k: out[k].detach() for k in METRIC_KEYS}, **stats}, solved.finite
 
         return body
 
-    @staticmethod
-    def _compile(body):
+    def _compile(self, body):
         """``torch.compile`` of the step's body (static shapes: one graph per minibatch size, the last minibatch
-        of an epoch may be shorter); compiling happens at the first call, whose exception declines."""
-        return torch.compile(body, dynamic=False)
+        of an epoch may be shorter; ``mode="reduce-overhead"`` when captured); compiling happens at the first
+        call, whose exception declines."""
+        return torch.compile(body, dynamic=False, mode=self.mode)
+
+    @staticmethod
+    def cudagraph_skips() -> int:
+        """How many graphs inductor declined to capture as CUDA graphs in this process (its counter; each skip
+        is logged by inductor with its reason): 0 after a captured run."""
+        from torch._dynamo.utils import counters
+
+        return int(counters["inductor"]["cudagraph_skips"])
 
     def _context(self):
         from .agents import _no_donated_buffers
@@ -193,7 +234,12 @@ class CompiledPPOStep:
             if watch is not None:
                 watch(self.agent.loss)  # (skipped inside the graph: see _WatchOutsideGraphs)
             with config, buffers:
+                if self.mode is not None:
+                    torch.compiler.cudagraph_mark_step_begin()
                 metrics, finite = self._fn(minibatch)
+                if self.mode is not None:  # the graph's outputs live in memory the next replay overwrites
+                    metrics = {k: v.clone() for k, v in metrics.items()}
+                    finite = None if finite is None else finite.clone()
         except Exception as err:  # noqa: BLE001 - any failure to compile or run means "the eager step"
             # (nothing has stepped: the optimizer steps after this call, so the eager step is the same update)
             text = str(err).splitlines()[0] if str(err) else ""
@@ -211,7 +257,7 @@ class CompiledPPOStep:
             return None
         self.calls += 1
         wrapper = getattr(self.agent.actor_update, "wrapper", None)
-        if wrapper is not None:  # what the wrapper's own backward leaves for its readers
-            wrapper.last_stats = {**{k.split("/", 1)[1]: v for k, v in metrics.items() if k.startswith("harmonic/")},
-                                  "finite": finite}
+        if wrapper is not None and finite is not None:  # what the wrapper's own backward leaves for its readers
+            wrapper.last_stats = {**{k.split("/", 1)[1]: v for k, v in metrics.items()
+                                     if k.startswith("harmonic/") and k != "harmonic/inactive"}, "finite": finite}
         return metrics

@@ -4,3 +4,5 @@
 cost_limit: 25.0
 multiplier_cadence: batch
 cost_window: 100
+agent:
+  compile: true   # as the paper preset (docs/training.md)

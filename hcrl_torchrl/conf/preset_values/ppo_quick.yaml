@@ -10,3 +10,4 @@ agent:
   num_cells: [64, 64]
   epochs: 10
   minibatch_size: 64
+  compile: false  # compiling (15-35 s) would be most of this job's update time (6,300 updates of about 2 ms)
