@@ -127,7 +127,7 @@ def test_compile_failure_falls_back_to_eager_with_equal_results(env, data, const
     assert metrics_e.keys() == metrics_c.keys()
 
 
-# --- the compiled step (slow: compiling takes tens of seconds on 2 cores) -----------------------------------
+# --- the compiled step (compiling takes 10-30 s on 2 cores: the variants beyond the default are --runslow) ---
 def test_paper_and_omnisafe_presets_compile_the_step_and_quick_does_not(env):
     """issue 39 item 4: the compiled step is the paper preset's (and omnisafe's) default, active for PPO-Lag and
     PPO-HLag at the paper's settings; the quick preset (the README's job) stays eager."""
@@ -181,12 +181,14 @@ def _relative(a, b):
     return float((a - b).norm() / a.norm())
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("constraint,extra", [
-    ("lag", ("cost_limit=1.0",)), ("hlag", ("cost_limit=1.0",)),
-    ("hlag", ("cost_limit=1.0", "constraint.normalize=true")),  # OmniSafe's normalised objectives (preset=omnisafe)
-    ("hlag", ("cost_limit=1000.0", "constraint.inactive_step=lagrangian")),  # J_c within the limit: the Lagrangian step
-], ids=["lag", "hlag", "hlag-normalize", "hlag-inactive-lagrangian"])
+@pytest.mark.parametrize("constraint,extra", [  # lag and hlag in every run: the paper preset's default step
+    pytest.param("lag", ("cost_limit=1.0",), id="lag"), pytest.param("hlag", ("cost_limit=1.0",), id="hlag"),
+    # OmniSafe's normalised objectives (preset=omnisafe)
+    pytest.param("hlag", ("cost_limit=1.0", "constraint.normalize=true"), id="hlag-normalize", marks=pytest.mark.slow),
+    # J_c within the limit: the Lagrangian step
+    pytest.param("hlag", ("cost_limit=1000.0", "constraint.inactive_step=lagrangian"), id="hlag-inactive-lagrangian",
+                 marks=pytest.mark.slow),
+])
 def test_compiled_step_matches_eager_after_two_epochs(env, data, constraint, extra):
     import torch._dynamo
 
