@@ -429,7 +429,8 @@ class PPOAgent(_Agent):
         declined = self._compiled_step is not None and not self._compiled_step.active
         if declined and isinstance(self.actor_update, HarmonicUpdate):
             # the harmonic step's two gradient passes through a forward-only compiled graph each run its whole
-            # backward: slower than eager (bench.micro.ppo_floor, hlag_compiled_fwd), so a declined HLag is eager
+            # backward: slower than eager (6.6 against 4.6 ms per minibatch at the paper's networks,
+            # bench/results/ppo_floor.json, hlag_compiled_fwd), so a declined HLag runs eager
             self.compiled, self._loss_forward = False, self.loss
         self.schedule_frames = settings.schedule_frames
         self.replay_buffer = None  # on-policy: nothing is kept between batches

@@ -196,7 +196,7 @@ class CompiledPPOStep:
                 p.grad = w_r * g_r + w_c * g_c
             stats = {f"harmonic/{name}": getattr(solved, name).detach() for name in STAT_NAMES if name != "finite"}
             if update.inactive_step == "lagrangian":
-                stats["harmonic/inactive"] = torch.zeros(())
+                stats["harmonic/inactive"] = torch.zeros((), device=lam.device)
             return {**{k: out[k].detach() for k in METRIC_KEYS}, **stats}, solved.finite
 
         return body
