@@ -19,7 +19,7 @@ WALKER, HOPPER = "SafetyWalker2dVelocity-v1", "SafetyHopperVelocity-v1"
 
 
 def fake_run(root, env, algorithm, constraint, seed, tar, cost, frames, finished=True, name=None, rho0=0.9,
-             schedule_frames=None, cost_limit=0.0, lambda0=0.1, beta1=1e-5, frames_per_update=20):
+             schedule_frames=None, cost_limit=0.0, lambda0=0.1, beta1=1e-5, frames_per_update=20, **constraint_cfg):
     run = root / env / (name or f"{algorithm}_{constraint}_seed{seed}")
     run.mkdir(parents=True)
     history = [{"TAR": tar * f / frames if frames else tar, "cost": cost, "frames": f, "episodes": 1}
@@ -29,6 +29,7 @@ def fake_run(root, env, algorithm, constraint, seed, tar, cost, frames, finished
         spec.update(lambda0=lambda0, lr=beta1)
     elif constraint == "pid":
         spec.update(lambda0=lambda0)
+    spec.update(constraint_cfg)
     config = {"algorithm": {"name": algorithm if algorithm != "random" else "ppo"}, "constraint": spec,
               "env": {"id": env, "num_envs": 1}, "seed": seed, "rho0": rho0, "cost_limit": cost_limit,
               "total_frames": frames or 10_000_000, "schedule_frames": schedule_frames, "frames_per_batch": 1000,
@@ -489,6 +490,35 @@ def test_the_binding_section_reads_each_runs_lambda_and_training_cost_against_th
     omnisafe = next(e for e in OMNISAFE["entries"] if e["env"] == HOPPER and e["ours"] == "PPO-Lag")
     assert row["OmniSafe (budget)"].startswith(f"PPOLag: {omnisafe['reward'][0]:.1f}")
     assert (tmp_path / "out" / "lambda.png").stat().st_size > 0
+
+
+def test_runs_that_differ_in_a_constraint_setting_are_separate_cells(tmp_path):
+    """Campaign variants are not pooled: the harmonic step's inactive-step rule, and K = 2 runs whose limits differ
+    only in the second component, make their own rows (named by what differs), in the main table and per
+    constraint in the binding table."""
+    for seed in (0, 1):
+        for rule, tar in (("harmonic", 10.0), ("lagrangian", 30.0)):
+            fake_run(tmp_path, "SafetyHalfCheetahVelocity-v1", "ppo", "hlag", seed, tar + seed, 0.0, 300_000,
+                     name=f"ppo_hlag_{rule}_seed{seed}", inactive_step=rule)
+    for energy, tar in ((400, 450.0), (100, 430.0)):
+        fake_run(tmp_path, HOPPER, "ppo", "lag", 0, tar, 30.0, 300_000, name=f"ppo_lag_e{energy}_seed0",
+                 cost_limit=[25.0, float(energy)])
+        run = tmp_path / HOPPER / f"ppo_lag_e{energy}_seed0"
+        for k, value in enumerate((30.0, 150.0)):
+            for name in (f"train/cost/{k}", f"lagrange/{k}"):
+                path = run / "logs" / "scalars" / f"{name}.csv"
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.write_text(f"300000,{value}\n")
+    write_report([tmp_path], tmp_path / "out")
+    text = (tmp_path / "out" / "report.md").read_text()
+    cells = [line for line in text.splitlines() if line.startswith("| SafetyHalfCheetahVelocity-v1 | PPO-HLag")]
+    assert len(cells) == 2 and any("inactive step harmonic" in c for c in cells) \
+        and any("inactive step lagrangian" in c for c in cells), cells
+    rows = tables(text)["Does the constraint bind? (runs with a cost limit d > 0)"]
+    assert sorted((r["method"], r["d"]) for r in rows) == [
+        ("PPO-Lag (d=25/100) [cost 0]", "25"), ("PPO-Lag (d=25/100) [cost 1]", "100"),
+        ("PPO-Lag (d=25/400) [cost 0]", "25"), ("PPO-Lag (d=25/400) [cost 1]", "400")]
+    assert all(r["n"] == "1" for r in rows)
 
 
 def test_a_run_with_two_constraints_has_a_binding_row_per_constraint(tmp_path):

@@ -71,7 +71,7 @@ def binding(runs: list[dict], path: Path) -> list[str]:
     constrained = _constrained(runs)
     if not constrained:
         return []
-    shown = shown_settings(constrained) - {"cost_limit"}
+    shown = shown_settings(constrained)  # (the limits too where runs differ in them: d alone would pool them)
     groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for run in constrained:
         part = f" [cost {run['component']}]" if "component" in run else ""

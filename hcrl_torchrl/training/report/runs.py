@@ -70,6 +70,9 @@ def _settings(record: dict, cfg: dict | None) -> None:
     record["updates"] = gradient_updates(cfg, record["algorithm"], int(record["frames"]))
     # the multiplier's cadence (runs of earlier versions, whose config has no such key, stepped it per batch)
     record["cadence"] = None if cfg is None or record["algorithm"] == RANDOM else cfg.get("multiplier_cadence", "batch")
+    # the harmonic step's rule while J_c <= d, and OmniSafe's normalised objectives (absent: the defaults)
+    record["inactive_step"] = constraint.get("inactive_step")
+    record["normalize"] = constraint.get("normalize")
 
 
 def _from_progress(run_dir: Path) -> dict | None:
@@ -133,13 +136,18 @@ def _features(run: dict) -> dict[str, str]:
     horizon, total = run.get("schedule_frames"), run.get("total_frames_cfg")
     if horizon is not None:
         out["horizon"] = "lr over total" if horizon == total else f"lr over {count(horizon)}"
-    out["cost_limit"] = f"d={run.get('cost_limit', 0.0):g}"
+    limits = run.get("cost_limits") or [run.get("cost_limit", 0.0)]  # K constraints: every limit
+    out["cost_limit"] = "d=" + "/".join(f"{d:g}" for d in limits)
     if run.get("lambda0") is not None:
         out["lambda0"] = f"lambda0={run['lambda0']:g}"
     if run.get("beta1") is not None:
         out["beta1"] = f"beta1={run['beta1']:g}"
     if run.get("cadence") is not None:
         out["cadence"] = f"lambda per {run['cadence']}"
+    if run.get("inactive_step") is not None:
+        out["inactive_step"] = f"inactive step {run['inactive_step']}"
+    if run.get("normalize") is not None:
+        out["normalize"] = "normalized" if run["normalize"] else "not normalized"
     return out
 
 
