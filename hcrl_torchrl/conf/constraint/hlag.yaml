@@ -10,3 +10,4 @@ max_value: 20.0
 adaptive_rho: true
 normalize: false        # true: the actor's objective / (1 + lambda) (OmniSafe's Lagrangian surrogate)
 inactive_step: harmonic  # harmonic (the paper's rule) or lagrangian: the Lagrangian direction while J_c <= d
+                         # (not shown to help: docs/objectives.md)
