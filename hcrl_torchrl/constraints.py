@@ -100,13 +100,23 @@ class HarmonicUpdate(ActorUpdate):
     def set_constraint_active(self, active: bool) -> None:
         self.constraint_active = bool(active)
 
+    def normalizer(self, lam: Tensor) -> Tensor | None:
+        """What both objectives are divided by: 1 + sum(lambda) with ``normalize`` (OmniSafe's surrogate), else
+        None. (The compiled PPO step reads the rule here too.)"""
+        return 1.0 + lam.sum() if self.normalize else None
+
+    def inactive_objective(self, reward: Tensor, cost: Tensor, lam: Tensor) -> Tensor:
+        """The Lagrangian objective the ``lagrangian`` inactive step descends: reward + lambda . cost, divided by
+        :meth:`normalizer` where the objectives are normalised."""
+        objective = reward + _penalty(cost, lam)
+        scale = self.normalizer(lam)
+        return objective if scale is None else objective / scale
+
     def backward(self, loss_td: Mapping) -> dict[str, Tensor]:
         if self.inactive_step == "lagrangian":
-            keys = self.wrapper.keys
             if not self.constraint_active:
-                reward, cost, lam = keys.read(loss_td)
-                objective = reward + _penalty(cost, lam)
-                (objective / (1.0 + lam.sum()) if self.normalize else objective).backward()
+                reward, cost, lam = self.wrapper.keys.read(loss_td)
+                self.inactive_objective(reward, cost, lam).backward()
                 return {"harmonic/inactive": torch.ones((), device=lam.device)}
             return {**self._harmonic(loss_td), "harmonic/inactive": torch.zeros(())}
         return self._harmonic(loss_td)
@@ -114,7 +124,7 @@ class HarmonicUpdate(ActorUpdate):
     def _harmonic(self, loss_td: Mapping) -> dict[str, Tensor]:
         if self.normalize:
             keys = self.wrapper.keys
-            scale = 1.0 + loss_td[keys.multiplier].sum()
+            scale = self.normalizer(loss_td[keys.multiplier])
             reward = keys.reward if isinstance(keys.reward, list) else [keys.reward]
             loss_td = {**{k: loss_td[k] for k in (*reward, keys.cost, keys.multiplier)},
                        **{k: loss_td[k] / scale for k in (*reward, keys.cost)}}

@@ -84,16 +84,43 @@ def test_fit_is_bit_identical_to_the_per_minibatch_loop(env, data, constraint):
 
 
 # --- declines (fast: nothing compiles) -----------------------------------------------------------------------
-@pytest.mark.parametrize("rule,extra,reason", [(ActorRule("cpo"), (), "the actor update is a"),
-                                               (ActorRule("hlag"), ("agent.functional=true",), "functional")])
-def test_unsupported_combination_declines_with_its_reason(env, rule, extra, reason, caplog):
+@pytest.mark.parametrize("rule,extra,reason,fallback", [
+    (ActorRule("cpo"), (), "the actor update is a", "the forward-only compiled loss"),
+    # a declined harmonic step runs eager: two passes through a forward-only compiled graph are slower
+    (ActorRule("hlag"), ("agent.functional=true",), "functional", "the eager step")])
+def test_unsupported_combination_declines_with_its_reason(env, rule, extra, reason, fallback, caplog):
     loss = PPOAgent.loss_from_cfg(config("ppo_hlag", *SMALL, *extra), env, "cpu")
     with caplog.at_level(logging.WARNING, logger="hcrl_torchrl.fastpath"):
         agent = PPOAgent(loss, PPOSettings(compile=True), rule)
     step = agent._compiled_step
     assert not step.active and reason in step.decision.reason
     assert sum("PPO compiled minibatch step declined" in r.getMessage() for r in caplog.records) == 1
+    assert f"declined, {fallback} runs" in caplog.text
+    assert agent.compiled is (fallback != "the eager step")  # the forward-only compiled loss, or fully eager
     assert step.step(None) is None  # declined: the agent's path runs (nothing traced, nothing raised)
+
+
+def test_a_non_finite_compiled_harmonic_step_is_redone_eager_and_the_step_stays(env, data):
+    """The compiled HLag step reports a non-finite solve: nothing steps on it, the eager harmonic step (not a
+    forward-only compiled loss, which would compile now) redoes the update, and the next update is compiled again."""
+    agent = _agent(env, "hlag", True, "agent.minibatch_size=32")
+    step = agent._compiled_step
+    assert step.active and step.declines_to_eager and not agent.compiled
+    minibatch = agent.loss.compute_advantages(data.clone()).reshape(-1)[:32]
+    calls = []
+
+    def non_finite(batch):  # in place of the compiled graph (nothing to compile): a solve that came out non-finite
+        calls.append(batch)
+        return {key: torch.zeros(()) for key in ppo_step.METRIC_KEYS}, torch.tensor(False)
+
+    step._fn = non_finite
+    before = _params(agent)
+    metrics = agent.minibatch_step(minibatch)
+    assert len(calls) == 1 and step.active and not agent.compiled and step.calls == 0
+    assert {"harmonic/alpha", "harmonic/rho"} <= set(metrics)  # the eager harmonic step ran and stepped
+    assert _relative(before, _params(agent)) > 0
+    agent.minibatch_step(minibatch)
+    assert len(calls) == 2  # the compiled step is tried again
 
 
 def test_declining_context_and_upstream_pin_decline(env, monkeypatch):
@@ -161,7 +188,7 @@ def test_cudagraph_captured_step_matches_eager_on_cuda(env, data, constraint):
     torch._dynamo.reset()
     cuda = torch.device("cuda")
     runs = []
-    for extra in ((f"agent.compile=false",), ("agent.compile=true", "agent.cudagraphs=true")):
+    for extra in (("agent.compile=false",), ("agent.compile=true", "agent.cudagraphs=true")):
         cfg = config("ppo_hlag", f"constraint={constraint}", *SMALL[:2], "device=cuda", "agent.minibatch_size=32",
                      *extra)
         torch.manual_seed(0)

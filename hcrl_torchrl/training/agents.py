@@ -22,7 +22,7 @@ from torchrl.data import ReplayBuffer
 from torchrl.objectives import SoftUpdate, group_optimizers
 
 from ..cadence import MultiplierCadence
-from ..constraints import ConstraintMethod, HarmonicUpdate, TrustRegion, constraint_method, penalized_reward
+from ..constraints import ConstraintMethod, TrustRegion, constraint_method, penalized_reward
 from ..cpo import cpo_direction, line_search
 from ..modules import ACTIVATIONS, TanhNormalSampler, make_ppo_models, make_sac_models
 from ..multipliers import Multiplier
@@ -418,20 +418,15 @@ class PPOAgent(_Agent):
         self._group(self.actor_optim, self.critic_optim)
         self._schedules = [(self.actor_optim, settings.actor_lr), (self.critic_optim, settings.critic_lr)]
         self.epochs, self.minibatch = settings.epochs, settings.minibatch_size
-        # compile: the loss forward as torch.compile'd graphs (their backward computes every input's gradient
-        # at each call, so the minibatch update in _fit makes as few backward calls as the actor rule allows, with
-        # AOTAutograd's donated buffers off there: a harmonic step runs the compiled backward more than once)
-        self.compiled = settings.compile
-        self._loss_forward = torch.compile(self.loss) if self.compiled else self.loss
         # compile: the whole minibatch update (forward, backward, harmonic solve) as one compiled graph where it
-        # applies (ppo_step.CompiledPPOStep; it declines to the path above, the reason logged once)
-        self._compiled_step = CompiledPPOStep(self, cudagraphs=settings.cudagraphs) if self.compiled else None
-        declined = self._compiled_step is not None and not self._compiled_step.active
-        if declined and isinstance(self.actor_update, HarmonicUpdate):
-            # the harmonic step's two gradient passes through a forward-only compiled graph each run its whole
-            # backward: slower than eager (6.6 against 4.6 ms per minibatch at the paper's networks,
-            # bench/results/ppo_floor.json, hlag_compiled_fwd), so a declined HLag runs eager
-            self.compiled, self._loss_forward = False, self.loss
+        # applies (ppo_step.CompiledPPOStep). Whatever it does not run (a declined step, the eager redo of a
+        # non-finite harmonic step) runs on the loss forward compiled alone (``compiled``: the forward's graphs'
+        # backward computes every input's gradient at each call, so the update below makes as few backward calls
+        # as the actor rule allows, AOTAutograd's donated buffers off), or fully eager where that is slower
+        # (CompiledPPOStep.declines_to_eager)
+        self._compiled_step = CompiledPPOStep(self, cudagraphs=settings.cudagraphs) if settings.compile else None
+        self.compiled = self._compiled_step is not None and not self._compiled_step.declines_to_eager
+        self._loss_forward = torch.compile(self.loss) if self.compiled else self.loss
         self.schedule_frames = settings.schedule_frames
         self.replay_buffer = None  # on-policy: nothing is kept between batches
 

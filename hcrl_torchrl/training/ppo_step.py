@@ -113,6 +113,10 @@ class CompiledPPOStep:
         self.calls = 0  # compiled updates that ran
         self.params = [p for group in agent.optimizer.param_groups for p in group["params"] if p.requires_grad]
         self.compile_failed = False  # declined because compiling raised: the agent's eager path is fully eager
+        # a declined harmonic step runs eager, not the forward-only compiled loss: its two gradient passes through
+        # a forward-only compiled graph each run that graph's whole backward, slower than eager (6.6 against
+        # 4.6 ms per minibatch at the paper's networks, bench/results/ppo_floor.json, hlag_compiled_fwd)
+        self._harmonic = isinstance(agent.actor_update, HarmonicUpdate)
         if not self.decision:
             self._decline(self.decision.reason)
         elif hasattr(type(agent.loss), "_watch_parameters"):
@@ -121,6 +125,13 @@ class CompiledPPOStep:
     @property
     def active(self) -> bool:
         return bool(self.decision)
+
+    @property
+    def declines_to_eager(self) -> bool:
+        """What runs the updates this step does not (all of them once it has declined, a non-finite harmonic step's
+        redo): the fully eager update (True: a harmonic step, or compiling failed) or the forward-only compiled
+        loss (False)."""
+        return self._harmonic or self.compile_failed
 
     # --- the decision --------------------------------------------------------------------------------
     def _check(self) -> str | None:
@@ -145,7 +156,8 @@ class CompiledPPOStep:
         self.decision = FastPath("ppo.compiled_step", False, reason)
         if not self._logged:
             self._logged = True
-            log.warning("PPO compiled minibatch step declined, the eager step runs: %s", reason)
+            log.warning("PPO compiled minibatch step declined, %s runs: %s",
+                        "the eager step" if self.declines_to_eager else "the forward-only compiled loss", reason)
 
     # --- the graph -----------------------------------------------------------------------------------
     def _body(self):
@@ -163,7 +175,7 @@ class CompiledPPOStep:
 
             return body
         wrapper = update.wrapper
-        keys, rho0, adaptive, normalize = wrapper.keys, wrapper.rho0, wrapper.adaptive_rho, update.normalize
+        keys, rho0, adaptive = wrapper.keys, wrapper.rho0, wrapper.adaptive_rho
         actor_params = [p for group in wrapper.param_groups for p in group["params"] if p.requires_grad]
         ids = {id(p) for p in actor_params}
         critic_params = [p for p in self.params if id(p) not in ids]
@@ -175,16 +187,15 @@ class CompiledPPOStep:
             loss_r = sum(out[k] for k in reward).reshape(())
             loss_c = out[keys.cost].reshape(())
             lam = out[keys.multiplier].detach().reshape(())
-            scale = 1.0 + lam if normalize else None  # OmniSafe's normalised objectives: h / (1 + lambda)
             if update.inactive_step == "lagrangian" and not update.constraint_active:
                 # (a Python flag set once per batch: dynamo guards on it, one graph for each value)
-                objective = loss_r + lam * loss_c
-                (out["loss_critic"] + out["loss_critic_cost"] + (objective / scale if normalize else objective)
-                 ).backward(inputs=params)
+                objective = update.inactive_objective(loss_r, loss_c, lam)
+                (out["loss_critic"] + out["loss_critic_cost"] + objective).backward(inputs=params)
                 return {**{k: out[k].detach() for k in METRIC_KEYS},
                         "harmonic/inactive": torch.ones((), device=lam.device)}, None
             (out["loss_critic"] + out["loss_critic_cost"]).backward(inputs=critic_params, retain_graph=True)
-            if normalize:
+            scale = update.normalizer(lam)  # OmniSafe's normalised objectives: h / (1 + lambda)
+            if scale is not None:
                 loss_r, loss_c = loss_r / scale, loss_c / scale
             grads_r = torch.autograd.grad(loss_r, actor_params, retain_graph=True, allow_unused=True)
             grads_c = torch.autograd.grad(loss_c, actor_params, allow_unused=True)
