@@ -42,6 +42,9 @@ def test_shipped_configs_pass(name, preset):
     ("dsac_hlag", "frames_per_update=0", "frames_per_update must be an integer >= 1, got 0"),
     ("dsac_hlag", "multiplier_warmup=maybe", "multiplier_warmup must be true or false, got 'maybe'"),
     ("dsac_hlag", "agent.compile=1", "agent.compile must be true or false, got 1"),
+    ("ppo_hlag", "agent.cudagraphs=yes", "agent.cudagraphs must be true or false, got 'yes'"),
+    ("ppo_hlag", "agent.compile=false agent.cudagraphs=true", "agent.cudagraphs=true captures the compiled minibatch "
+     "step: it needs agent.compile=true"),
     ("dsac_hlag", "agent.num_cost_qvalue_nets=0", "agent.num_cost_qvalue_nets must be an integer >= 1, got 0"),
     ("dsac_hlag", "total_frames=-5", "total_frames must be an integer > 0, got -5"),
     # the constraint method's own schema (its spec in hcrl_torchrl/constraints.py)

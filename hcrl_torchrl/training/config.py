@@ -109,8 +109,11 @@ def _check_agent(cfg: DictConfig) -> None:
         check_choice("agent.critic", cfg.agent.critic, ("dsac-t", "sac"))
     if cfg.agent.get("num_cost_qvalue_nets") is not None:
         _number(cfg, ("agent", "num_cost_qvalue_nets"), low=1, integer=True)
-    for key in ("compile", "functional"):
+    for key in ("compile", "functional", "cudagraphs"):
         if key in cfg.agent:
             check_bool(f"agent.{key}", cfg.agent[key], type_error=ValueError)
+    if cfg.agent.get("cudagraphs") and not cfg.agent.get("compile"):  # (PPOSettings refuses it too)
+        raise ValueError("agent.cudagraphs=true captures the compiled minibatch step: it needs agent.compile=true "
+                         "(got agent.compile=false)")
     if "activation" in cfg.agent:
         check_choice("agent.activation", cfg.agent.activation, tuple(ACTIVATIONS))
