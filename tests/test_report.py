@@ -500,6 +500,8 @@ def test_runs_that_differ_in_a_constraint_setting_are_separate_cells(tmp_path):
         for rule, tar in (("harmonic", 10.0), ("lagrangian", 30.0)):
             fake_run(tmp_path, "SafetyHalfCheetahVelocity-v1", "ppo", "hlag", seed, tar + seed, 0.0, 300_000,
                      name=f"ppo_hlag_{rule}_seed{seed}", inactive_step=rule)
+    # a run of a version before the key: it took the paper's step, and is that method's cell, not a third one
+    fake_run(tmp_path, "SafetyHalfCheetahVelocity-v1", "ppo", "hlag", 2, 12.0, 0.0, 300_000, name="ppo_hlag_seed2")
     for energy, tar in ((400, 450.0), (100, 430.0)):
         fake_run(tmp_path, HOPPER, "ppo", "lag", 0, tar, 30.0, 300_000, name=f"ppo_lag_e{energy}_seed0",
                  cost_limit=[25.0, float(energy)])
@@ -512,8 +514,9 @@ def test_runs_that_differ_in_a_constraint_setting_are_separate_cells(tmp_path):
     write_report([tmp_path], tmp_path / "out")
     text = (tmp_path / "out" / "report.md").read_text()
     cells = [line for line in text.splitlines() if line.startswith("| SafetyHalfCheetahVelocity-v1 | PPO-HLag")]
-    assert len(cells) == 2 and any("inactive step harmonic" in c for c in cells) \
-        and any("inactive step lagrangian" in c for c in cells), cells
+    assert len(cells) == 2 and any("inactive step lagrangian" in c for c in cells), cells
+    (paper_rule,) = [c for c in cells if "inactive step harmonic" in c]
+    assert paper_rule.split(" | ")[2] == "3"  # seeds 0 and 1 with the key, seed 2 without
     rows = tables(text)["Does the constraint bind? (runs with a cost limit d > 0)"]
     assert sorted((r["method"], r["d"]) for r in rows) == [
         ("PPO-Lag (d=25/100) [cost 0]", "25"), ("PPO-Lag (d=25/100) [cost 1]", "100"),

@@ -11,6 +11,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from ...constraints import constraint_method
+from ..config import ADDED_KEYS
 from ..run import run_config
 from .paper import DEFAULTS, paper_value
 
@@ -68,11 +69,14 @@ def _settings(record: dict, cfg: dict | None) -> None:
     record["lambda0"] = constraint.get("lambda0")
     record["beta1"] = constraint.get("lr")  # the multiplier's rate, the paper's beta1
     record["updates"] = gradient_updates(cfg, record["algorithm"], int(record["frames"]))
-    # the multiplier's cadence (runs of earlier versions, whose config has no such key, stepped it per batch)
-    record["cadence"] = None if cfg is None or record["algorithm"] == RANDOM else cfg.get("multiplier_cadence", "batch")
-    # the harmonic step's rule while J_c <= d, and OmniSafe's normalised objectives (absent: the defaults)
-    record["inactive_step"] = constraint.get("inactive_step")
-    record["normalize"] = constraint.get("normalize")
+    # settings added since 0.1, read as a run of an earlier version (its config lacks the key) ran: the multiplier's
+    # cadence (config.ADDED_KEYS), the harmonic step's rule while J_c <= d and OmniSafe's normalised objectives
+    # (their behaviour before the keys existed was their default), so one method is not named two ways
+    trained = cfg is not None and record["algorithm"] != RANDOM
+    harmonic = trained and constraint_method(record["constraint"]).uses_rho0
+    record["cadence"] = cfg.get("multiplier_cadence", ADDED_KEYS["multiplier_cadence"]) if trained else None
+    record["inactive_step"] = constraint.get("inactive_step", "harmonic") if harmonic else None
+    record["normalize"] = bool(constraint.get("normalize", False)) if trained else None
 
 
 def _from_progress(run_dir: Path) -> dict | None:
