@@ -39,7 +39,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from ..constraints import constraint_method
 from ..validation import check_number
-from .logs import scalar_file
+from .logs import SCALARS, scalar_file
 from .mechanism import STATS
 from .run import has_checkpoint
 
@@ -345,7 +345,7 @@ def sync_results(jobs: list[Job], root: Path, results: Path) -> int:
     for job in jobs:
         components = [str(p.relative_to(job.run_dir)) for d in PER_COMPONENT if (job.run_dir / d).is_dir()
                       for p in sorted((job.run_dir / d).glob("*.csv"))]
-        harmonic = job.run_dir / scalar_file("harmonic/x").parent  # K costs: harmonic/<stat>/<k>.csv
+        harmonic = job.run_dir / SCALARS / "harmonic"  # K costs: harmonic/<stat>/<k>.csv
         components += [str(p.relative_to(job.run_dir)) for p in sorted(harmonic.glob("*/*.csv"))]
         for name in (*SMALL_FILES, *components):
             src = job.run_dir / name

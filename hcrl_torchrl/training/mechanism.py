@@ -34,6 +34,12 @@ def harmonic_trace(run_dir) -> dict[str, np.ndarray] | None:
     """The run's logged harmonic statistics and multiplier at the frames all of them were logged (arrays keyed
     ``frames``, :data:`STATS` and ``lagrange``), or None for a run without them (not HLag, or no logs)."""
     series = {k: read_scalars(run_dir, f"harmonic/{k}") for k in STATS} | {"lagrange": read_scalars(run_dir, "lagrange")}
+    return _aligned(series)
+
+
+def _aligned(series: dict) -> dict[str, np.ndarray] | None:
+    """``series`` (name -> {frames: value}, or None where a scalar was not logged) at the frames all of them were
+    logged: ``frames`` and one array per name; None when one is missing or they share no frame."""
     if any(s is None for s in series.values()):
         return None
     frames = sorted(set.intersection(*(set(s) for s in series.values())))
@@ -160,19 +166,15 @@ def harmonic_trace_k(run_dir) -> dict[str, np.ndarray] | None:
     k = len(list((base / "harmonic" / "alpha").glob("*.csv"))) - 1
     if k < 2:
         return None
-    names = {("alpha", i): f"harmonic/alpha/{i}" for i in range(k + 1)}
-    names |= {(s, i): f"harmonic/{s}/{i}" for s in STATS_K[1:] for i in range(k)}
-    names |= {("lagrange", i): f"lagrange/{i}" for i in range(k)} | {("dot_r", None): "harmonic/dot_r"}
-    series = {key: read_scalars(run_dir, name) for key, name in names.items()}
-    if any(s is None for s in series.values()):
+    names = {f"alpha/{i}": f"harmonic/alpha/{i}" for i in range(k + 1)}
+    names |= {f"{s}/{i}": f"harmonic/{s}/{i}" for s in STATS_K[1:] for i in range(k)}
+    names |= {f"lagrange/{i}": f"lagrange/{i}" for i in range(k)} | {"dot_r": "harmonic/dot_r"}
+    flat = _aligned({key: read_scalars(run_dir, name) for key, name in names.items()})
+    if flat is None:
         return None
-    frames = sorted(set.intersection(*(set(s) for s in series.values())))
-    if not frames:
-        return None
-    column = lambda key: np.array([series[key][f] for f in frames])  # noqa: E731
-    out = {"frames": np.array(frames), "dot_r": column(("dot_r", None))}
+    out = {"frames": flat["frames"], "dot_r": flat["dot_r"]}
     for stat, width in (("alpha", k + 1), *((s, k) for s in (*STATS_K[1:], "lagrange"))):
-        out[stat] = np.stack([column((stat, i)) for i in range(width)], axis=1)
+        out[stat] = np.stack([flat[f"{stat}/{i}"] for i in range(width)], axis=1)
     return out
 
 
