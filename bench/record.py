@@ -55,6 +55,7 @@ RECORDINGS = {
     "collect_physics": Recording("bench.micro.collect", ("--physics", "--repeats", "5")),
     "collect_parallel": Recording("bench.micro.collect", ("--repeats", "3", "--parallel", "2")),
     "profile_wrapper": Recording("bench.profile.wrapper"),
+    "profile_wrapper_k2": Recording("bench.profile.wrapper", ("--costs", "2")),
     "profile_ppo_minibatch": Recording("bench.profile.ppo_minibatch"),
     "peer_ppo": Recording("bench.peer.vs_omnisafe", ("--algo", "ppo", "--repeats", "3")),
     "peer_ppo_compile": Recording("bench.peer.vs_omnisafe", ("--algo", "ppo", "--repeats", "3", "--compile")),

@@ -27,8 +27,11 @@ of an earlier commit, e.g. ``git archive <commit> | tar -x -C DIR``) eager on th
 variants' order. Collection runs the same code in every variant. ``--num-envs W`` adds the compiled step with
 ``env.num_envs=W`` (W worlds stepped as one batched env, the same 20,000-step batches and updates).
 
-The last line is a JSON object: per size, ms per minibatch of each variant and each step's ratio to the floor,
-HLag's to Lag's.
+``adam`` is the agents' own grouped fused Adam step alone (on zero gradients), ``floor_adam`` the floor plus it:
+the GEMMs and the optimizer step no implementation of the update avoids.
+
+The last line is a JSON object: per size, ms per minibatch of each variant and each step's ratio to the floor
+(and the compiled steps' to ``floor_adam``), HLag's to Lag's.
 """
 
 from __future__ import annotations
@@ -207,9 +210,20 @@ def main():
         hidden = json.loads(cells)
         gemms = floor(obs_dim, act_dim, hidden)
         variants["floor"] = per_call(lambda: [gemms() for _ in range(args.minibatches)])
+        # the update's optimizer step alone: the agents' own grouped (fused) Adam over every parameter, on zero
+        # gradients (Adam moves nothing on them, and does the same memory-bound work)
+        optimizer = agent.optimizer
+        for group in optimizer.param_groups:
+            for p in group["params"]:
+                p.grad = torch.zeros_like(p)
+        variants["adam"] = per_call(lambda: [optimizer.step() for _ in range(args.minibatches)])
         ms = {k: round(v / args.minibatches * 1e3, 3)
               for k, v in interleave(variants, args.repeats, warmup=1).medians().items()}
-        ratios = {f"{k}_over_floor": round(v / ms["floor"], 3) for k, v in ms.items() if k != "floor"}
+        ms["floor_adam"] = round(ms["floor"] + ms["adam"], 3)  # what no implementation of the update can skip
+        ratios = {f"{k}_over_floor": round(v / ms["floor"], 3) for k, v in ms.items()
+                  if k not in ("floor", "adam", "floor_adam")}
+        ratios |= {f"{k}_over_floor_adam": round(v / ms["floor_adam"], 3) for k, v in ms.items()
+                   if k.endswith("_compiled")}
         ratios["hlag_over_lag_eager"] = round(ms["hlag_eager"] / ms["lag_eager"], 3)
         if "lag_compiled" in ms:
             ratios["hlag_over_lag_compiled"] = round(ms["hlag_compiled"] / ms["lag_compiled"], 3)
