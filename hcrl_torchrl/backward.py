@@ -19,6 +19,7 @@ function behind the optimizer protocol, reading the three inputs from a loss Ten
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -181,14 +182,24 @@ class ObjectiveGradients:
                 grads_c = [[g[1 + i] if g is not None and id(p) in reached_c else None for p, g in zip(params, rows)]
                            for i in range(k)]
                 return grads_r, grads_c
-        reached_c = _reached_leaves(loss_c)
-        seeds = torch.eye(k, dtype=loss_c.dtype, device=loss_c.device).unbind(0)
+        seeds = _seeds(k, loss_c.dtype, loss_c.device)
         grads_r = list(torch.autograd.grad(loss_r, params, retain_graph=True, allow_unused=True))
         passes = [torch.autograd.grad(loss_c, params, grad_outputs=seeds[i], retain_graph=True, allow_unused=True)
                   for i in range(k - 1)]
+        # the cost losses' reach: a plain pass over loss_c leaves None exactly where it does not reach (K >= 2);
+        # the last pass also reaches the reward's parameters, hence the walk of the graph for K = 1
+        reached = ([g is not None for g in passes[0]] if passes else
+                   [id(p) in reached for reached in (_reached_leaves(loss_c),) for p in params])
         passes.append(torch.autograd.grad((_unseeded(loss_r), loss_c), params, grad_outputs=(None, seeds[k - 1]),
                                           allow_unused=True))
-        return grads_r, [[g if id(p) in reached_c else None for p, g in zip(params, grads)] for grads in passes]
+        return grads_r, [[g if hit else None for hit, g in zip(reached, grads)] for grads in passes]
+
+
+@functools.lru_cache(maxsize=16)
+def _seeds(k: int, dtype: torch.dtype, device: torch.device) -> tuple[Tensor, ...]:
+    """The K one-hot seeds ``e_i`` of the K cost passes (built once per K, dtype and device; autograd only reads
+    them)."""
+    return torch.eye(k, dtype=dtype, device=device).unbind(0)
 
 
 # --- what a non-finite step does ---------------------------------------------------------------------------
@@ -379,7 +390,7 @@ def _write_combined(params, loss_r, loss_c, grads_r, grads_c, multiplier: Tensor
         new_grads[i] = grad.to(params[i].dtype)
     if single:
         finite_flags.append(torch.stack(torch._foreach_norm([new_grads[i] for i, _, _ in single])).isfinite().all())
-    if policy.checks and finite_flags and not bool(torch.stack(finite_flags).all()):
+    if policy.checks and finite_flags and not _all_finite(finite_flags):
         diagnose = lambda: _nonfinite_source(loss_r, loss_c, grads_r, grads_c, multiplier, names)  # noqa: E731
         if not policy.decide(diagnose):
             return HarmonicStep(False, stats)
@@ -389,6 +400,11 @@ def _write_combined(params, loss_r, loss_c, grads_r, grads_c, multiplier: Tensor
     for i, grad in new_grads.items():
         _accumulate(params[i], grad)
     return HarmonicStep(True, stats)
+
+
+def _all_finite(flags: list[Tensor]) -> bool:
+    """Whether every 0-d bool flag is True: one host read (the common single flag read directly)."""
+    return bool(flags[0] if len(flags) == 1 else torch.stack(flags).all())
 
 
 def _nonfinite_source(loss_r, loss_c, grads_r, grads_c, multiplier: Tensor, names: Names) -> str:
@@ -449,7 +465,7 @@ def _harmonic_backward_k(reward_loss, cost_loss, multiplier, params, rho0, adapt
     if cost.grad_fn is None:
         raise ValueError(f"the {names.cost} does not require grad: compute it with autograd enabled from the "
                          "parameters")
-    if lam.device.type == "cpu" and not torch.compiler.is_compiling() and bool((lam < 0).any()):
+    if lam.device.type == "cpu" and not torch.compiler.is_compiling() and any(x < 0 for x in lam.tolist()):
         raise ValueError(f"the {names.multiplier} must be >= 0, got {lam.tolist()}")
     return _gradients_then_write(_write_combined_k, reward_loss, cost, lam, params, rho0, adaptive, gradients,
                                  nonfinite, grad_scaler, names)
@@ -481,7 +497,7 @@ def _write_combined_k(params, loss_r, loss_c, grads_r, grads_c, lam: Tensor, rho
             new_grads[j] = grad.to(params[j].dtype)
     if new_grads:
         finite_flags.append(torch.stack(torch._foreach_norm(list(new_grads.values()))).isfinite().all())
-    if policy.checks and finite_flags and not bool(torch.stack(finite_flags).all()):
+    if policy.checks and finite_flags and not _all_finite(finite_flags):
         diagnose = lambda: _nonfinite_source_k(loss_r, loss_c, grads_r, grads_c, lam, names)  # noqa: E731
         if not policy.decide(diagnose):
             return HarmonicStep(False, stats)

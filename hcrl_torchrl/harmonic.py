@@ -35,7 +35,6 @@ import threading
 import warnings
 from typing import Any, NamedTuple
 
-import numpy as np
 import torch
 from torch import Tensor
 
@@ -701,9 +700,10 @@ def harmonic_weights_k(gram: Tensor, multiplier, rho0, *, adaptive: bool = False
     accelerator, for a batch of Grams and under torch.compile all arithmetic is float64 tensor arithmetic on
     ``gram``'s device, with no host synchronisation; each batch entry is an independent solve. A single solve on
     the CPU (a ``[K+1, K+1]`` Gram, the multipliers and ``rho0`` readable without a sync) runs the same face
-    enumeration in numpy float64 (a few dozen tiny-array ops instead of a hundred 0-d tensor ops: about 10x faster,
-    the same result to rounding, tests/test_backward_k.py) and returns CPU tensors. The solve is not differentiated: the Gram is detached, so an ``h`` assembled from the
-    weights carries gradients to the ``g_i`` with the weights held constant. Arguments are not validated here
+    enumeration in Python float64 scalars (a few hundred float operations instead of a hundred 0-d tensor ops, several
+    times faster; the same result to rounding, tests/test_backward_k.py) and returns CPU tensors. The solve is not
+    differentiated: the Gram is detached, so an ``h`` assembled from the weights carries gradients to the ``g_i``
+    with the weights held constant. Arguments are not validated here
     (see :func:`harmonic_gradient`).
 
     Example:
@@ -817,8 +817,8 @@ def _weights_k_tensor(gram: Tensor, multiplier, rho0, adaptive: bool) -> Harmoni
 
 # --- the same solve on the host, for a single CPU solve -------------------------------------------------------
 def _host_inputs_k(gram, multiplier, rho0):
-    """``(mat, lam, rho0)`` as numpy float64 / a float when the solve is one CPU solve whose inputs read without a
-    sync (and outside a compiled graph), else None (the tensor path)."""
+    """``(mat, lam, rho0)`` as Python floats (``mat`` a list of rows, ``lam`` a list of K) when the solve is one CPU
+    solve whose inputs read without a sync (and outside a compiled graph), else None (the tensor path)."""
     if not _is_concrete_cpu(gram) or gram.dim() != 2 or gram.shape[0] != gram.shape[1] or gram.shape[0] < 2:
         return None
     k = gram.shape[0] - 1
@@ -833,139 +833,182 @@ def _host_inputs_k(gram, multiplier, rho0):
     if isinstance(multiplier, Tensor):
         if not _is_concrete_cpu(multiplier) or multiplier.shape not in ((), (1,), (k,)):
             return None
-        lam = multiplier.detach().to(torch.float64).numpy()
+        lam = multiplier.detach().to(torch.float64).reshape(-1).tolist()
     elif isinstance(multiplier, (int, float)) and not isinstance(multiplier, bool):
-        lam = np.array([float(multiplier)])
+        lam = [float(multiplier)]
     elif isinstance(multiplier, (list, tuple)) and len(multiplier) in (1, k) and all(
             isinstance(x, (int, float)) and not isinstance(x, bool) for x in multiplier):
-        lam = np.array(multiplier, dtype=np.float64)
+        lam = [float(x) for x in multiplier]
     else:
         return None
-    lam = np.broadcast_to(lam.reshape(-1), (k,))
-    return gram.detach().to(torch.float64).numpy(), lam, rho0
+    return gram.detach().to(torch.float64).tolist(), lam * k if len(lam) == 1 else lam, rho0
 
 
 @functools.lru_cache(maxsize=8)
-def _faces_np(m: int):
-    """:func:`_faces` as numpy arrays, with the transposed basis and each face's pair mask (cached per m)."""
-    mask, first, basis = (t.numpy() for t in _faces(m, torch.device("cpu")))
-    pair = (mask[:, :, None] & mask[:, None, :]).astype(np.float64)
-    maskf = mask.astype(np.float64)
-    for a in (maskf, first, basis, pair):
-        a.setflags(write=False)
-    return maskf, first, basis, np.ascontiguousarray(basis.transpose(0, 2, 1)), pair
+def _faces_host(m: int) -> tuple[tuple[tuple[int, ...], int, tuple[int, ...]], ...]:
+    """:func:`_faces` in the same order as ``(members, first, others)`` index tuples (cached per m)."""
+    faces = []
+    for code in range(1, 2 ** m):
+        members = tuple(i for i in range(m) if code >> i & 1)
+        faces.append((members, members[0], members[1:]))
+    return tuple(faces)
 
 
-def _guarded_solve_np(a: np.ndarray, y: np.ndarray, tol: float) -> np.ndarray:
-    """:func:`_guarded_solve` in numpy (one system batch, a float tolerance); ``a`` and ``y`` are overwritten."""
-    n = a.shape[-1]
+def _pos(x: float) -> float:
+    """``max(x, 0)`` with NaN kept (as ``clamp(min=0)``)."""
+    return 0.0 if x < 0.0 else x
+
+
+def _div(a: float, b: float) -> float:
+    """``a / b``, NaN for ``b == 0`` (only reached on overflowed input, whose step is then reported non-finite)."""
+    return a / b if b != 0.0 else math.nan
+
+
+def _argmin(values: list[float]) -> int:
+    """The first index of the minimum, or of the first NaN (``argmin``'s rule)."""
+    best = 0
+    for i in range(1, len(values)):
+        v, w = values[i], values[best]
+        if w != w:
+            break
+        if v < w or v != v:
+            best = i
+    return best
+
+
+def _dot(x: list[float], y: list[float]) -> float:
+    total = 0.0
+    for a, b in zip(x, y):
+        total += a * b
+    return total
+
+
+def _quad_host(x: list[float], mat: list[list[float]]) -> float:
+    """``max(x^T M x, 0)``."""
+    return _pos(_dot([_dot(row, x) for row in mat], x))
+
+
+def _guarded_solve_host(a: list[list[float]], ys: tuple[list[float], ...], tol: float) -> list[list[float]]:
+    """:func:`_guarded_solve` for one system ``a`` (a list of rows, overwritten) and right-hand sides ``ys``
+    (overwritten): the same elimination without pivoting, a pivot at or below ``tol`` marking a dependent column."""
+    n = len(a)
     inverses = []
     for j in range(n):
-        pivot = a[:, j, j]
-        ok = pivot > tol
-        inv = np.where(ok, 1.0 / np.where(ok, pivot, 1.0), 0.0)
+        pivot = a[j][j]
+        inv = 1.0 / pivot if pivot > tol else 0.0
         inverses.append(inv)
-        if j + 1 < n:
-            factor = (a[:, j + 1:, j] * inv[:, None])[..., None]
-            a[:, j + 1:, :] -= factor * a[:, j:j + 1, :]
-            y[:, j + 1:, :] -= factor * y[:, j:j + 1, :]
-    x = np.zeros_like(y)
-    for j in reversed(range(n)):
-        rest = y[:, j, :] - (a[:, j, j + 1:, None] * x[:, j + 1:, :]).sum(-2)
-        x[:, j, :] = rest * inverses[j][:, None]
-    return x
+        row_j = a[j]
+        for i in range(j + 1, n):
+            factor = a[i][j] * inv
+            row_i = a[i]
+            for c in range(j, n):
+                row_i[c] -= factor * row_j[c]
+            for y in ys:
+                y[i] -= factor * y[j]
+    solutions = []
+    for y in ys:
+        x = [0.0] * n
+        for j in reversed(range(n)):
+            x[j] = (y[j] - _dot(a[j][j + 1:], x[j + 1:])) * inverses[j]
+        solutions.append(x)
+    return solutions
 
 
-def _quad_np(x: np.ndarray, m: np.ndarray) -> np.ndarray:
-    return np.maximum(((x @ m) * x).sum(-1), 0.0)
-
-
-def _weights_k_host(mat: np.ndarray, lam: np.ndarray, rho0: float, adaptive: bool) -> HarmonicStatsK:
-    """:func:`_weights_k_tensor` for one Gram in numpy float64, line for line (the same faces, eliminations and
-    choices), returning CPU tensors. Overflow to inf in an intermediate (Grams near float64's range) is handled as
-    on the tensor path, so numpy's warnings about it are silenced."""
-    with np.errstate(all="ignore"):
-        return _solve_k_host(mat, lam, rho0, adaptive)
-
-
-def _solve_k_host(mat: np.ndarray, lam: np.ndarray, rho0: float, adaptive: bool) -> HarmonicStatsK:
-    m = mat.shape[0]
+def _weights_k_host(mat: list[list[float]], lam: list[float], rho0: float, adaptive: bool) -> HarmonicStatsK:
+    """:func:`_weights_k_tensor` for one Gram in Python floats, step for step (the same faces in the same order,
+    eliminations and choices), returning CPU tensors. Scalar arithmetic, because a few hundred float operations
+    run faster than a hundred tiny-array calls, the more so right after a backward pass has evicted the caches
+    (bench.micro.harmonic_k). Non-finite input gives the all-NaN result of the tensor path."""
+    m = len(mat)
     nan = math.nan
-    finite = bool(np.isfinite(mat).all() and np.isfinite(lam).all() and math.isfinite(rho0))
-    if not finite:
-        def full(*shape):
-            return torch.full(shape, nan, dtype=torch.float64)
-        return HarmonicStatsK(weights=full(m), alpha=full(m), dots=full(m), value=full(), lambda_eff=full(m - 1),
-                              cos=full(m - 1), rho=full() if adaptive else torch.tensor(rho0, dtype=torch.float64),
-                              norm_ratio=full(), degenerate=torch.tensor(False), finite=torch.tensor(False))
-    coef = np.concatenate(([1.0], lam))
-    b = mat @ coef  # <g_i, g_hat>
-    sq = np.maximum(np.diagonal(mat), 0.0)
-    norms = np.sqrt(sq)
-    ghat_sq = max(float((coef * b).sum()), 0.0)
-    norm_prod = np.sqrt(sq[:1] * sq[1:])
-    pos = norm_prod > 0
-    cos = np.where(pos, np.clip(mat[0, 1:] / np.where(pos, norm_prod, 1.0), -1.0, 1.0), 0.0)
-    rho = rho0 * math.sqrt(max((1.0 - float(cos.min())) * 0.5, 0.0)) if adaptive else rho0
+    if not (all(math.isfinite(x) for row in mat for x in row) and all(math.isfinite(x) for x in lam)
+            and math.isfinite(rho0)):
+        return _nan_stats_k(m, rho0, adaptive)
+    coef = [1.0, *lam]
+    b = [_dot(row, coef) for row in mat]  # <g_i, g_hat>
+    sq = [_pos(mat[i][i]) for i in range(m)]
+    norms = [math.sqrt(s) for s in sq]
+    ghat_sq = _pos(_dot(coef, b))
+    cos = []
+    for k in range(1, m):
+        norm_prod = math.sqrt(sq[0] * sq[k])
+        cos.append(min(max(mat[0][k] / norm_prod, -1.0), 1.0) if norm_prod > 0 else 0.0)
+    rho = rho0 * math.sqrt(_pos((1.0 - min(cos)) * 0.5)) if adaptive else rho0
     radius = rho * math.sqrt(ghat_sq)
+    tol = PIVOT_TOL * max(sq)
 
-    mask, first, basis, basis_t, pair = _faces_np(m)
-    n_faces = mask.shape[0]
-    hull = basis_t @ mat @ basis
-    q = basis_t @ b
-    m_first = first @ mat  # (M e_first)^T, M symmetric
-    v = (basis_t @ m_first[:, :, None])[:, :, 0]
-    a_sq = (first * m_first).sum(-1)
-    systems = np.concatenate((hull, mat * pair))
-    rhs = np.zeros((2 * n_faces, m, 2))
-    rhs[:n_faces, :, 0] = q
-    rhs[:n_faces, :, 1] = v
-    rhs[n_faces:, :, 0] = -(mask * b)
-    sol = _guarded_solve_np(systems, rhs, PIVOT_TOL * float(sq.max()))
-    x_q, x_v, mu = sol[:n_faces, :, 0], sol[:n_faces, :, 1], sol[n_faces:, :, 0]
+    # every face S: alpha = e_first + N z on its affine hull, min_z q^T z + R ||A z + a|| (section 7)
+    cands, values = [], []
+    for members, f, others in _faces_host(m):
+        row_f = mat[f]
+        hull = [[mat[j][c] - mat[j][f] - row_f[c] + row_f[f] for c in others] for j in others]  # N^T M N
+        q = [b[j] - b[f] for j in others]  # N^T b
+        v = [mat[j][f] - row_f[f] for j in others]  # N^T M e_first
+        x_q, x_v = _guarded_solve_host(hull, (q[:], v[:]), tol)
+        kappa = _pos(_dot(q, x_q))
+        e = math.sqrt(_pos(row_f[f] - _dot(v, x_v)))
+        disc = radius * radius - kappa
+        scale = e / math.sqrt(disc) if disc > 0 else 0.0
+        cand = [0.0] * m
+        rest = 1.0
+        for j, a_q, a_v in zip(others, x_q, x_v):
+            z = -scale * a_q - a_v
+            cand[j] = z
+            rest -= z
+        cand[f] = rest
+        cand = [_pos(cand[i]) if i in members else 0.0 for i in range(m)]
+        total = sum(cand)
+        if math.isfinite(total) and total > 0:
+            cand = [c / total for c in cand]
+        else:
+            cand = [0.0] * m
+            cand[f] = 1.0
+        cands.append(cand)
+        values.append(_dot(cand, b) + radius * math.sqrt(_quad_host(cand, mat)))
+    alpha = cands[_argmin(values)]
 
-    kappa = np.maximum((q * x_q).sum(-1), 0.0)
-    e = np.sqrt(np.maximum(a_sq - (v * x_v).sum(-1), 0.0))
-    disc = radius * radius - kappa
-    pos = disc > 0
-    scale = np.where(pos, e / np.sqrt(np.where(pos, disc, 1.0)), 0.0)
-    z = -scale[:, None] * x_q - x_v
-    cand = first + (basis @ z[:, :, None])[:, :, 0]
-    cand = np.maximum(cand, 0.0) * mask
-    total = cand.sum(-1, keepdims=True)
-    good = np.isfinite(total) & (total > 0)
-    cand = np.where(good, cand / np.where(good, total, 1.0), first)
-    f_val = (cand * b).sum(-1) + radius * np.sqrt(_quad_np(cand, mat))
-    alpha = cand[int(f_val.argmin())]
-
-    d_norm = math.sqrt(max(float(alpha @ mat @ alpha), 0.0))
-    total_norm = float(norms.sum())
+    d_norm = math.sqrt(_quad_host(alpha, mat))
+    total_norm = sum(norms)
     degenerate = d_norm <= DEGENERATE_TOL * total_norm
-    if degenerate:
-        mu = np.concatenate((np.maximum(mu, 0.0) * mask, np.zeros((1, m))))
-        obj = 0.5 * _quad_np(mu, mat) + (mu * b).sum(-1)
-        mu = mu[int(obj.argmin())]
-        mu_norm = math.sqrt(max(float(mu @ mat @ mu), 0.0))
+    if degenerate:  # the projection of g_hat on the cone {h: <g_i, h> >= 0}: M_SS mu_S = -b_S face by face
+        mus = []
+        for members, _, _ in _faces_host(m):
+            (sol,) = _guarded_solve_host([[mat[i][j] for j in members] for i in members], ([-b[i] for i in members],),
+                                         tol)
+            mu = [0.0] * m
+            for i, x in zip(members, sol):
+                mu[i] = _pos(x)
+            mus.append(mu)
+        mus.append([0.0] * m)
+        mu = mus[_argmin([0.5 * _quad_host(mu, mat) + _dot(mu, b) for mu in mus])]
+        mu_norm = math.sqrt(_quad_host(mu, mat))
         shrink = radius / (mu_norm if mu_norm > 0 else 1.0) if mu_norm > radius else 1.0
-        spread = DEGENERATE_TOL * total_norm * (total_norm + float((coef * norms).sum()))
-        project = float(b.min()) < -spread
-        weights = coef + (shrink * mu if project else 0.0 * alpha)
+        spread = DEGENERATE_TOL * total_norm * (total_norm + _dot(coef, norms))
+        if min(b) < -spread:
+            weights = [c + shrink * u for c, u in zip(coef, mu)]
+        else:
+            weights = [c + 0.0 * a for c, a in zip(coef, alpha)]
     else:
-        weights = coef + (radius / d_norm) * alpha
+        step = _div(radius, d_norm)
+        weights = [c + step * a for c, a in zip(coef, alpha)]
 
-    dots = mat @ weights
-    h_norm = math.sqrt(max(float(weights @ mat @ weights), 0.0))
+    if not all(math.isfinite(w) for w in weights):  # (finite input always gives finite weights; the flag would say)
+        return _nan_stats_k(m, rho0, adaptive)
+    dots = [_dot(row, weights) for row in mat]
+    h_norm = math.sqrt(_quad_host(weights, mat))
     norm_ratio = h_norm / math.sqrt(ghat_sq) if ghat_sq > 0 else 1.0
-    lambda_eff = weights[1:] / weights[:1]
-    finite = bool(np.isfinite(weights).all())
-    if not finite:  # (finite input always gives finite weights; the flag would say otherwise)
-        return _solve_k_host(np.full_like(mat, nan), lam, rho0, adaptive)
-    as_t = torch.from_numpy
-    return HarmonicStatsK(weights=as_t(weights), alpha=as_t(np.ascontiguousarray(alpha)), dots=as_t(dots),
-                          value=torch.tensor(float(dots.min()), dtype=torch.float64), lambda_eff=as_t(lambda_eff),
-                          cos=as_t(cos), rho=torch.tensor(rho, dtype=torch.float64),
-                          norm_ratio=torch.tensor(norm_ratio, dtype=torch.float64),
-                          degenerate=torch.tensor(degenerate), finite=torch.tensor(True))
+    as_t = functools.partial(torch.tensor, dtype=torch.float64)
+    return HarmonicStatsK(weights=as_t(weights), alpha=as_t(alpha), dots=as_t(dots), value=as_t(min(dots)),
+                          lambda_eff=as_t([_div(w, weights[0]) for w in weights[1:]]), cos=as_t(cos), rho=as_t(rho),
+                          norm_ratio=as_t(norm_ratio), degenerate=torch.tensor(degenerate), finite=torch.tensor(True))
+
+
+def _nan_stats_k(m: int, rho0: float, adaptive: bool) -> HarmonicStatsK:
+    def full(*shape):
+        return torch.full(shape, math.nan, dtype=torch.float64)
+    return HarmonicStatsK(weights=full(m), alpha=full(m), dots=full(m), value=full(), lambda_eff=full(m - 1),
+                          cos=full(m - 1), rho=full() if adaptive else torch.tensor(rho0, dtype=torch.float64),
+                          norm_ratio=full(), degenerate=torch.tensor(False), finite=torch.tensor(False))
 
 
 def combine_k(weights: Tensor, g_r: Tensor, g_c: Tensor) -> Tensor:

@@ -228,8 +228,10 @@ def test_k1_is_todays_step_bit_for_bit(mode):
 
 
 def test_fast_cpu_solve_equals_the_tensor_solve():
-    """The numpy solve of a single CPU Gram against the tensor solve, K = 1..4, generic and degenerate problems: h
-    and every stat to 1e-12 (the weights themselves only where they are unique: generic problems)."""
+    """The host (Python float) solve of a single CPU Gram against the tensor solve, K = 1..4, generic and degenerate
+    problems: h and every stat to 1e-12 (the weights themselves only where they are unique: generic problems); at
+    the ends of float64's range (intermediates that overflow or underflow) the same finite flags and weights, and
+    never an exception."""
     gen = torch.Generator().manual_seed(0)
     for k in (1, 2, 3, 4):
         for trial in range(40):
@@ -256,6 +258,13 @@ def test_fast_cpu_solve_equals_the_tensor_solve():
                 if generic and not bool(slow.degenerate):
                     for name in ("weights", "alpha", "lambda_eff"):
                         torch.testing.assert_close(getattr(fast, name), getattr(slow, name), rtol=1e-10, atol=1e-12)
+    for scale, multiplier in ((1e150, 1e300), (1e150, 0.5), (1e-160, 1e300), (1e-300, 0.5)):
+        for k in (1, 2, 3):
+            g = torch.randn(k + 1, 6, dtype=torch.float64, generator=gen) * scale
+            gram, lam = gram_matrix(g[0], g[1:]), torch.full((k,), multiplier, dtype=torch.float64)
+            fast, slow = harmonic_weights_k(gram, lam, 0.9, adaptive=True), _weights_k_tensor(gram, lam, 0.9, True)
+            assert bool(fast.finite) == bool(slow.finite), (scale, multiplier, k)
+            torch.testing.assert_close(fast.weights, slow.weights, rtol=1e-10, atol=0.0, equal_nan=True)
     bad = gram_matrix(torch.ones(3, dtype=torch.float64), torch.ones(2, 3, dtype=torch.float64))
     bad[0, 1] = float("nan")
     fast, slow = harmonic_weights_k(bad, [1.0, 1.0], 0.5), _weights_k_tensor(bad, [1.0, 1.0], 0.5, False)

@@ -1,7 +1,7 @@
 """Benchmark the K-constraint harmonic step: the wrapper step with K = 2 cost losses against its own floor.
 
-1. One K-cost solve (``harmonic_weights_k`` on a [K+1, K+1] CPU Gram) on its numpy float64 path (what a single CPU
-   solve takes) against the float64 tensor path (what the device and batched solves take), K = 1..4, and the
+1. One K-cost solve (``harmonic_weights_k`` on a [K+1, K+1] CPU Gram) on its host path, Python float64 scalars
+   (what a single CPU solve takes) against the float64 tensor path (what the device and batched solves take), K = 1..4, and the
    two-objective closed form for scale.
 2. One HarmonicGradientOptimizerWrapper step on bench.micro.harmonic's workload (the paper's actor, 3x256 GELU,
    tanh-Gaussian head, frozen 3x256 critics, batch 256, Adam: ``bench.common.workloads.sac_actor_step``) for K = 1
@@ -48,7 +48,7 @@ def bench_solve(repeats):
         med = interleave({name: per_call(fn, 50) for name, fn in calls.items()}, repeats).medians()
         rows[k] = {name: value * 1e3 for name, value in med.items()}
         extra = f", two-objective closed form {rows[k]['closed_form']:.4f} ms" if k == 1 else ""
-        print(f"K={k}: one solve, numpy path {rows[k]['host']:.4f} ms, tensor path {rows[k]['tensor']:.4f} ms "
+        print(f"K={k}: one solve, host path {rows[k]['host']:.4f} ms, tensor path {rows[k]['tensor']:.4f} ms "
               f"({rows[k]['tensor'] / rows[k]['host']:.1f}x){extra}")
     return rows
 

@@ -15,7 +15,7 @@ there: a piece that reads zero because the code moved is not a measurement.
 
 ``--costs 2``: the K = 2 step bench.micro.harmonic_k times (the same actor with a (2,) vector of cost losses and
 multipliers), its pieces the K-cost ones (``_write_combined_k``, ``gram_matrix_lists``, ``harmonic_weights_k``,
-``_add_combination_k``) and its three gradient passes.
+``_add_combination_k``) and its three gradient passes (no graph walk: the first cost pass tells the costs' reach).
 
 The last line is a JSON object of milliseconds per piece.
 """
@@ -36,7 +36,7 @@ from hcrl_torchrl import HarmonicGradientOptimizerWrapper
 PIECES = (("_reached_leaves", "graph_walk"), ("_write_combined", "write_step"), ("gram_sum", "gram"),
           ("harmonic_weights", "solve"), ("_add_combination", "write_grad"))
 #: the same for K >= 2 cost losses
-PIECES_K = (("_reached_leaves", "graph_walk"), ("_write_combined_k", "write_step"), ("gram_matrix_lists", "gram"),
+PIECES_K = (("_write_combined_k", "write_step"), ("gram_matrix_lists", "gram"),
             ("harmonic_weights_k", "solve"), ("_add_combination_k", "write_grad"))
 PASSES = ("first_gradient_pass", "second_gradient_pass", "third_gradient_pass")
 
