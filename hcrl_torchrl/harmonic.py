@@ -577,8 +577,8 @@ def gram_matrix_lists(grads) -> Tensor:
     """The float64 Gram matrix ``[K+1, K+1]`` of K+1 objectives' gradients given as paired lists, ``grads[i][p]``
     objective i's gradient of parameter tensor p (equal shapes across i; row 0 the reward): the Gram of the
     concatenated gradients without concatenating or stacking them, as :func:`gram_sum` is for two. On the CPU the
-    pieces are packed chunk by chunk into :func:`gram_sum`'s cached buffers (one concatenation, one cast to
-    float64, then (K+1)(K+2)/2 dot products per chunk); elsewhere each parameter's gradients are stacked, cast and
+    pieces are packed chunk by chunk into :func:`gram_sum`'s cached buffers (one concatenation per chunk, then a
+    float64 matrix product per cache-sized block: :func:`_add_chunk_gram_k`); elsewhere each parameter's gradients are stacked, cast and
     multiplied (:func:`gram_matrix_sum`)."""
     m = len(grads)
     n_params = len(grads[0])
@@ -594,7 +594,8 @@ def gram_matrix_lists(grads) -> Tensor:
         cols = [[g.to(torch.float64) for g in col] for col in cols]
         dtype = torch.float64
     width_max = (2 * _GRAM_CHUNK) // m
-    parts, fill, pieces = [], 0, [[] for _ in range(m)]
+    total = torch.zeros(m, m, dtype=torch.float64)
+    fill, pieces = 0, [[] for _ in range(m)]
     for col in cols:
         n, start = col[0].numel(), 0
         while start < n:
@@ -603,34 +604,36 @@ def gram_matrix_lists(grads) -> Tensor:
                 pieces[i].append(g if width == n else g.narrow(0, start, width))
             fill, start = fill + width, start + width
             if fill == width_max:
-                parts.append(_chunk_gram_k(pieces, fill, dtype))
+                _add_chunk_gram_k(total, pieces, fill, dtype)
                 fill, pieces = 0, [[] for _ in range(m)]
     if fill:
-        parts.append(_chunk_gram_k(pieces, fill, dtype))
-    upper = parts[0] if len(parts) == 1 else torch.stack(parts).sum(0)
-    return upper[_upper_index(m)]
+        _add_chunk_gram_k(total, pieces, fill, dtype)
+    return (total + total.mT) * 0.5  # exactly symmetric (the product's two triangles may round apart)
 
 
-def _chunk_gram_k(pieces: list[list[Tensor]], width: int, dtype: torch.dtype) -> Tensor:
-    """The upper triangle (row by row) of one chunk's Gram, float64."""
+#: CPU: width of the float64 blocks of :func:`_add_chunk_gram_k` (K + 1 rows of it stay in the L2 cache)
+_GRAM_BLOCK = 1 << 14
+
+
+def _add_chunk_gram_k(total: Tensor, pieces: list[list[Tensor]], width: int, dtype: torch.dtype) -> None:
+    """Add one chunk's Gram to ``total`` (float64 ``[m, m]``): the pieces are concatenated into the cached buffer of
+    their dtype (one copy call), then cast block by block into a cached float64 ``[m, block]`` buffer, each block
+    added by one float64 matrix product (exact products of float32 values, float64 accumulation, as the dot
+    products of :func:`gram_sum`), so the float64 copy stays in cache instead of making a round trip to memory."""
     m = len(pieces)
     packed = _gram_buffer(dtype).narrow(0, 0, m * width)
     torch.cat([p for row in pieces for p in row], out=packed)
-    if packed.dtype != torch.float64:
-        packed = _gram_buffer(torch.float64).narrow(0, 0, m * width).copy_(packed)
-    rows = packed.view(m, width).unbind(0)
-    return torch.stack([rows[i].dot(rows[j]) for i in range(m) for j in range(i, m)])
-
-
-@functools.lru_cache(maxsize=8)
-def _upper_index(m: int) -> Tensor:
-    """Index of entry (i, j) of a symmetric m x m matrix in its row-by-row upper triangle."""
-    index, pos = torch.empty(m, m, dtype=torch.long), 0
-    for i in range(m):
-        for j in range(i, m):
-            index[i, j] = index[j, i] = pos
-            pos += 1
-    return index
+    rows = packed.view(m, width)
+    if packed.dtype == torch.float64:  # float64 gradients are packed straight into the float64 buffer
+        total.addmm_(rows, rows.mT)
+        return
+    step = min(_GRAM_BLOCK, width)  # (m * width fits the buffer)
+    block = _gram_buffer(torch.float64).narrow(0, 0, m * step).view(m, step)
+    for start in range(0, width, step):
+        size = min(step, width - start)
+        part = block[:, :size]
+        part.copy_(rows[:, start:start + size])
+        total.addmm_(part, part.mT)
 
 
 def batched_gram_matrix(grads: Tensor) -> Tensor:
@@ -841,7 +844,8 @@ def _host_inputs_k(gram, multiplier, rho0):
         lam = [float(x) for x in multiplier]
     else:
         return None
-    return gram.detach().to(torch.float64).tolist(), lam * k if len(lam) == 1 else lam, rho0
+    mat = gram if gram.dtype == torch.float64 and not gram.requires_grad else gram.detach().to(torch.float64)
+    return mat.tolist(), lam * k if len(lam) == 1 else lam, rho0
 
 
 @functools.lru_cache(maxsize=8)
@@ -941,6 +945,12 @@ def _weights_k_host(mat: list[list[float]], lam: list[float], rho0: float, adapt
     cands, values = [], []
     for members, f, others in _faces_host(m):
         row_f = mat[f]
+        if not others:  # a vertex: alpha = e_f (what the general step below gives it, exactly)
+            cand = [0.0] * m
+            cand[f] = 1.0
+            cands.append(cand)
+            values.append(b[f] + radius * math.sqrt(_pos(row_f[f])))
+            continue
         hull = [[mat[j][c] - mat[j][f] - row_f[c] + row_f[f] for c in others] for j in others]  # N^T M N
         q = [b[j] - b[f] for j in others]  # N^T b
         v = [mat[j][f] - row_f[f] for j in others]  # N^T M e_first
