@@ -577,9 +577,10 @@ def gram_matrix_lists(grads) -> Tensor:
     """The float64 Gram matrix ``[K+1, K+1]`` of K+1 objectives' gradients given as paired lists, ``grads[i][p]``
     objective i's gradient of parameter tensor p (equal shapes across i; row 0 the reward): the Gram of the
     concatenated gradients without concatenating or stacking them, as :func:`gram_sum` is for two. On the CPU the
-    pieces are packed chunk by chunk into :func:`gram_sum`'s cached buffers (one concatenation per chunk, then a
-    float64 matrix product per cache-sized block: :func:`_add_chunk_gram_k`); elsewhere each parameter's gradients are stacked, cast and
-    multiplied (:func:`gram_matrix_sum`)."""
+    pieces are cast straight from the gradients into a cached float64 block of ``_GRAM_BLOCK`` columns, and each
+    full block is added by one float64 matrix product (the float32 products exact, accumulated in float64; no
+    packed copy of the gradients, whose round trip through memory is most of the cost right after a backward);
+    elsewhere each parameter's gradients are stacked, cast and multiplied (:func:`gram_matrix_sum`)."""
     m = len(grads)
     n_params = len(grads[0])
     if any(len(row) != n_params for row in grads):
@@ -589,51 +590,40 @@ def gram_matrix_lists(grads) -> Tensor:
         return torch.zeros(m, m, dtype=torch.float64, device=grads[0][0].device if n_params else None)
     if cols[0][0].device.type != "cpu" or torch.compiler.is_compiling():
         return gram_matrix_sum([torch.stack(col) for col in cols])
-    dtype = cols[0][0].dtype
-    if any(g.dtype != dtype for col in cols for g in col):
-        cols = [[g.to(torch.float64) for g in col] for col in cols]
-        dtype = torch.float64
-    width_max = (2 * _GRAM_CHUNK) // m
+    block = _gram_block(m)
+    width_max = block.shape[1]
     total = torch.zeros(m, m, dtype=torch.float64)
-    fill, pieces = 0, [[] for _ in range(m)]
+    fill = 0
     for col in cols:
         n, start = col[0].numel(), 0
         while start < n:
             width = min(width_max - fill, n - start)
+            dst = block.narrow(1, fill, width)
             for i, g in enumerate(col):
-                pieces[i].append(g if width == n else g.narrow(0, start, width))
+                dst[i].copy_(g if width == n else g.narrow(0, start, width))
             fill, start = fill + width, start + width
             if fill == width_max:
-                _add_chunk_gram_k(total, pieces, fill, dtype)
-                fill, pieces = 0, [[] for _ in range(m)]
+                total.addmm_(block, block.mT)
+                fill = 0
     if fill:
-        _add_chunk_gram_k(total, pieces, fill, dtype)
+        part = block.narrow(1, 0, fill)
+        total.addmm_(part, part.mT)
     return (total + total.mT) * 0.5  # exactly symmetric (the product's two triangles may round apart)
 
 
-#: CPU: width of the float64 blocks of :func:`_add_chunk_gram_k` (K + 1 rows of it stay in the L2 cache)
-_GRAM_BLOCK = 1 << 14
+#: CPU: width of the float64 blocks of :func:`gram_matrix_lists` (K + 1 rows of it stay in cache)
+_GRAM_BLOCK = 1 << 15
 
 
-def _add_chunk_gram_k(total: Tensor, pieces: list[list[Tensor]], width: int, dtype: torch.dtype) -> None:
-    """Add one chunk's Gram to ``total`` (float64 ``[m, m]``): the pieces are concatenated into the cached buffer of
-    their dtype (one copy call), then cast block by block into a cached float64 ``[m, block]`` buffer, each block
-    added by one float64 matrix product (exact products of float32 values, float64 accumulation, as the dot
-    products of :func:`gram_sum`), so the float64 copy stays in cache instead of making a round trip to memory."""
-    m = len(pieces)
-    packed = _gram_buffer(dtype).narrow(0, 0, m * width)
-    torch.cat([p for row in pieces for p in row], out=packed)
-    rows = packed.view(m, width)
-    if packed.dtype == torch.float64:  # float64 gradients are packed straight into the float64 buffer
-        total.addmm_(rows, rows.mT)
-        return
-    step = min(_GRAM_BLOCK, width)  # (m * width fits the buffer)
-    block = _gram_buffer(torch.float64).narrow(0, 0, m * step).view(m, step)
-    for start in range(0, width, step):
-        size = min(step, width - start)
-        part = block[:, :size]
-        part.copy_(rows[:, start:start + size])
-        total.addmm_(part, part.mT)
+def _gram_block(m: int) -> Tensor:
+    """This thread's cached float64 ``[m, _GRAM_BLOCK]`` buffer."""
+    blocks = getattr(_GRAM_BUFFERS, "blocks", None)
+    if blocks is None:
+        blocks = _GRAM_BUFFERS.blocks = {}
+    block = blocks.get(m)
+    if block is None or block.shape[1] != _GRAM_BLOCK:
+        block = blocks[m] = torch.empty(m, _GRAM_BLOCK, dtype=torch.float64)
+    return block
 
 
 def batched_gram_matrix(grads: Tensor) -> Tensor:

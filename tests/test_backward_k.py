@@ -284,20 +284,19 @@ def test_the_list_gram_equals_the_flat_gram():
     assert np.isfinite(gram_matrix_lists(rows).numpy()).all()
 
 
-@pytest.mark.parametrize("chunk, block", [(40, 7), (1 << 18, 16), (1 << 18, 1 << 14)])
-def test_the_list_gram_over_chunks_and_blocks(monkeypatch, chunk, block):
-    """Pieces split across packing chunks and float64 blocks (the last one partial) give the flat float64 Gram,
-    exactly symmetric."""
+@pytest.mark.parametrize("block", [7, 16, 1 << 15])
+def test_the_list_gram_over_blocks(monkeypatch, block):
+    """Pieces split across the float64 blocks and packed together into them (the last block partial) give the
+    flat float64 Gram, exactly symmetric; mixed dtypes are cast into the block exactly."""
     import hcrl_torchrl.harmonic as harmonic_module
 
-    monkeypatch.setattr(harmonic_module, "_GRAM_CHUNK", chunk)
     monkeypatch.setattr(harmonic_module, "_GRAM_BLOCK", block)
-    monkeypatch.setattr(harmonic_module._GRAM_BUFFERS, "by_dtype", {})
     gen = torch.Generator().manual_seed(4)
     shapes = [(9, 5), (3,), (33,), (2, 7)]
     for m in (2, 3, 5):
         rows = [[torch.randn(s, generator=gen) for s in shapes] for _ in range(m)]
-        flat = torch.stack([torch.cat([g.reshape(-1) for g in row]) for row in rows]).double()
+        rows[-1][1] = rows[-1][1].double()
+        flat = torch.stack([torch.cat([g.double().reshape(-1) for g in row]) for row in rows])
         got = gram_matrix_lists(rows)
         torch.testing.assert_close(got, flat @ flat.T, rtol=1e-14, atol=1e-13)
         assert torch.equal(got, got.T)
