@@ -131,7 +131,7 @@ def main():
     args = parser.parse_args()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     solve = bench_solve(repeats=3 if args.quick else 9)
-    med = bench_wrapper(repeats=3 if args.quick else 15)
+    med = bench_wrapper(repeats=3 if args.quick else 31)  # 31 rounds: the step ratios are medians of noisy rounds
     print(json.dumps({
         "k2_over_floor": round(med["harmonic2"] / med["floor2"], 3),
         "k1_over_floor": round(med["harmonic1"] / med["floor1"], 3),
