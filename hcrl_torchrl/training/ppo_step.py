@@ -115,7 +115,8 @@ class CompiledPPOStep:
         self.compile_failed = False  # declined because compiling raised: the agent's eager path is fully eager
         # a declined harmonic step runs eager, not the forward-only compiled loss: its two gradient passes through
         # a forward-only compiled graph each run that graph's whole backward, slower than eager (6.6 against
-        # 4.6 ms per minibatch at the paper's networks, bench/results/ppo_floor.json, hlag_compiled_fwd)
+        # 4.6 ms per minibatch at the paper's networks: `git show 2e07284:bench/results/ppo_floor.json`,
+        # hlag_compiled_fwd)
         self._harmonic = isinstance(agent.actor_update, HarmonicUpdate)
         if not self.decision:
             self._decline(self.decision.reason)
