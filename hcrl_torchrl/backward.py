@@ -188,8 +188,11 @@ class ObjectiveGradients:
                   for i in range(k - 1)]
         # the cost losses' reach: a plain pass over loss_c leaves None exactly where it does not reach (K >= 2);
         # the last pass also reaches the reward's parameters, hence the walk of the graph for K = 1
-        reached = ([g is not None for g in passes[0]] if passes else
-                   [id(p) in reached for reached in (_reached_leaves(loss_c),) for p in params])
+        if passes:
+            reached = [g is not None for g in passes[0]]
+        else:
+            leaves = _reached_leaves(loss_c)
+            reached = [id(p) in leaves for p in params]
         passes.append(torch.autograd.grad((_unseeded(loss_r), loss_c), params, grad_outputs=(None, seeds[k - 1]),
                                           allow_unused=True))
         return grads_r, [[g if hit else None for hit, g in zip(reached, grads)] for grads in passes]

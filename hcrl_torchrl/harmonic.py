@@ -192,16 +192,20 @@ def _chunk_gram(pieces_r: list[Tensor], pieces_c: list[Tensor], width: int) -> T
 _GRAM_BUFFERS = threading.local()
 
 
-def _gram_buffer(dtype: torch.dtype) -> Tensor:
-    """This thread's cached flat buffer of ``2 * chunk`` entries of ``dtype`` (a fresh buffer per call costs page
-    faults)."""
-    buffers = getattr(_GRAM_BUFFERS, "by_dtype", None)
+def _cached_buffer(shape: tuple[int, ...], dtype: torch.dtype) -> Tensor:
+    """This thread's cached buffer of ``shape`` and ``dtype`` (a fresh buffer per call costs page faults)."""
+    buffers = getattr(_GRAM_BUFFERS, "buffers", None)
     if buffers is None:
-        buffers = _GRAM_BUFFERS.by_dtype = {}
-    buf = buffers.get(dtype)
+        buffers = _GRAM_BUFFERS.buffers = {}
+    buf = buffers.get((shape, dtype))
     if buf is None:
-        buf = buffers[dtype] = torch.empty(2 * _GRAM_CHUNK, dtype=dtype)
+        buf = buffers[(shape, dtype)] = torch.empty(shape, dtype=dtype)
     return buf
+
+
+def _gram_buffer(dtype: torch.dtype) -> Tensor:
+    """The cached flat buffer of ``2 * chunk`` entries of ``dtype`` that :func:`gram_sum` packs into."""
+    return _cached_buffer((2 * _GRAM_CHUNK,), dtype)
 
 
 def batched_gram(g_r: Tensor, g_c: Tensor) -> Tensor:
@@ -616,14 +620,8 @@ _GRAM_BLOCK = 1 << 15
 
 
 def _gram_block(m: int) -> Tensor:
-    """This thread's cached float64 ``[m, _GRAM_BLOCK]`` buffer."""
-    blocks = getattr(_GRAM_BUFFERS, "blocks", None)
-    if blocks is None:
-        blocks = _GRAM_BUFFERS.blocks = {}
-    block = blocks.get(m)
-    if block is None or block.shape[1] != _GRAM_BLOCK:
-        block = blocks[m] = torch.empty(m, _GRAM_BLOCK, dtype=torch.float64)
-    return block
+    """The cached float64 ``[m, _GRAM_BLOCK]`` block of :func:`gram_matrix_lists`."""
+    return _cached_buffer((m, _GRAM_BLOCK), torch.float64)
 
 
 def batched_gram_matrix(grads: Tensor) -> Tensor:
@@ -840,12 +838,10 @@ def _host_inputs_k(gram, multiplier, rho0):
 
 @functools.lru_cache(maxsize=8)
 def _faces_host(m: int) -> tuple[tuple[tuple[int, ...], int, tuple[int, ...]], ...]:
-    """:func:`_faces` in the same order as ``(members, first, others)`` index tuples (cached per m)."""
-    faces = []
-    for code in range(1, 2 ** m):
-        members = tuple(i for i in range(m) if code >> i & 1)
-        faces.append((members, members[0], members[1:]))
-    return tuple(faces)
+    """:func:`_faces`' faces, in its order, as ``(members, first, others)`` index tuples (cached per m)."""
+    mask = _faces(m, torch.device("cpu"))[0].tolist()
+    faces = [tuple(i for i, inside in enumerate(row) if inside) for row in mask]
+    return tuple((members, members[0], members[1:]) for members in faces)
 
 
 def _pos(x: float) -> float:
@@ -914,7 +910,6 @@ def _weights_k_host(mat: list[list[float]], lam: list[float], rho0: float, adapt
     run faster than a hundred tiny-array calls, the more so right after a backward pass has evicted the caches
     (bench.micro.harmonic_k). Non-finite input gives the all-NaN result of the tensor path."""
     m = len(mat)
-    nan = math.nan
     if not (all(math.isfinite(x) for row in mat for x in row) and all(math.isfinite(x) for x in lam)
             and math.isfinite(rho0)):
         return _nan_stats_k(m, rho0, adaptive)

@@ -300,3 +300,4 @@ def test_the_list_gram_over_blocks(monkeypatch, block):
         got = gram_matrix_lists(rows)
         torch.testing.assert_close(got, flat @ flat.T, rtol=1e-14, atol=1e-13)
         assert torch.equal(got, got.T)
+        assert torch.equal(got, got.T)

@@ -360,7 +360,7 @@ def test_gram_sum_across_chunk_boundaries(monkeypatch, dtype):
     from hcrl_torchrl.harmonic import gram_sum
 
     monkeypatch.setattr(harmonic_module, "_GRAM_CHUNK", 100)
-    monkeypatch.setattr(harmonic_module._GRAM_BUFFERS, "by_dtype", {})
+    monkeypatch.setattr(harmonic_module._GRAM_BUFFERS, "buffers", {}, raising=False)
     gen = torch.Generator().manual_seed(7)
     for sizes in ([100], [99, 1, 100], [37, 250, 13], [1] * 130, [1000]):
         grads_r = [torch.randn(n, generator=gen).to(dtype) for n in sizes]
