@@ -382,6 +382,7 @@ def _write_combined(params, loss_r, loss_c, grads_r, grads_c, multiplier: Tensor
     new_grads: dict[int, Tensor] = {}
     finite_flags = []
     stats: dict[str, Tensor] = {}
+    disjoint = _disjoint(grads_r + grads_c)
     if shared:
         # the Gram over all shared parameter tensors without concatenating them; h never materialised whole
         gram = gram_sum([grads_r[i] for i in shared], [grads_c[i] for i in shared])
@@ -390,7 +391,7 @@ def _write_combined(params, loss_r, loss_c, grads_r, grads_c, multiplier: Tensor
         finite_flags.append(solved.finite)
     for i, g_r, g_c in single:
         grad = g_r if g_r is not None else multiplier.to(g_c.dtype) * g_c
-        new_grads[i] = grad.to(params[i].dtype)
+        new_grads[i] = grad.to(params[i].dtype, copy=not disjoint)
     if single:
         finite_flags.append(torch.stack(torch._foreach_norm([new_grads[i] for i, _, _ in single])).isfinite().all())
     if policy.checks and finite_flags and not _all_finite(finite_flags):
@@ -399,7 +400,7 @@ def _write_combined(params, loss_r, loss_c, grads_r, grads_c, multiplier: Tensor
             return HarmonicStep(False, stats)
     if shared:
         _add_combination([params[i] for i in shared], [grads_r[i] for i in shared],
-                         [grads_c[i] for i in shared], solved.w_r, solved.w_c)
+                         [grads_c[i] for i in shared], solved.w_r, solved.w_c, in_place=disjoint)
     for i, grad in new_grads.items():
         _accumulate(params[i], grad)
     return HarmonicStep(True, stats)
@@ -482,6 +483,7 @@ def _write_combined_k(params, loss_r, loss_c, grads_r, grads_c, lam: Tensor, rho
     new_grads: dict[int, Tensor] = {}
     finite_flags = []
     stats: dict[str, Tensor] = {}
+    disjoint = _disjoint([*grads_r, *(g for grads in grads_c for g in grads)])
     if shared:
         rows = [[grads_r[j] for j in shared]]
         rows += [[grads[j] if grads[j] is not None else torch.zeros_like(grads_r[j]) for j in shared]
@@ -491,7 +493,7 @@ def _write_combined_k(params, loss_r, loss_c, grads_r, grads_c, lam: Tensor, rho
         finite_flags.append(solved.finite)
     for j, g_r in enumerate(grads_r):
         if g_r is not None and not reach_c[j]:
-            new_grads[j] = g_r.to(params[j].dtype)
+            new_grads[j] = g_r.to(params[j].dtype, copy=not disjoint)
         elif g_r is None and reach_c[j]:
             terms = [(i, grads[j]) for i, grads in enumerate(grads_c) if grads[j] is not None]
             grad = lam[terms[0][0]].to(terms[0][1].dtype) * terms[0][1]
@@ -505,7 +507,7 @@ def _write_combined_k(params, loss_r, loss_c, grads_r, grads_c, lam: Tensor, rho
         if not policy.decide(diagnose):
             return HarmonicStep(False, stats)
     if shared:
-        _add_combination_k([params[j] for j in shared], rows, solved.weights)
+        _add_combination_k([params[j] for j in shared], rows, solved.weights, in_place=disjoint)
     for j, grad in new_grads.items():
         _accumulate(params[j], grad)
     return HarmonicStep(True, stats)
@@ -524,9 +526,10 @@ def _nonfinite_source_k(loss_r, loss_c, grads_r, grads_c, lam: Tensor, names: Na
     return "gradient of " + " and of ".join(bad) if bad else "harmonic solve"
 
 
-def _add_combination_k(params: list[Tensor], rows: list[list[Tensor]], weights: Tensor) -> None:
+def _add_combination_k(params: list[Tensor], rows: list[list[Tensor]], weights: Tensor, in_place: bool) -> None:
     """``p.grad += sum_i weights[i] rows[i][p]`` (row 0 the reward), one fused multi-tensor op per term as in
-    :func:`_add_combination`; mixed or low-precision dtypes take the per-tensor :func:`combine_k`."""
+    :func:`_add_combination` (``in_place``: as there); mixed or low-precision dtypes take the per-tensor
+    :func:`combine_k`."""
     dtype = rows[0][0].dtype
     if dtype not in (torch.float32, torch.float64) or any(
         t.dtype != dtype for group in (params, *rows) for t in group
@@ -544,8 +547,8 @@ def _add_combination_k(params: list[Tensor], rows: list[list[Tensor]], weights: 
     held = [j for j, p in enumerate(params) if p.grad is not None]
     if fresh:
         h = [rows[0][j] for j in fresh]
-        if all(g.is_contiguous() and not g._is_view() for g in h):
-            torch._foreach_mul_(h, w[0])  # g_r is this step's own buffer (from autograd.grad)
+        if in_place and all(map(_whole_buffer, h)):
+            torch._foreach_mul_(h, w[0])  # g_r is this step's own buffer (from autograd.grad), shared with nothing
         else:
             h = torch._foreach_mul(h, w[0])
         for i in range(1, len(rows)):
@@ -559,9 +562,12 @@ def _add_combination_k(params: list[Tensor], rows: list[list[Tensor]], weights: 
 
 
 # --- the write into .grad ----------------------------------------------------------------------------------
-def _add_combination(params: list[Tensor], grads_r: list[Tensor], grads_c: list[Tensor], w_r: Tensor, w_c: Tensor):
+def _add_combination(params: list[Tensor], grads_r: list[Tensor], grads_c: list[Tensor], w_r: Tensor, w_c: Tensor,
+                     in_place: bool):
     """``p.grad += w_r g_r + w_c g_c`` for every parameter (``p.grad = ...`` where it is None), with one fused
-    multi-tensor op per term; mixed dtypes take the per-tensor path (computed in at least float32)."""
+    multi-tensor op per term; mixed dtypes take the per-tensor path (computed in at least float32). ``in_place``
+    (:func:`_disjoint` of the step's gradients): ``h`` may be written into the reward gradients' own (dense)
+    buffers instead of fresh ones."""
     dtype = grads_r[0].dtype
     if dtype not in (torch.float32, torch.float64) or any(
         t.dtype != dtype for group in (params, grads_r, grads_c) for t in group
@@ -577,9 +583,10 @@ def _add_combination(params: list[Tensor], grads_r: list[Tensor], grads_c: list[
     held = [j for j, p in enumerate(params) if p.grad is not None]
     if fresh:
         h = [grads_r[j] for j in fresh]
-        if all(g.is_contiguous() and not g._is_view() for g in h):
-            torch._foreach_mul_(h, w_r)  # g_r is this step's own buffer (from autograd.grad): h is written into it
-        else:  # a view (a batched backward's row, an expanded gradient) is not ours to write into
+        if in_place and all(map(_whole_buffer, h)):
+            # g_r is this step's own buffer (from autograd.grad), shared with nothing: h is written into it
+            torch._foreach_mul_(h, w_r)
+        else:
             h = torch._foreach_mul(h, w_r)
         _foreach_add_scaled(h, [grads_c[j] for j in fresh], w_c)
         for j, grad in zip(fresh, h):
@@ -588,6 +595,34 @@ def _add_combination(params: list[Tensor], grads_r: list[Tensor], grads_c: list[
         into = [params[j].grad for j in held]
         _foreach_add_scaled(into, [grads_r[j] for j in held], w_r)
         _foreach_add_scaled(into, [grads_c[j] for j in held], w_c)
+
+
+def _disjoint(grads) -> bool:
+    """Whether no two of this step's gradients (every objective's, None skipped) share memory, so that each can be
+    written into or handed to ``.grad`` as it is. Autograd hands one tensor to several parameters (both inputs of
+    ``a + b`` get the same gradient object), and a gradient may be a view; a batched backward's rows are disjoint
+    views of one buffer and pass. Each tensor's memory is taken as the span from its first to its last element.
+    Under torch.compile, False (addresses are not traced): the combination is then out of place and every
+    gradient handed on is a copy."""
+    if torch.compiler.is_compiling():
+        return False
+    grads = [g for g in grads if g is not None and g.numel()]
+    buffers = [g.untyped_storage().data_ptr() for g in grads]
+    if len(set(buffers)) == len(buffers):  # no two on one buffer (the common case: a cheap test)
+        return True
+    spans = []
+    for g in grads:
+        last = sum((n - 1) * st for n, st in zip(g.shape, g.stride()) if n > 1)
+        spans.append((g.data_ptr(), g.data_ptr() + (last + 1) * g.element_size()))
+    spans.sort()
+    return all(prev[1] <= nxt[0] for prev, nxt in zip(spans, spans[1:]))
+
+
+def _whole_buffer(g: Tensor) -> bool:
+    """Whether ``g`` is dense and all of its buffer (a plain tensor, or a view of one no larger, such as a
+    transpose's transpose): ``.grad`` set to it then holds no more memory than the gradient itself (a batched
+    backward's row would keep the whole batch of gradients alive)."""
+    return g.is_contiguous() and (g._base is None or g._base.numel() == g.numel())
 
 
 def _foreach_add_scaled(into: list[Tensor], xs: list[Tensor], w) -> None:

@@ -11,7 +11,7 @@ import torch
 from tensordict import TensorDict
 from torch import nn
 
-from hcrl_torchrl import HarmonicGradientOptimizerWrapper, adaptive_rho, harmonic_gradient
+from hcrl_torchrl import HarmonicGradientOptimizerWrapper, adaptive_rho, harmonic_backward, harmonic_gradient
 
 
 class Model(nn.Module):
@@ -470,29 +470,72 @@ def test_combination_with_device_scalar_weights_equals_host_weights(have_grad, m
             for p in params:
                 p.grad = torch.ones_like(p)
         # fresh gradient buffers each time: the combination may be written into g_r's own buffer
-        optim_module._add_combination(params, [g.clone() for g in grads_r], grads_c, w_r, w_c)
+        optim_module._add_combination(params, [g.clone() for g in grads_r], grads_c, w_r, w_c, in_place=True)
         assert seen and all(t is (torch.Tensor if device_path else float) for t in seen)  # the path under test ran
         for p, ref in zip(params, expected):
             torch.testing.assert_close(p.grad, ref)
 
 
 def test_combination_is_written_into_owned_gradient_buffers_only():
-    """``.grad = h`` reuses g_r's buffer when it is this step's own (contiguous, not a view); a view (a batched
-    backward's row, an expanded gradient) is left as it was and h gets a buffer of its own."""
+    """``.grad = h`` reuses g_r's buffer when it is this step's own (``in_place``: the step's gradients share no
+    memory) and dense over its whole buffer; a batched backward's row (its buffer holds every objective's
+    gradient) or an expanded gradient is left as it was and h gets a buffer of its own, as does everything when
+    the gradients overlap."""
     from hcrl_torchrl import backward as optim_module
 
-    owned = torch.tensor([1.0, 2.0])
+    w_r, w_c = torch.tensor(2.0, dtype=torch.float64), torch.tensor(0.5, dtype=torch.float64)
+    owned, transposed = torch.tensor([1.0, 2.0]), torch.tensor([[1.0], [2.0]]).t().t()
     batched = torch.tensor([[1.0, 2.0], [3.0, 4.0]])
     expanded = torch.tensor(1.0).expand(2)
-    g_c = [torch.tensor([10.0, 20.0])] * 3
-    params = [torch.zeros(2, requires_grad=True) for _ in range(3)]
-    optim_module._add_combination(params[:1], [owned], g_c[:1], torch.tensor(2.0, dtype=torch.float64),
-                                  torch.tensor(0.5, dtype=torch.float64))
+    g_c = [torch.tensor([10.0, 20.0]), torch.tensor([[10.0], [20.0]])] + [torch.tensor([10.0, 20.0])] * 2
+    assert optim_module._disjoint([owned, transposed, batched[0], batched[1], *g_c[:2]])
+    assert not optim_module._disjoint(g_c) and not optim_module._disjoint([batched, batched[1]])
+    params = [torch.zeros(2, requires_grad=True), torch.zeros(2, 1, requires_grad=True)]
+    params += [torch.zeros(2, requires_grad=True) for _ in range(2)]
+    optim_module._add_combination(params[:2], [owned, transposed], g_c[:2], w_r, w_c, in_place=True)
     assert params[0].grad is owned and owned.tolist() == [7.0, 14.0]
-    optim_module._add_combination(params[1:], [batched[0], expanded], g_c[1:], torch.tensor(2.0, dtype=torch.float64),
-                                  torch.tensor(0.5, dtype=torch.float64))
+    assert params[1].grad is transposed and transposed.tolist() == [[7.0], [14.0]]
+    optim_module._add_combination(params[2:], [batched[0], expanded], g_c[2:], w_r, w_c, in_place=True)
     assert batched.tolist() == [[1.0, 2.0], [3.0, 4.0]] and expanded.tolist() == [1.0, 1.0]
-    assert params[1].grad.tolist() == [7.0, 14.0] and params[2].grad.tolist() == [7.0, 12.0]
+    assert params[2].grad.tolist() == [7.0, 14.0] and params[3].grad.tolist() == [7.0, 12.0]
+    params[0].grad = None
+    again = torch.tensor([1.0, 2.0])
+    optim_module._add_combination(params[:1], [again], g_c[:1], w_r, w_c, in_place=False)
+    assert again.tolist() == [1.0, 2.0] and params[0].grad.tolist() == [7.0, 14.0]
+
+
+@pytest.mark.parametrize("k", [1, 2])
+def test_parameters_handed_one_gradient_tensor_get_their_own_step(k):
+    """Autograd gives both inputs of ``a + b`` the very same gradient tensor. The combination written into it
+    for one parameter must not become the other's (each parameter gets h of its own gradients, equal to the
+    harmonic gradient of the concatenated gradients), and parameters only the reward reaches, handed one tensor
+    between them, do not share a ``.grad`` that a second backward then adds into twice."""
+    torch.manual_seed(0)
+    a, b, c, d = (torch.randn(3, requires_grad=True) for _ in range(4))
+    lam = torch.tensor(0.3) if k == 1 else torch.tensor([0.3, 0.2])
+    weights = torch.tensor([1.0, -2.0, 0.5])
+
+    def losses():
+        s, t = a + b, c + d  # c and d: reached by the reward only
+        cost = ((s * weights).sum() + (a ** 2).sum()).reshape(1)
+        if k == 2:
+            cost = torch.cat((cost, (b ** 3).sum().reshape(1)))
+        return (s ** 2).sum() + (t ** 2).sum(), cost.reshape(()) if k == 1 else cost
+
+    loss_r, loss_c = losses()
+    g_a, g_b, g_c, g_d = torch.autograd.grad(loss_r, [a, b, c, d], retain_graph=True)
+    assert g_a is g_b and g_c is g_d  # the premise: one tensor for both parameters of each sum
+    g_r = torch.cat(torch.autograd.grad(loss_r, [a, b], retain_graph=True))
+    rows = [torch.cat(torch.autograd.grad(loss_c.reshape(-1)[i], [a, b], retain_graph=True)) for i in range(k)]
+    g_reward_only = torch.cat(torch.autograd.grad(loss_r, [c, d]))
+    expected = harmonic_gradient(g_r, rows[0] if k == 1 else torch.stack(rows), lam, 0.9, adaptive=True)
+    harmonic_backward(*losses(), lam, [a, b, c, d], rho0=0.9)
+    torch.testing.assert_close(torch.cat([a.grad, b.grad]), expected)
+    torch.testing.assert_close(torch.cat([c.grad, d.grad]), g_reward_only)
+    assert c.grad is not d.grad
+    harmonic_backward(*losses(), lam, [a, b, c, d], rho0=0.9)  # accumulates, as backward() does
+    torch.testing.assert_close(torch.cat([a.grad, b.grad]), 2 * expected)
+    torch.testing.assert_close(torch.cat([c.grad, d.grad]), 2 * g_reward_only)
 
 
 def test_renamed_cost_keys_are_read_under_either_name_with_a_deprecation():
