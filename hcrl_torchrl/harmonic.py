@@ -581,7 +581,8 @@ def gram_matrix_lists(grads) -> Tensor:
     """The float64 Gram matrix ``[K+1, K+1]`` of K+1 objectives' gradients given as paired lists, ``grads[i][p]``
     objective i's gradient of parameter tensor p (equal shapes across i; row 0 the reward): the Gram of the
     concatenated gradients without concatenating or stacking them, as :func:`gram_sum` is for two. On the CPU the
-    pieces are cast straight from the gradients into a cached float64 block of ``_GRAM_BLOCK`` columns, and each
+    pieces are cast straight from the gradients into a cached float64 block of ``_GRAM_BLOCK`` columns (one
+    multi-tensor copy per block, from a layout planned once per set of shapes: :func:`_gram_plan`), and each
     full block is added by one float64 matrix product (the float32 products exact, accumulated in float64; no
     packed copy of the gradients, whose round trip through memory is most of the cost right after a backward);
     elsewhere each parameter's gradients are stacked, cast and multiplied (:func:`gram_matrix_sum`)."""
@@ -589,29 +590,17 @@ def gram_matrix_lists(grads) -> Tensor:
     n_params = len(grads[0])
     if any(len(row) != n_params for row in grads):
         raise ValueError(f"every objective needs one gradient per parameter tensor, got {[len(r) for r in grads]}")
-    cols = [[row[j].reshape(-1) for row in grads] for j in range(n_params) if grads[0][j].numel()]
+    cols = [[row[j] for row in grads] for j in range(n_params) if grads[0][j].numel()]
     if not cols:
         return torch.zeros(m, m, dtype=torch.float64, device=grads[0][0].device if n_params else None)
     if cols[0][0].device.type != "cpu" or torch.compiler.is_compiling():
-        return gram_matrix_sum([torch.stack(col) for col in cols])
-    block = _gram_block(m)
-    width_max = block.shape[1]
+        return gram_matrix_sum([torch.stack([g.reshape(-1) for g in col]) for col in cols])
     total = torch.zeros(m, m, dtype=torch.float64)
-    fill = 0
-    for col in cols:
-        n, start = col[0].numel(), 0
-        while start < n:
-            width = min(width_max - fill, n - start)
-            dst = block.narrow(1, fill, width)
-            for i, g in enumerate(col):
-                dst[i].copy_(g if width == n else g.narrow(0, start, width))
-            fill, start = fill + width, start + width
-            if fill == width_max:
-                total.addmm_(block, block.mT)
-                fill = 0
-    if fill:
-        part = block.narrow(1, 0, fill)
-        total.addmm_(part, part.mT)
+    for dsts, pieces, block in _gram_plan(m, tuple(g.shape for col in cols for g in col)):
+        # one multi-tensor cast-copy per block, then one float64 product
+        torch._foreach_copy_(dsts, [cols[j][i] if start is None else cols[j][i].reshape(-1).narrow(0, start, width)
+                                    for j, i, start, width in pieces])
+        total.addmm_(block, block.mT)
     return (total + total.mT) * 0.5  # exactly symmetric (the product's two triangles may round apart)
 
 
@@ -619,9 +608,39 @@ def gram_matrix_lists(grads) -> Tensor:
 _GRAM_BLOCK = 1 << 15
 
 
-def _gram_block(m: int) -> Tensor:
-    """The cached float64 ``[m, _GRAM_BLOCK]`` block of :func:`gram_matrix_lists`."""
-    return _cached_buffer((m, _GRAM_BLOCK), torch.float64)
+def _gram_plan(m: int, shapes: tuple) -> list:
+    """How :func:`gram_matrix_lists` casts gradients of ``shapes`` (``m`` per parameter tensor, in column order)
+    into this thread's cached float64 ``[m, _GRAM_BLOCK]`` block, built once per layout: per filled block, the
+    block's destination views, the sources that fill them (``(column, row, None, n)`` a whole gradient, copied
+    as it is; ``(column, row, start, width)`` a flat slice of one split across blocks) and the filled part of
+    the block."""
+    key = (m, _GRAM_BLOCK, shapes)
+    plans = getattr(_GRAM_BUFFERS, "plans", None)
+    if plans is None:
+        plans = _GRAM_BUFFERS.plans = {}
+    plan = plans.get(key)
+    if plan is not None:
+        return plan
+    block = _cached_buffer((m, _GRAM_BLOCK), torch.float64)
+    plan, dsts, pieces, fill = [], [], [], 0
+    for j in range(len(shapes) // m):
+        col_shapes = shapes[j * m:(j + 1) * m]
+        n, start = math.prod(col_shapes[0]), 0
+        while start < n:
+            width = min(_GRAM_BLOCK - fill, n - start)
+            whole = width == n
+            pieces += [(j, i, None if whole else start, width) for i in range(m)]
+            dsts += [block[i].narrow(0, fill, width).view(col_shapes[i] if whole else (width,)) for i in range(m)]
+            fill, start = fill + width, start + width
+            if fill == _GRAM_BLOCK:
+                plan.append((dsts, pieces, block))
+                dsts, pieces, fill = [], [], 0
+    if fill:
+        plan.append((dsts, pieces, block.narrow(1, 0, fill)))
+    if len(plans) >= 16:  # layouts come and go (tests, several models): keep the cache bounded
+        plans.clear()
+    plans[key] = plan
+    return plan
 
 
 def batched_gram_matrix(grads: Tensor) -> Tensor:
@@ -824,7 +843,7 @@ def _host_inputs_k(gram, multiplier, rho0):
     if isinstance(multiplier, Tensor):
         if not _is_concrete_cpu(multiplier) or multiplier.shape not in ((), (1,), (k,)):
             return None
-        lam = multiplier.detach().to(torch.float64).reshape(-1).tolist()
+        lam = multiplier.detach().reshape(-1).tolist()  # Python floats: float64 (exact for float32 too)
     elif isinstance(multiplier, (int, float)) and not isinstance(multiplier, bool):
         lam = [float(multiplier)]
     elif isinstance(multiplier, (list, tuple)) and len(multiplier) in (1, k) and all(
@@ -992,10 +1011,13 @@ def _weights_k_host(mat: list[list[float]], lam: list[float], rho0: float, adapt
     dots = [_dot(row, weights) for row in mat]
     h_norm = math.sqrt(_quad_host(weights, mat))
     norm_ratio = h_norm / math.sqrt(ghat_sq) if ghat_sq > 0 else 1.0
-    as_t = functools.partial(torch.tensor, dtype=torch.float64)
-    return HarmonicStatsK(weights=as_t(weights), alpha=as_t(alpha), dots=as_t(dots), value=as_t(min(dots)),
-                          lambda_eff=as_t([_div(w, weights[0]) for w in weights[1:]]), cos=as_t(cos), rho=as_t(rho),
-                          norm_ratio=as_t(norm_ratio), degenerate=torch.tensor(degenerate), finite=torch.tensor(True))
+    # one float64 tensor, split into the fields (one construction instead of eight)
+    flat = torch.tensor([*weights, *alpha, *dots, min(dots), *(_div(w, weights[0]) for w in weights[1:]), *cos, rho,
+                         norm_ratio], dtype=torch.float64)
+    w_t, a_t, d_t, value, lam_eff, cos_t, rho_t, ratio = flat.split([m, m, m, 1, m - 1, m - 1, 1, 1])
+    return HarmonicStatsK(weights=w_t, alpha=a_t, dots=d_t, value=value.reshape(()), lambda_eff=lam_eff, cos=cos_t,
+                          rho=rho_t.reshape(()), norm_ratio=ratio.reshape(()), degenerate=torch.tensor(degenerate),
+                          finite=torch.tensor(True))
 
 
 def _nan_stats_k(m: int, rho0: float, adaptive: bool) -> HarmonicStatsK:

@@ -296,8 +296,9 @@ def test_the_list_gram_over_blocks(monkeypatch, block):
     for m in (2, 3, 5):
         rows = [[torch.randn(s, generator=gen) for s in shapes] for _ in range(m)]
         rows[-1][1] = rows[-1][1].double()
+        rows[0][0] = rows[0][0].t().contiguous().t()  # a strided gradient is copied as it is laid out
         flat = torch.stack([torch.cat([g.double().reshape(-1) for g in row]) for row in rows])
-        got = gram_matrix_lists(rows)
-        torch.testing.assert_close(got, flat @ flat.T, rtol=1e-14, atol=1e-13)
-        assert torch.equal(got, got.T)
-        assert torch.equal(got, got.T)
+        for _ in range(2):  # the layout's plan built, then reused
+            got = gram_matrix_lists(rows)
+            torch.testing.assert_close(got, flat @ flat.T, rtol=1e-14, atol=1e-13)
+            assert torch.equal(got, got.T)
