@@ -370,8 +370,21 @@ def _gradients_then_write(write, reward_loss, cost, multiplier, params, rho0, ad
         loss_r, cost = grad_scaler.scale(loss_r), grad_scaler.scale(cost)
     params = [p for p in params if p.requires_grad]
     grads_r, grads_c = engine(loss_r, cost, params)
+    _require_dense(params, grads_r, grads_c)
     with torch.no_grad():
         return write(params, loss_r, cost, grads_r, grads_c, multiplier, rho0, adaptive, policy, names)
+
+
+def _require_dense(params, grads_r, grads_c) -> None:
+    """A sparse gradient (``nn.Embedding(sparse=True)``, ``torch.sparse.mm``) has no Gram or in-place combination
+    here: say which parameter has one, before anything is written."""
+    rows = [grads_r, *grads_c] if grads_c and isinstance(grads_c[0], list) else [grads_r, grads_c]
+    for row in rows:
+        for j, g in enumerate(row):
+            if g is not None and g.layout is not torch.strided:
+                raise ValueError(f"the harmonic step needs dense gradients, but parameter {j} (shape "
+                                 f"{tuple(params[j].shape)}) got a {g.layout} one: make its module produce dense "
+                                 "gradients (e.g. nn.Embedding(..., sparse=False))")
 
 
 def _write_combined(params, loss_r, loss_c, grads_r, grads_c, multiplier: Tensor, rho0: float, adaptive: bool,

@@ -684,3 +684,14 @@ def test_keys_are_settable_after_construction_and_checked():
     with pytest.raises(ValueError, match="reward_key must be a key or a non-empty list of keys, got \\[\\]"):
         opt.reward_key = []
     assert opt.reward_key == "loss_actor"
+
+
+def test_a_sparse_gradient_is_refused_naming_the_parameter_before_anything_is_written():
+    """nn.Embedding(sparse=True) gives a sparse gradient, which the Gram and the combination cannot take: a
+    ValueError names the parameter and its layout, and no .grad is written."""
+    emb, lin = nn.Embedding(10, 3, sparse=True), nn.Linear(3, 1)
+    params = list(emb.parameters()) + list(lin.parameters())
+    y = lin(emb(torch.tensor([1, 2, 3]))).sum()
+    with pytest.raises(ValueError, match=r"parameter 0 \(shape \(10, 3\)\) got a torch.sparse_coo"):
+        harmonic_backward(y + (lin.weight ** 2).sum(), lin.weight.sum() * 2, torch.tensor(0.5), params)
+    assert all(p.grad is None for p in params)
