@@ -370,21 +370,8 @@ def _gradients_then_write(write, reward_loss, cost, multiplier, params, rho0, ad
         loss_r, cost = grad_scaler.scale(loss_r), grad_scaler.scale(cost)
     params = [p for p in params if p.requires_grad]
     grads_r, grads_c = engine(loss_r, cost, params)
-    _require_dense(params, grads_r, grads_c)
     with torch.no_grad():
         return write(params, loss_r, cost, grads_r, grads_c, multiplier, rho0, adaptive, policy, names)
-
-
-def _require_dense(params, grads_r, grads_c) -> None:
-    """A sparse gradient (``nn.Embedding(sparse=True)``, ``torch.sparse.mm``) has no Gram or in-place combination
-    here: say which parameter has one, before anything is written."""
-    rows = [grads_r, *grads_c] if grads_c and isinstance(grads_c[0], list) else [grads_r, grads_c]
-    for row in rows:
-        for j, g in enumerate(row):
-            if g is not None and g.layout is not torch.strided:
-                raise ValueError(f"the harmonic step needs dense gradients, but parameter {j} (shape "
-                                 f"{tuple(params[j].shape)}) got a {g.layout} one: make its module produce dense "
-                                 "gradients (e.g. nn.Embedding(..., sparse=False))")
 
 
 def _write_combined(params, loss_r, loss_c, grads_r, grads_c, multiplier: Tensor, rho0: float, adaptive: bool,
@@ -395,7 +382,7 @@ def _write_combined(params, loss_r, loss_c, grads_r, grads_c, multiplier: Tensor
     new_grads: dict[int, Tensor] = {}
     finite_flags = []
     stats: dict[str, Tensor] = {}
-    disjoint = _disjoint(grads_r + grads_c)
+    disjoint = _disjoint(params, (grads_r, grads_c))
     if shared:
         # the Gram over all shared parameter tensors without concatenating them; h never materialised whole
         gram = gram_sum([grads_r[i] for i in shared], [grads_c[i] for i in shared])
@@ -496,7 +483,7 @@ def _write_combined_k(params, loss_r, loss_c, grads_r, grads_c, lam: Tensor, rho
     new_grads: dict[int, Tensor] = {}
     finite_flags = []
     stats: dict[str, Tensor] = {}
-    disjoint = _disjoint([*grads_r, *(g for grads in grads_c for g in grads)])
+    disjoint = _disjoint(params, (grads_r, *grads_c))
     if shared:
         rows = [[grads_r[j] for j in shared]]
         rows += [[grads[j] if grads[j] is not None else torch.zeros_like(grads_r[j]) for j in shared]
@@ -610,17 +597,25 @@ def _add_combination(params: list[Tensor], grads_r: list[Tensor], grads_c: list[
         _foreach_add_scaled(into, [grads_c[j] for j in held], w_c)
 
 
-def _disjoint(grads) -> bool:
-    """Whether no two of this step's gradients (every objective's, None skipped) share memory, so that each can be
-    written into or handed to ``.grad`` as it is. Autograd hands one tensor to several parameters (both inputs of
-    ``a + b`` get the same gradient object), and a gradient may be a view; a batched backward's rows are disjoint
-    views of one buffer and pass. Each tensor's memory is taken as the span from its first to its last element.
-    Under torch.compile, False (addresses are not traced): the combination is then out of place and every
-    gradient handed on is a copy."""
-    if torch.compiler.is_compiling():
-        return False
-    grads = [g for g in grads if g is not None and g.numel()]
-    buffers = [g.untyped_storage().data_ptr() for g in grads]
+def _disjoint(params: list[Tensor], rows) -> bool:
+    """Whether no two of this step's gradients (``rows[i][j]``: objective i's gradient of ``params[j]``, None
+    skipped) share memory, so that each can be written into or handed to ``.grad`` as it is. Autograd hands one
+    tensor to several parameters (both inputs of ``a + b`` get the same gradient object), and a gradient may be a
+    view; a batched backward's rows are disjoint views of one buffer and pass. Each tensor's memory is taken as the
+    span from its first to its last element. A sparse gradient (``nn.Embedding(sparse=True)``), which neither the
+    Gram nor the combination takes, is a ValueError naming its parameter: this runs before anything is written."""
+    grads, buffers = [], []
+    for row in rows:
+        for j, g in enumerate(row):
+            if g is None:
+                continue
+            if g.layout is not torch.strided:
+                raise ValueError(f"the harmonic step needs dense gradients, but parameter {j} (shape "
+                                 f"{tuple(params[j].shape)}) got a {g.layout} one: make its module produce dense "
+                                 "gradients (e.g. nn.Embedding(..., sparse=False))")
+            if g.numel():
+                grads.append(g)
+                buffers.append(g.untyped_storage().data_ptr())
     if len(set(buffers)) == len(buffers):  # no two on one buffer (the common case: a cheap test)
         return True
     spans = []

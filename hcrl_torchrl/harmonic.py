@@ -192,11 +192,18 @@ def _chunk_gram(pieces_r: list[Tensor], pieces_c: list[Tensor], width: int) -> T
 _GRAM_BUFFERS = threading.local()
 
 
+def _thread_cache(name: str) -> dict:
+    """This thread's cache dict ``name`` of the Gram's buffers and block plans (created on first use)."""
+    cache = getattr(_GRAM_BUFFERS, name, None)
+    if cache is None:
+        cache = {}
+        setattr(_GRAM_BUFFERS, name, cache)
+    return cache
+
+
 def _cached_buffer(shape: tuple[int, ...], dtype: torch.dtype) -> Tensor:
     """This thread's cached buffer of ``shape`` and ``dtype`` (a fresh buffer per call costs page faults)."""
-    buffers = getattr(_GRAM_BUFFERS, "buffers", None)
-    if buffers is None:
-        buffers = _GRAM_BUFFERS.buffers = {}
+    buffers = _thread_cache("buffers")
     buf = buffers.get((shape, dtype))
     if buf is None:
         buf = buffers[(shape, dtype)] = torch.empty(shape, dtype=dtype)
@@ -615,9 +622,7 @@ def _gram_plan(m: int, shapes: tuple) -> list:
     as it is; ``(column, row, start, width)`` a flat slice of one split across blocks) and the filled part of
     the block."""
     key = (m, _GRAM_BLOCK, shapes)
-    plans = getattr(_GRAM_BUFFERS, "plans", None)
-    if plans is None:
-        plans = _GRAM_BUFFERS.plans = {}
+    plans = _thread_cache("plans")
     plan = plans.get(key)
     if plan is not None:
         return plan

@@ -488,8 +488,9 @@ def test_combination_is_written_into_owned_gradient_buffers_only():
     batched = torch.tensor([[1.0, 2.0], [3.0, 4.0]])
     expanded = torch.tensor(1.0).expand(2)
     g_c = [torch.tensor([10.0, 20.0]), torch.tensor([[10.0], [20.0]])] + [torch.tensor([10.0, 20.0])] * 2
-    assert optim_module._disjoint([owned, transposed, batched[0], batched[1], *g_c[:2]])
-    assert not optim_module._disjoint(g_c) and not optim_module._disjoint([batched, batched[1]])
+    disjoint = lambda grads: optim_module._disjoint([None] * len(grads), [grads])  # noqa: E731 (one objective's row)
+    assert disjoint([owned, transposed, batched[0], batched[1], *g_c[:2]])
+    assert not disjoint(g_c) and not disjoint([batched, batched[1]])
     params = [torch.zeros(2, requires_grad=True), torch.zeros(2, 1, requires_grad=True)]
     params += [torch.zeros(2, requires_grad=True) for _ in range(2)]
     optim_module._add_combination(params[:2], [owned, transposed], g_c[:2], w_r, w_c, in_place=True)
