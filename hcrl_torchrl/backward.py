@@ -630,7 +630,7 @@ def _whole_buffer(g: Tensor) -> bool:
     """Whether ``g`` is dense and all of its buffer (a plain tensor, or a view of one no larger, such as a
     transpose's transpose): ``.grad`` set to it then holds no more memory than the gradient itself (a batched
     backward's row would keep the whole batch of gradients alive)."""
-    return g.is_contiguous() and (g._base is None or g._base.numel() == g.numel())
+    return g.is_contiguous() and g.untyped_storage().nbytes() == g.numel() * g.element_size()
 
 
 def _foreach_add_scaled(into: list[Tensor], xs: list[Tensor], w) -> None:
