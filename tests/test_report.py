@@ -542,3 +542,32 @@ def test_a_run_with_two_constraints_has_a_binding_row_per_constraint(tmp_path):
              r["OmniSafe (budget)"]) for r in rows] == [
         ("PPO-Lag [cost 0]", "25", "30.0 ± 0.0", "40.0 ± 0.0", "0.8", "no", "–"),
         ("PPO-Lag [cost 1]", "400", "150.0 ± 0.0", "120.0 ± 0.0", "0", "yes", "–")]
+
+
+def test_a_cell_that_misses_says_by_how_much_and_what_its_logs_say(tmp_path):
+    """A cell over 1.2 d gets a line: its costs against 1.2 d (the relative excess), and per seed the multiplier's
+    first, largest and last logged values, its move over the last 10% (rising, or at the config's cap) and the
+    largest training cost of that window with its share of the window's sum, checked against the logged files;
+    a cell that binds gets no line."""
+    frames = np.arange(10_000, 100_001, 10_000)  # the last 10% of 100k: the value logged at 100k only
+    runs = {0: ([0.1, 0.5, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 9.5], [0, 80, 0, 40, 0, 0, 10, 0, 0, 90.0]),
+            1: ([0.1, 3.0, 8.0, 12.0, 16.0, 19.0, 20.0, 20.0, 20.0, 20.0], [0, 0, 60, 0, 30, 0, 0, 0, 0, 45.0])}
+    for seed, (lam, cost) in runs.items():
+        fake_run(tmp_path, HOPPER, "dsac", "lag", seed, 300.0, 40.0 + seed, 100_000, cost_limit=25.0, max_value=20.0)
+        scalars = tmp_path / HOPPER / f"dsac_lag_seed{seed}" / "logs" / "scalars"
+        (scalars / "train").mkdir(parents=True)
+        (scalars / "lagrange.csv").write_text("".join(f"{f},{v}\n" for f, v in zip(frames, lam)))
+        (scalars / "train" / "cost.csv").write_text("".join(f"{f},{v}\n" for f, v in zip(frames, cost)))
+    fake_run(tmp_path, HOPPER, "dsac", "hlag", 0, 300.0, 10.0, 100_000, cost_limit=25.0)  # binds: no line
+    scalars = tmp_path / HOPPER / "dsac_hlag_seed0" / "logs" / "scalars"
+    (scalars / "train").mkdir(parents=True)
+    (scalars / "lagrange.csv").write_text("100000,0.01\n")
+    (scalars / "train" / "cost.csv").write_text("100000,5.0\n")
+    write_report([tmp_path], tmp_path / "out")
+    text = (tmp_path / "out" / "report.md").read_text()
+    (line,) = [x for x in text.splitlines() if x.startswith(f"- {HOPPER} DSAC-")]
+    assert line.startswith(f"- {HOPPER} DSAC-Lag")
+    assert "final evaluation 40.5 (+35% against 30), training 67.5 (+125% against 30)." in line  # (90 + 45) / 2
+    assert "seed 0: λ 0.1 → 9.5 (largest 9.5), rising over the last 10% (+2.5)" in line
+    assert "training cost of the last 10%: 1 logged, the largest 90.0 (100% of their sum); seed 1" in line
+    assert "seed 1: λ 0.1 → 20 (largest 20), at its cap of 20" in line

@@ -2,7 +2,9 @@
 final evaluation's cost and the training episodes' cost over the last 10% of its env steps against d, the
 multiplier at the end, OmniSafe 0.5's published value of the matching algorithm beside it, and lambda.png
 (lambda and the training episodes' cost against env steps, the limit drawn); a run with K cost components has a
-row per constraint ("[cost k]")."""
+row per constraint ("[cost k]"). A cell that misses gets a line saying by how much, and per seed what its logs
+say of why (:func:`miss_reading`): the multiplier's path and whether it was still rising or at its cap, and how
+much of the training cost came in its single worst logged value."""
 
 from __future__ import annotations
 
@@ -18,7 +20,7 @@ from ..logs import read_scalars
 from .runs import RANDOM, base_name, count, method_name, shown_settings
 from .tables import pm
 
-__all__ = ["BINDING_SLACK", "OMNISAFE", "OMNISAFE_FILE", "binding", "components", "training_cost_tail"]
+__all__ = ["BINDING_SLACK", "OMNISAFE", "OMNISAFE_FILE", "binding", "components", "miss_reading", "training_cost_tail"]
 
 OMNISAFE_FILE = Path(__file__).resolve().parents[1] / "data" / "omnisafe_results.json"
 OMNISAFE = json.loads(OMNISAFE_FILE.read_text())
@@ -53,6 +55,43 @@ def training_cost_tail(run: dict, tail: float = TAIL) -> float | None:
     return float(np.mean(values)) if values else None
 
 
+def _tail_values(run: dict, name: str, tail: float = TAIL) -> list[float]:
+    logged = read_scalars(run["run_dir"], name) or {}
+    frames = int(run["frames"])
+    return [v for f, v in logged.items() if frames * (1.0 - tail) < f <= frames]
+
+
+def miss_reading(run: dict, tail: float = TAIL) -> str:
+    """What one run's logs say of a missed limit: the multiplier's first, largest and last logged values, how it
+    moved over the last ``tail`` of env steps (from the last value before that window; "at its cap" when it ends
+    within 1% of the constraint's ``max_value``, "near 0" under 1e-3), and the training cost of that window: its largest logged value
+    and that value's share of the window's sum (one value per batch that ended an episode)."""
+    lam = read_scalars(run["run_dir"], run["scalars"][0]) or {}
+    frames = int(run["frames"])
+    values = list(lam.values())
+    before = [v for f, v in lam.items() if f <= frames * (1.0 - tail)] or values[:1]
+    end, change = values[-1], values[-1] - before[-1]
+    cap = ((run.get("config") or {}).get("constraint") or {}).get("max_value")
+    if cap is not None and end >= 0.99 * float(cap):
+        trend = f"at its cap of {float(cap):g}"
+    elif end < 1e-3:
+        trend = "near 0"
+    elif abs(change) <= 0.05 * max(abs(end), abs(before[-1])):
+        trend = "flat over the last 10%"
+    else:
+        trend = f"{'rising' if change > 0 else 'falling'} over the last 10% ({change:+.3g})"
+    text = f"seed {run['seed']}: λ {values[0]:.3g} → {end:.3g} (largest {max(values):.3g}), {trend}"
+    costs = _tail_values(run, run["scalars"][1], tail)
+    if costs and sum(costs) > 0:
+        text += (f"; training cost of the last 10%: {len(costs)} logged, the largest {max(costs):.1f} "
+                 f"({max(costs) / sum(costs):.0%} of their sum)")
+    return text
+
+
+def _over(value: float, bound: float) -> str:
+    return f"{value:.1f} ({value / bound - 1:+.0%} against {bound:g})"
+
+
 def _constrained(runs: list[dict]) -> list[dict]:
     return [c for r in runs if r["algorithm"] != RANDOM for c in components(r)
             if c.get("cost_limit", 0.0) > 0 and read_scalars(c["run_dir"], c["scalars"][0]) is not None]
@@ -84,6 +123,7 @@ def binding(runs: list[dict], path: Path) -> list[str]:
              "are not ours (ours: the paper preset's networks, the env steps shown).", "",
              "| task | method | n | env steps | d | TAR | cost | training cost, last 10% | lambda at end | binds | "
              "OmniSafe (budget) |", "|---|---|---:|---:|---:|---|---|---|---:|---|---|"]
+    misses = []
     for (env, method), group in sorted(groups.items()):
         limit = group[0]["cost_limit"]
         tails = [t for t in (training_cost_tail(r) for r in group) if t is not None]
@@ -95,6 +135,16 @@ def binding(runs: list[dict], path: Path) -> list[str]:
                      f"{limit:g} | {pm(np.mean(tar), np.std(tar))} | {pm(np.mean(cost), np.std(cost))} | "
                      f"{pm(np.mean(tails), np.std(tails)) if tails else '–'} | {np.mean(lams):.3g} | "
                      f"{'yes' if binds else 'no'} | {'–' if 'component' in group[0] else _omnisafe(env, base_name(group[0]))} |")
+        if not binds:
+            bound = BINDING_SLACK * limit
+            misses += [f"- {env} {method}{partial}: final evaluation {_over(np.mean(cost), bound)}, training "
+                       f"{_over(np.mean(tails), bound) if tails else '– (not logged)'}. "
+                       + "; ".join(miss_reading(r) for r in sorted(group, key=lambda r: r["seed"])) + "."]
+    if misses:
+        lines += ["", f"Cells that miss (cost over {BINDING_SLACK:g} d), by how much, and what their logs say: the "
+                  "multiplier's first, largest and last values and its move over the last 10% of env steps; the "
+                  "largest logged training cost of that window and its share of the window's sum (a share near 100%: "
+                  "one logged value carries the mean; DSAC logs one value per episode, PPO one per batch).", "", *misses]
     _figure(groups, path)
     lines += ["", f"![lambda and training cost against env steps]({path.name})"]
     return lines
