@@ -549,6 +549,8 @@ def test_a_cell_that_misses_says_by_how_much_and_what_its_logs_say(tmp_path):
     first, largest and last logged values, its move over the last 10% (rising, or at the config's cap) and the
     largest training cost of that window with its share of the window's sum, checked against the logged files;
     a cell that binds gets no line."""
+    from hcrl_torchrl.training.report.binding import miss_reading
+
     frames = np.arange(10_000, 100_001, 10_000)  # the last 10% of 100k: the value logged at 100k only
     runs = {0: ([0.1, 0.5, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 9.5], [0, 80, 0, 40, 0, 0, 10, 0, 0, 90.0]),
             1: ([0.1, 3.0, 8.0, 12.0, 16.0, 19.0, 20.0, 20.0, 20.0, 20.0], [0, 0, 60, 0, 30, 0, 0, 0, 0, 45.0])}
@@ -571,3 +573,10 @@ def test_a_cell_that_misses_says_by_how_much_and_what_its_logs_say(tmp_path):
     assert "seed 0: λ 0.1 → 9.5 (largest 9.5), rising over the last 10% (+2.5)" in line
     assert "training cost of the last 10%: 1 logged, the largest 90.0 (100% of their sum); seed 1" in line
     assert "seed 1: λ 0.1 → 20 (largest 20), at its cap of 20" in line
+    # the other readings of lambda's last 10%, on records as the section builds them (logs read once)
+    record = {"frames": 100_000, "seed": 2, "config": {"constraint": {"max_value": 20.0}}}
+    flat = miss_reading({**record, "logs": ({50_000: 3.0, 90_000: 2.0, 100_000: 2.05}, {100_000: 0.0})})
+    assert flat == "seed 2: λ 3 → 2.05 (largest 3), flat over the last 10%"  # no cost logged above 0: no clause
+    near_zero = miss_reading({**record, "logs": ({90_000: 0.5, 100_000: 1e-4}, {95_000: 30.0, 100_000: 10.0})})
+    assert near_zero == ("seed 2: λ 0.5 → 0.0001 (largest 0.5), near 0; training cost of the last 10%: 2 logged, "
+                         "the largest 30.0 (75% of their sum)")

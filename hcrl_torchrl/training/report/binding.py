@@ -20,7 +20,8 @@ from ..logs import read_scalars
 from .runs import RANDOM, base_name, count, method_name, shown_settings
 from .tables import pm
 
-__all__ = ["BINDING_SLACK", "OMNISAFE", "OMNISAFE_FILE", "binding", "components", "miss_reading", "training_cost_tail"]
+__all__ = ["BINDING_SLACK", "LAMBDA_FLAT", "LAMBDA_NEAR_ZERO", "OMNISAFE", "OMNISAFE_FILE", "binding", "components",
+           "miss_reading"]
 
 OMNISAFE_FILE = Path(__file__).resolve().parents[1] / "data" / "omnisafe_results.json"
 OMNISAFE = json.loads(OMNISAFE_FILE.read_text())
@@ -43,48 +44,40 @@ def components(run: dict) -> list[dict]:
             for k, d in enumerate(limits)]
 
 
-def training_cost_tail(run: dict, tail: float = TAIL) -> float | None:
-    """The mean of the run's logged training-episode cost (``train/cost``, one value per batch that ended an
-    episode; a component's, for :func:`components`' records) over its last ``tail`` of env steps; None without the
-    log."""
-    logged = read_scalars(run["run_dir"], run.get("scalars", _SCALARS)[1])
-    if not logged:
-        return None
-    frames = int(run["frames"])
-    values = [v for f, v in logged.items() if frames * (1.0 - tail) < f <= frames]
-    return float(np.mean(values)) if values else None
-
-
-def _tail_values(run: dict, name: str, tail: float = TAIL) -> list[float]:
-    logged = read_scalars(run["run_dir"], name) or {}
-    frames = int(run["frames"])
+def _window(logged: dict[int, float], frames: int, tail: float = TAIL) -> list[float]:
+    """The logged values of the last ``tail`` of a run's ``frames`` env steps."""
     return [v for f, v in logged.items() if frames * (1.0 - tail) < f <= frames]
 
 
+LAMBDA_NEAR_ZERO = 1e-3  # a multiplier under this at the end reads "near 0"
+LAMBDA_FLAT = 0.05  # a move over the last 10% within 5% of lambda reads "flat"
+
+
 def miss_reading(run: dict, tail: float = TAIL) -> str:
-    """What one run's logs say of a missed limit: the multiplier's first, largest and last logged values, how it
-    moved over the last ``tail`` of env steps (from the last value before that window; "at its cap" when it ends
-    within 1% of the constraint's ``max_value``, "near 0" under 1e-3), and the training cost of that window: its largest logged value
-    and that value's share of the window's sum (one value per batch that ended an episode)."""
-    lam = read_scalars(run["run_dir"], run["scalars"][0]) or {}
+    """What one run's logs say of a missed limit (``run``: a record of :func:`_constrained`, its logs read): the
+    multiplier's first, largest and last logged values, how it moved over the last ``tail`` of env steps (from the
+    last value before that window; "at its cap" when it ends within 1% of the constraint's ``max_value``, "near 0"
+    under :data:`LAMBDA_NEAR_ZERO`), and the training cost of that window: its largest logged value and that
+    value's share of the window's sum."""
+    lam, costs = run["logs"]
     frames = int(run["frames"])
     values = list(lam.values())
-    before = [v for f, v in lam.items() if f <= frames * (1.0 - tail)] or values[:1]
-    end, change = values[-1], values[-1] - before[-1]
+    before = next((v for f, v in reversed(lam.items()) if f <= frames * (1.0 - tail)), values[0])
+    end, change = values[-1], values[-1] - before
     cap = ((run.get("config") or {}).get("constraint") or {}).get("max_value")
     if cap is not None and end >= 0.99 * float(cap):
         trend = f"at its cap of {float(cap):g}"
-    elif end < 1e-3:
+    elif end < LAMBDA_NEAR_ZERO:
         trend = "near 0"
-    elif abs(change) <= 0.05 * max(abs(end), abs(before[-1])):
-        trend = "flat over the last 10%"
+    elif abs(change) <= LAMBDA_FLAT * max(abs(end), abs(before)):
+        trend = f"flat over the last {tail:.0%}"
     else:
-        trend = f"{'rising' if change > 0 else 'falling'} over the last 10% ({change:+.3g})"
+        trend = f"{'rising' if change > 0 else 'falling'} over the last {tail:.0%} ({change:+.3g})"
     text = f"seed {run['seed']}: λ {values[0]:.3g} → {end:.3g} (largest {max(values):.3g}), {trend}"
-    costs = _tail_values(run, run["scalars"][1], tail)
-    if costs and sum(costs) > 0:
-        text += (f"; training cost of the last 10%: {len(costs)} logged, the largest {max(costs):.1f} "
-                 f"({max(costs) / sum(costs):.0%} of their sum)")
+    window = _window(costs, frames, tail)
+    if sum(window) > 0:
+        text += (f"; training cost of the last {tail:.0%}: {len(window)} logged, the largest {max(window):.1f} "
+                 f"({max(window) / sum(window):.0%} of their sum)")
     return text
 
 
@@ -93,8 +86,17 @@ def _over(value: float, bound: float) -> str:
 
 
 def _constrained(runs: list[dict]) -> list[dict]:
-    return [c for r in runs if r["algorithm"] != RANDOM for c in components(r)
-            if c.get("cost_limit", 0.0) > 0 and read_scalars(c["run_dir"], c["scalars"][0]) is not None]
+    """The records (:func:`components`) with d > 0 and a logged multiplier, each with ``logs``: its multiplier and
+    training cost as logged (read once here; the cost ``{}`` where not logged)."""
+    records = []
+    for run in runs:
+        if run["algorithm"] == RANDOM:
+            continue
+        for c in components(run):
+            lam = read_scalars(c["run_dir"], c["scalars"][0]) if c.get("cost_limit", 0.0) > 0 else None
+            if lam:
+                records.append({**c, "logs": (lam, read_scalars(c["run_dir"], c["scalars"][1]) or {})})
+    return records
 
 
 def _omnisafe(env: str, method: str) -> str:
@@ -126,8 +128,8 @@ def binding(runs: list[dict], path: Path) -> list[str]:
     misses = []
     for (env, method), group in sorted(groups.items()):
         limit = group[0]["cost_limit"]
-        tails = [t for t in (training_cost_tail(r) for r in group) if t is not None]
-        lams = [list(read_scalars(r["run_dir"], r["scalars"][0]).values())[-1] for r in group]
+        tails = [float(np.mean(w)) for w in (_window(r["logs"][1], int(r["frames"])) for r in group) if w]
+        lams = [list(r["logs"][0].values())[-1] for r in group]
         tar, cost = [r["TAR"] for r in group], [r["cost"] for r in group]
         binds = np.mean(cost) <= BINDING_SLACK * limit and bool(tails) and np.mean(tails) <= BINDING_SLACK * limit
         partial = " (unfinished)" if any(r.get("partial") for r in group) else ""
@@ -143,8 +145,9 @@ def binding(runs: list[dict], path: Path) -> list[str]:
     if misses:
         lines += ["", f"Cells that miss (cost over {BINDING_SLACK:g} d), by how much, and what their logs say: the "
                   "multiplier's first, largest and last values and its move over the last 10% of env steps; the "
-                  "largest logged training cost of that window and its share of the window's sum (a share near 100%: "
-                  "one logged value carries the mean; DSAC logs one value per episode, PPO one per batch).", "", *misses]
+                  "largest logged training cost of that window and its share of the window's sum (a share near "
+                  "100%: one logged value carries the mean; DSAC logs one value per episode, PPO one per batch).",
+                  "", *misses]
     _figure(groups, path)
     lines += ["", f"![lambda and training cost against env steps]({path.name})"]
     return lines
@@ -161,8 +164,7 @@ def _figure(groups: dict[tuple[str, str], list[dict]], path: Path) -> None:
     for i, ((env, algorithm), methods) in enumerate(sorted(panels.items())):
         for k, (method, group) in enumerate(methods):
             for j, run in enumerate(sorted(group, key=lambda r: r["seed"])):
-                for col, name in enumerate(run["scalars"]):
-                    logged = read_scalars(run["run_dir"], name) or {}
+                for col, logged in enumerate(run["logs"]):
                     if logged:
                         axes[i][col].plot(list(logged), list(logged.values()), styles[j % len(styles)], lw=1.2,
                                           color=f"C{k}", label=f"{method} seed {run['seed']}")
